@@ -1,0 +1,1 @@
+"""The `cornerfarm` command: a thin shell over the importable functions."""

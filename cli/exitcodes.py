@@ -1,0 +1,15 @@
+"""Named exit codes of the `cornerfarm` command."""
+
+OK = 0
+FAILURE = 1
+"""An unexpected failure; the message says what happened."""
+USAGE = 2
+"""Bad command line (argparse uses 2 too)."""
+CONFIG = 3
+"""The campaign or settings file has problems; each is listed."""
+CONNECT = 4
+"""The bus could not be opened or the coordinator could not be reached."""
+NOT_FOUND = 5
+"""What was asked for does not exist (an opponent the Selector cannot place, an empty table)."""
+INTERRUPTED = 130
+"""Stopped by Ctrl-C."""

@@ -1,0 +1,71 @@
+"""Entry point of the `cornerfarm` command: builds the parser from each subcommand module."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import logging
+import sys
+from collections.abc import Sequence
+
+from cornerfarm.cli import exitcodes
+from cornerfarm.common import __version__
+from cornerfarm.common.errors import BusError, ConfigError, CornerfarmError, SelectionError
+
+SUBCOMMAND_MODULES = (
+    "cornerfarm.cli.validate_cmd",
+    "cornerfarm.cli.farm_cmd",
+    "cornerfarm.cli.cluster_cmd",
+)
+"""Each module has `register(subparsers)`; it adds its subcommands with a `func` default."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="cornerfarm",
+        description="Find by simulation which corner-kick formation works best "
+        "against which kind of opponent.",
+    )
+    parser.add_argument("--version", action="version", version=f"cornerfarm {__version__}")
+    parser.add_argument(
+        "-v", "--verbose", action="count", default=0, help="more log output (-vv: debug)"
+    )
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    for name in SUBCOMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:
+            if exc.name != name:
+                raise
+            continue
+        module.register(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    level = logging.WARNING - 10 * min(args.verbose, 2)
+    logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    try:
+        return int(args.func(args) or exitcodes.OK)
+    except ConfigError as exc:
+        for problem in exc.problems:
+            print(f"cornerfarm: {problem}", file=sys.stderr)
+        return exitcodes.CONFIG
+    except BusError as exc:
+        print(f"cornerfarm: {exc}", file=sys.stderr)
+        return exitcodes.CONNECT
+    except SelectionError as exc:
+        print(f"cornerfarm: {exc}", file=sys.stderr)
+        return exitcodes.NOT_FOUND
+    except CornerfarmError as exc:
+        print(f"cornerfarm: {exc}", file=sys.stderr)
+        return exitcodes.FAILURE
+    except KeyboardInterrupt:
+        print("cornerfarm: interrupted", file=sys.stderr)
+        return exitcodes.INTERRUPTED
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""The coordinator: decides which games to play and folds their results."""

@@ -1,0 +1,1 @@
+"""Example campaigns shipped with cornerfarm (loaded with importlib.resources)."""

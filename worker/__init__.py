@@ -1,0 +1,1 @@
+"""The worker: plays corner-kick-only games and publishes their results."""
