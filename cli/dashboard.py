@@ -1,0 +1,102 @@
+"""The live terminal view of a farm's progress topics (rich), shared by monitor and demo."""
+
+from __future__ import annotations
+
+from typing import Any
+
+from rich.console import Group
+from rich.panel import Panel
+from rich.table import Table
+from rich.text import Text
+
+STATUS_STYLE = {"best": "bold green", "active": "yellow", "retired": "dim"}
+
+
+def _duration(seconds: float | None) -> str:
+    if seconds is None:
+        return "-"
+    seconds = int(seconds)
+    hours, rest = divmod(seconds, 3600)
+    minutes, secs = divmod(rest, 60)
+    return f"{hours}h{minutes:02d}m" if hours else f"{minutes}m{secs:02d}s"
+
+
+def render(
+    summary: dict[str, Any] | None,
+    clusters: dict[str, dict[str, Any]],
+    workers: dict[str, dict[str, Any]],
+) -> Group:
+    """Summary line, one table per cluster, and the workers."""
+    parts: list[Any] = []
+    if summary is None:
+        parts.append(Text("waiting for the coordinator's progress...", style="dim"))
+    else:
+        state = "finished" if summary.get("finished") else "running"
+        parts.append(
+            Text.assemble(
+                (f"campaign {summary.get('campaign')} ", "bold"),
+                (state, "green"),
+                f"  games {summary.get('games_done')} done, {summary.get('running')} running, "
+                f"{summary.get('queued')} queued  |  clusters {summary.get('clusters_finished')}/"
+                f"{summary.get('clusters')}  |  workers {summary.get('workers')} "
+                f"({summary.get('slots')} slots)  |  {summary.get('games_per_hour')} games/h  |  "
+                f"ETA {_duration(summary.get('eta_s'))} "
+                f"(budget {_duration(summary.get('eta_budget_s'))})"
+                f"  |  rejected {summary.get('rejected')}, re-issued {summary.get('reissued')}",
+            )
+        )
+    for name in sorted(clusters):
+        parts.append(_cluster_table(clusters[name]))
+    if workers:
+        table = Table(title="workers", title_justify="left", expand=False)
+        for column in ("worker", "alive", "slots", "running", "done", "seen"):
+            table.add_column(column)
+        for name in sorted(workers):
+            w = workers[name]
+            table.add_row(
+                name,
+                "yes" if w.get("alive") else "no",
+                str(w.get("slots")),
+                ", ".join(w.get("running", [])) or "-",
+                str(w.get("done")),
+                f"{w.get('last_seen_s')} s ago" if w.get("last_seen_s") is not None else "-",
+            )
+        parts.append(table)
+    return Group(*parts)
+
+
+def _cluster_table(cluster: dict[str, Any]) -> Panel:
+    table = Table(expand=False, box=None)
+    for column in ("formation", "status", "games", "corners", "successes", "mean", "95% HDI"):
+        table.add_column(column, justify="right" if column != "formation" else "left")
+    for f in cluster.get("formations", []):
+        style = STATUS_STYLE.get(f.get("status", ""), "")
+        lo, hi = f.get("hdi", [0.0, 0.0])
+        table.add_row(
+            f["formation"],
+            Text(f.get("status", ""), style=style),
+            str(f.get("games")),
+            str(f.get("n")),
+            str(f.get("k")),
+            f"{f.get('mean', 0):.3f}",
+            f"[{lo:.3f}, {hi:.3f}]",
+        )
+    decided = (
+        "; ".join(
+            f"{d['better']} {'>' if d['verdict'] == 'greater' else '~'} {d['worse']}"
+            for d in cluster.get("decided", [])
+        )
+        or "none yet"
+    )
+    association = cluster.get("association")
+    title = f"cluster {cluster.get('cluster')}"
+    if association:
+        title += (
+            f": {association['formation']} ({association['reason']}, {association['games']} games)"
+        )
+    return Panel(
+        Group(table, Text(f"decided: {decided}", style="dim")),
+        title=title,
+        title_align="left",
+        expand=False,
+    )

@@ -1,0 +1,84 @@
+"""The thin Zenoh layer: opening sessions from settings, and encoding helpers.
+
+Everything that touches the `zenoh` module directly for configuration is here, so the
+coordinator and workers speak in terms of endpoints and settings, not JSON5 keys.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import zenoh
+
+from cornerfarm.common.errors import BusError
+
+log = logging.getLogger(__name__)
+
+MSGPACK = "application/msgpack"
+JSON = "application/json"
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """How to join the bus: as a router listening, or as a client of routers."""
+
+    mode: str = "client"
+    listen: Sequence[str] = ()
+    connect: Sequence[str] = ()
+    lease_ms: int | None = None
+    """Link lease; a cut link is noticed after this long (Zenoh's default is 10 s)."""
+    config_file: Path | None = None
+    overrides: Mapping[str, Any] = field(default_factory=dict)
+    """Raw Zenoh settings (key path -> value), applied last: TLS, user/password, ..."""
+    shared_memory: bool | None = None
+
+
+def zenoh_config(bus: BusConfig) -> zenoh.Config:
+    """A zenoh.Config from settings; BusError names a bad key or value."""
+    try:
+        conf = zenoh.Config.from_file(str(bus.config_file)) if bus.config_file else zenoh.Config()
+        conf.insert_json5("mode", json.dumps(bus.mode))
+        conf.insert_json5("scouting/multicast/enabled", "false")
+        if bus.mode == "router":
+            conf.insert_json5("scouting/delay", "0")
+        if bus.listen:
+            conf.insert_json5("listen/endpoints", json.dumps(list(bus.listen)))
+        if bus.connect:
+            conf.insert_json5("connect/endpoints", json.dumps(list(bus.connect)))
+        if bus.lease_ms is not None:
+            conf.insert_json5("transport/link/tx/lease", json.dumps(bus.lease_ms))
+        if bus.shared_memory is not None:
+            conf.insert_json5("transport/shared_memory/enabled", json.dumps(bus.shared_memory))
+        for key, value in bus.overrides.items():
+            conf.insert_json5(key, json.dumps(value))
+    except zenoh.ZError as exc:
+        raise BusError(f"bad Zenoh configuration: {exc}") from exc
+    except OSError as exc:
+        raise BusError(f"cannot read Zenoh config file {bus.config_file}: {exc}") from exc
+    return conf
+
+
+def open_session(bus: BusConfig) -> zenoh.Session:
+    """Open a Zenoh session; BusError says which endpoint could not be reached or bound."""
+    conf = zenoh_config(bus)
+    try:
+        return zenoh.open(conf)
+    except zenoh.ZError as exc:
+        where = ", ".join(bus.listen) if bus.mode == "router" else ", ".join(bus.connect)
+        verb = "listen on" if bus.mode == "router" else "connect to"
+        raise BusError(
+            f"cannot {verb} {where or 'the bus'}: {exc} (is the coordinator running, the "
+            f"endpoint right, and are TLS/credentials as the router expects?)"
+        ) from exc
+
+
+def reply_payload(reply: zenoh.Reply) -> bytes | None:
+    """The bytes of an ok reply, or None for an error reply (e.g. a time-out)."""
+    if reply.ok is None:
+        return None
+    return reply.ok.payload.to_bytes()

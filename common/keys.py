@@ -1,0 +1,68 @@
+"""Every Zenoh key expression of the farm, named in one place.
+
+All keys live under a prefix (default `cornerfarm`) so two farms can share a bus.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+
+@dataclass(frozen=True)
+class Keys:
+    prefix: str = "cornerfarm"
+
+    @property
+    def jobs(self) -> str:
+        """Queryable (coordinator): a worker's JobRequest is answered with a JobBatch."""
+        return f"{self.prefix}/jobs"
+
+    @property
+    def results(self) -> str:
+        """Queryable (coordinator): a Result is answered with an Ack once durably folded."""
+        return f"{self.prefix}/results"
+
+    @property
+    def renew(self) -> str:
+        """Subscriber (coordinator): LeaseRenewal messages from workers."""
+        return f"{self.prefix}/renew"
+
+    def worker_token(self, worker: str) -> str:
+        """Liveliness token of one worker."""
+        return f"{self.prefix}/workers/{worker}"
+
+    @property
+    def worker_tokens(self) -> str:
+        return f"{self.prefix}/workers/*"
+
+    @property
+    def progress_all(self) -> str:
+        return f"{self.prefix}/progress/**"
+
+    @property
+    def progress_summary(self) -> str:
+        """Campaign summary: games done, running, queued, rejected, games/hour, ETA."""
+        return f"{self.prefix}/progress/summary"
+
+    def progress_cluster(self, cluster: str) -> str:
+        """Per cluster: its formations (games, n, k, mean, HDI, status) and decided pairs."""
+        return f"{self.prefix}/progress/cluster/{cluster}"
+
+    def progress_worker(self, worker: str) -> str:
+        """Per worker: jobs running, games done, last seen."""
+        return f"{self.prefix}/progress/worker/{worker}"
+
+    @property
+    def table(self) -> str:
+        """Queryable (coordinator): the association table."""
+        return f"{self.prefix}/table"
+
+    @property
+    def select(self) -> str:
+        """Queryable (coordinator --serve): the Selector (parameter team=NAME)."""
+        return f"{self.prefix}/select"
+
+
+def worker_of_token(key: str) -> str:
+    """The worker id at the end of a liveliness token key."""
+    return key.rsplit("/", 1)[-1]

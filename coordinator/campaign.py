@@ -1,0 +1,439 @@
+"""A campaign file: which formations meet which opponents, how they are compared, where.
+
+Loaded once into a frozen Campaign. Every problem in the file is reported, each naming
+the file, the line and the key, so a user fixes them all in one pass.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+from cornerfarm.common.errors import ConfigError, InvalidInputError
+from cornerfarm.coordinator.policy import DecisionPolicy
+from cornerfarm.coordinator.yamlsource import KeyPath, LineMap, load_with_lines
+
+DEFAULT_CORNER_KICKS = 37
+"""Corner kicks staged per game (the paper's scripts ran about 37)."""
+DEFAULT_SUCCESS = ("goal",)
+DEFAULT_RETRY_LIMIT = 3
+"""Failed attempts of one job before its pairing is flagged and the job given up."""
+DEFAULT_JOB_LEASE_S = 120.0
+"""A leased job not renewed for this long is handed to another worker."""
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+DEFAULT_PREFIX = "cornerfarm"
+SEED_POLICIES = ("per-job", "fixed")
+"""per-job: each job gets its own seed from the campaign seed; fixed: every game the same seed."""
+BUS_MODES = ("router", "client")
+BACKENDS = ("synthetic", "rcss")
+
+TOP_KEYS = {
+    "campaign",
+    "seed",
+    "formations",
+    "opponents",
+    "decision",
+    "games",
+    "backend",
+    "bus",
+    "store",
+    "per_team",
+    "clusters_from",
+    "description",
+}
+DECISION_KEYS = {
+    "prior",
+    "mass",
+    "rope",
+    "rule",
+    "hdi_shortcut",
+    "delta",
+    "allocation",
+    "block_games",
+    "goal",
+    "max_games",
+    "top_two_beta",
+}
+GAMES_KEYS = {"corner_kicks", "success", "seed_policy", "retry_limit"}
+BUS_KEYS = {
+    "mode",
+    "listen",
+    "connect",
+    "lease_ms",
+    "job_lease_s",
+    "prefix",
+    "zenoh_config",
+    "zenoh",
+}
+
+
+@dataclass(frozen=True)
+class Formation:
+    """One of our formations, and how the backend launches our team with it."""
+
+    name: str
+    spec: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Opponent:
+    """One opponent team, its cluster, how it is launched, and (synthetic) true rates."""
+
+    name: str
+    cluster: str
+    spec: dict[str, Any]
+    true_rates: dict[str, float] = field(default_factory=dict)
+    distribution: tuple[float, ...] | None = None
+    corners: int | None = None
+
+
+@dataclass(frozen=True)
+class GamesSettings:
+    corner_kicks: int = DEFAULT_CORNER_KICKS
+    success: tuple[str, ...] = DEFAULT_SUCCESS
+    seed_policy: str = "per-job"
+    retry_limit: int = DEFAULT_RETRY_LIMIT
+
+
+@dataclass(frozen=True)
+class BusSettings:
+    mode: str = "router"
+    listen: tuple[str, ...] = (DEFAULT_ENDPOINT,)
+    connect: tuple[str, ...] = ()
+    lease_ms: int | None = None
+    job_lease_s: float = DEFAULT_JOB_LEASE_S
+    prefix: str = DEFAULT_PREFIX
+    zenoh_config: Path | None = None
+    zenoh: dict[str, Any] = field(default_factory=dict)
+    """Raw Zenoh settings, key path -> value (e.g. TLS or user/password), applied last."""
+
+
+@dataclass(frozen=True)
+class Campaign:
+    name: str
+    seed: int
+    formations: tuple[Formation, ...]
+    opponents: tuple[Opponent, ...]
+    decision: DecisionPolicy
+    games: GamesSettings
+    backend: str
+    backend_params: dict[str, Any]
+    bus: BusSettings
+    store_path: Path
+    per_team: bool = False
+    source: Path | None = None
+    fingerprint: str = ""
+    """Hash of what decides the campaign's results; a database of another is refused."""
+
+    @property
+    def clusters(self) -> tuple[str, ...]:
+        """Cluster names in the order they first appear among the opponents."""
+        return tuple(dict.fromkeys(o.cluster for o in self.opponents))
+
+    def opponents_of(self, cluster: str) -> tuple[Opponent, ...]:
+        return tuple(o for o in self.opponents if o.cluster == cluster)
+
+    def formation(self, name: str) -> Formation:
+        return next(f for f in self.formations if f.name == name)
+
+    def opponent(self, name: str) -> Opponent:
+        return next(o for o in self.opponents if o.name == name)
+
+
+def example_path(name: str = "paper.yaml") -> Path:
+    """Path of a campaign shipped with cornerfarm (examples/)."""
+    return Path(str(resources.files("cornerfarm.examples").joinpath(name)))
+
+
+def load_campaign(path: str | Path) -> Campaign:
+    """Read and validate a campaign file; ConfigError lists every problem."""
+    source = Path(path)
+    data, lines = load_with_lines(source)
+    return _Reader(source, lines).campaign(data)
+
+
+class _Reader:
+    def __init__(self, source: Path, lines: LineMap) -> None:
+        self.source = source
+        self.lines = lines
+        self.problems: list[str] = []
+
+    def problem(self, key: KeyPath, text: str) -> None:
+        self.problems.append(f"{self.lines.where(key)}: {text}")
+
+    def unknown_keys(self, data: dict[str, Any], allowed: set[str], key: KeyPath) -> None:
+        for name in data:
+            if name not in allowed:
+                self.problem((*key, name), f"unknown key; accepted: {', '.join(sorted(allowed))}")
+
+    def mapping(self, data: Any, key: KeyPath) -> dict[str, Any]:
+        if data is None:
+            return {}
+        if not isinstance(data, dict):
+            self.problem(key, f"expected a mapping, got {type(data).__name__}")
+            return {}
+        return data
+
+    def typed(
+        self,
+        data: dict[str, Any],
+        name: str,
+        kind: type | tuple[type, ...],
+        default: Any,
+        key: KeyPath,
+    ) -> Any:
+        if name not in data:
+            return default
+        value = data[name]
+        kinds = kind if isinstance(kind, tuple) else (kind,)
+        ok = isinstance(value, kinds) and not (isinstance(value, bool) and bool not in kinds)
+        if not ok:
+            names = " or ".join(k.__name__ for k in kinds)
+            self.problem((*key, name), f"expected {names}, got {value!r}")
+            return default
+        return value
+
+    def campaign(self, data: Any) -> Campaign:
+        top = self.mapping(data, ())
+        if data is None:
+            self.problem((), "the file is empty")
+        self.unknown_keys(top, TOP_KEYS, ())
+        name = self.typed(top, "campaign", str, "", ())
+        if "campaign" not in top:
+            self.problem(("campaign",), "missing: the campaign's name")
+        seed = self.typed(top, "seed", int, 1, ())
+        formations = self.formations(top.get("formations"))
+        formation_names = [f.name for f in formations]
+        backend, params = self.backend(top.get("backend"))
+        opponents = self.opponents(top.get("opponents"), formation_names, backend)
+        decision = self.decision(top.get("decision"))
+        games = self.games(top.get("games"))
+        bus = self.bus(top.get("bus"))
+        store = self.mapping(top.get("store"), ("store",))
+        self.unknown_keys(store, {"path"}, ("store",))
+        store_path = Path(self.typed(store, "path", str, f"{name or 'campaign'}.db", ("store",)))
+        if not store_path.is_absolute():
+            store_path = self.source.parent / store_path
+        per_team = self.typed(top, "per_team", bool, False, ())
+        if self.problems:
+            raise ConfigError(self.problems)
+        assert decision is not None
+        campaign = Campaign(
+            name=name,
+            seed=seed,
+            formations=tuple(formations),
+            opponents=tuple(opponents),
+            decision=decision,
+            games=games,
+            backend=backend,
+            backend_params=params,
+            bus=bus,
+            store_path=store_path,
+            per_team=per_team,
+            source=self.source,
+        )
+        return _with_fingerprint(campaign)
+
+    def formations(self, data: Any) -> list[Formation]:
+        key: KeyPath = ("formations",)
+        if not isinstance(data, list) or not data:
+            self.problem(key, "expected a non-empty list of formations ({name: ..., ...})")
+            return []
+        out: list[Formation] = []
+        for i, entry in enumerate(data):
+            entry = self.mapping(entry, (*key, i))
+            fname = self.typed(entry, "name", str, "", (*key, i))
+            if not fname:
+                self.problem((*key, i, "name"), "every formation needs a name")
+                continue
+            if fname in {f.name for f in out}:
+                self.problem((*key, i, "name"), f"formation {fname!r} is listed twice")
+                continue
+            out.append(Formation(name=fname, spec=dict(entry)))
+        return out
+
+    def opponents(self, data: Any, formations: list[str], backend: str) -> list[Opponent]:
+        key: KeyPath = ("opponents",)
+        if not isinstance(data, list) or not data:
+            self.problem(key, "expected a non-empty list of opponents ({name, cluster, ...})")
+            return []
+        out: list[Opponent] = []
+        for i, entry in enumerate(data):
+            at: KeyPath = (*key, i)
+            entry = self.mapping(entry, at)
+            oname = self.typed(entry, "name", str, "", at)
+            cluster = self.typed(entry, "cluster", (str, int), "", at)
+            if not oname:
+                self.problem((*at, "name"), "every opponent needs a name")
+                continue
+            if oname in {o.name for o in out}:
+                self.problem((*at, "name"), f"opponent {oname!r} is listed twice")
+                continue
+            if cluster in ("", None):
+                self.problem((*at, "cluster"), f"opponent {oname!r} needs a cluster")
+                continue
+            rates = self.true_rates(entry, at, formations, backend)
+            spec = {k: v for k, v in entry.items() if k != "true_rates"}
+            out.append(Opponent(name=oname, cluster=str(cluster), spec=spec, true_rates=rates))
+        return out
+
+    def true_rates(
+        self, entry: dict[str, Any], at: KeyPath, formations: list[str], backend: str
+    ) -> dict[str, float]:
+        rates = self.mapping(entry.get("true_rates"), (*at, "true_rates"))
+        out: dict[str, float] = {}
+        for fname, rate in rates.items():
+            if fname not in formations:
+                self.problem(
+                    (*at, "true_rates", fname),
+                    f"no formation named {fname!r}; formations: {', '.join(formations)}",
+                )
+            elif isinstance(rate, bool) or not isinstance(rate, int | float) or not 0 <= rate <= 1:
+                self.problem(
+                    (*at, "true_rates", fname),
+                    f"a success rate must be a number in [0, 1], got {rate!r}",
+                )
+            else:
+                out[fname] = float(rate)
+        if backend == "synthetic":
+            for fname in formations:
+                if fname not in out and fname in formations and "true_rates" in entry:
+                    self.problem((*at, "true_rates"), f"missing the rate of formation {fname!r}")
+            if "true_rates" not in entry:
+                self.problem(
+                    (*at, "true_rates"),
+                    "backend synthetic needs true_rates: {formation: rate} for every opponent",
+                )
+        return out
+
+    def decision(self, data: Any) -> DecisionPolicy | None:
+        key: KeyPath = ("decision",)
+        entry = self.mapping(data, key)
+        self.unknown_keys(entry, DECISION_KEYS, key)
+        values = {k: v for k, v in entry.items() if k in DECISION_KEYS}
+        for pair in ("prior", "rope"):
+            if pair in values:
+                value = values[pair]
+                if (
+                    not isinstance(value, list)
+                    or len(value) != 2
+                    or not all(
+                        isinstance(v, int | float) and not isinstance(v, bool) for v in value
+                    )
+                ):
+                    self.problem((*key, pair), f"expected two numbers [x, y], got {value!r}")
+                    return None
+                values[pair] = (float(value[0]), float(value[1]))
+        try:
+            return DecisionPolicy(**values)
+        except InvalidInputError as exc:
+            field_name = str(exc).split(" ", 1)[0]
+            self.problem((*key, field_name), str(exc))
+        except TypeError as exc:
+            self.problem(key, f"bad decision settings: {exc}")
+        return None
+
+    def games(self, data: Any) -> GamesSettings:
+        key: KeyPath = ("games",)
+        entry = self.mapping(data, key)
+        self.unknown_keys(entry, GAMES_KEYS, key)
+        corners = self.typed(entry, "corner_kicks", int, DEFAULT_CORNER_KICKS, key)
+        if corners < 1:
+            self.problem((*key, "corner_kicks"), f"must be at least 1, got {corners}")
+        success = entry.get("success", list(DEFAULT_SUCCESS))
+        if isinstance(success, str):
+            success = [success]
+        if (
+            not isinstance(success, list)
+            or not success
+            or not all(isinstance(s, str) for s in success)
+        ):
+            self.problem((*key, "success"), f"expected a list of outcome names, got {success!r}")
+            success = list(DEFAULT_SUCCESS)
+        policy = self.typed(entry, "seed_policy", str, "per-job", key)
+        if policy not in SEED_POLICIES:
+            self.problem(
+                (*key, "seed_policy"), f"expected one of {', '.join(SEED_POLICIES)}, got {policy!r}"
+            )
+        retry = self.typed(entry, "retry_limit", int, DEFAULT_RETRY_LIMIT, key)
+        if retry < 1:
+            self.problem((*key, "retry_limit"), f"must be at least 1, got {retry}")
+        return GamesSettings(corners, tuple(success), policy, retry)
+
+    def backend(self, data: Any) -> tuple[str, dict[str, Any]]:
+        key: KeyPath = ("backend",)
+        if isinstance(data, str):
+            data = {"name": data}
+        entry = self.mapping(data, key)
+        self.unknown_keys(entry, {"name", "params"}, key)
+        name = self.typed(entry, "name", str, "synthetic", key)
+        if name not in BACKENDS:
+            self.problem((*key, "name"), f"expected one of {', '.join(BACKENDS)}, got {name!r}")
+        params = self.mapping(entry.get("params"), (*key, "params"))
+        return name, dict(params)
+
+    def bus(self, data: Any) -> BusSettings:
+        key: KeyPath = ("bus",)
+        entry = self.mapping(data, key)
+        self.unknown_keys(entry, BUS_KEYS, key)
+        mode = self.typed(entry, "mode", str, "router", key)
+        if mode not in BUS_MODES:
+            self.problem((*key, "mode"), f"expected one of {', '.join(BUS_MODES)}, got {mode!r}")
+        listen = self.endpoints(entry, "listen", [DEFAULT_ENDPOINT] if mode == "router" else [])
+        connect = self.endpoints(entry, "connect", [])
+        if mode == "client" and not connect:
+            self.problem((*key, "connect"), "mode client needs at least one router endpoint")
+        lease_ms = self.typed(entry, "lease_ms", int, None, key)
+        job_lease = float(self.typed(entry, "job_lease_s", (int, float), DEFAULT_JOB_LEASE_S, key))
+        if job_lease <= 0:
+            self.problem((*key, "job_lease_s"), f"must be positive, got {job_lease}")
+        prefix = self.typed(entry, "prefix", str, DEFAULT_PREFIX, key)
+        if not prefix or any(c in prefix for c in "*$#?") or prefix.startswith("/"):
+            self.problem(
+                (*key, "prefix"), f"expected a plain key such as 'cornerfarm', got {prefix!r}"
+            )
+        zconf = self.typed(entry, "zenoh_config", str, None, key)
+        zconf_path = None
+        if zconf is not None:
+            zconf_path = Path(zconf)
+            if not zconf_path.is_absolute():
+                zconf_path = self.source.parent / zconf_path
+            if not zconf_path.exists():
+                self.problem((*key, "zenoh_config"), f"no such file: {zconf_path}")
+        raw = self.mapping(entry.get("zenoh"), (*key, "zenoh"))
+        return BusSettings(
+            mode, tuple(listen), tuple(connect), lease_ms, job_lease, prefix, zconf_path, dict(raw)
+        )
+
+    def endpoints(self, entry: dict[str, Any], name: str, default: list[str]) -> list[str]:
+        value = entry.get(name, default)
+        if isinstance(value, str):
+            value = [value]
+        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+            self.problem(
+                ("bus", name), f"expected a list of endpoints like 'tcp/HOST:PORT', got {value!r}"
+            )
+            return default
+        for i, endpoint in enumerate(value):
+            if "/" not in endpoint:
+                self.problem(
+                    ("bus", name, i), f"expected an endpoint like 'tcp/HOST:PORT', got {endpoint!r}"
+                )
+        return value
+
+
+def _with_fingerprint(campaign: Campaign) -> Campaign:
+    body = {
+        "name": campaign.name,
+        "seed": campaign.seed,
+        "formations": [f.name for f in campaign.formations],
+        "opponents": [[o.name, o.cluster] for o in campaign.opponents],
+        "games": [campaign.games.corner_kicks, list(campaign.games.success)],
+        "backend": campaign.backend,
+    }
+    digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()[:16]
+    return Campaign(**{**campaign.__dict__, "fingerprint": digest})

@@ -1,0 +1,355 @@
+"""The coordinator's bookkeeping: leases, folds, re-issues and planning, on the store.
+
+No bus here. Each public method is one step of the farm's protocol and runs inside a
+store transaction opened by the caller, so that a batch of steps is committed once,
+before any reply leaves (group commit). Time comes in as an argument.
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+
+from cornerfarm.common.bayes import beta_hdi
+from cornerfarm.common.messages import Ack, Job, Result
+from cornerfarm.coordinator.campaign import Campaign
+from cornerfarm.coordinator.planner import ArmCounts, ClusterPlan, PairVerdict, plan_cluster
+from cornerfarm.coordinator.store import AssociationRow, JobRow, Store
+
+log = logging.getLogger(__name__)
+
+RATE_WINDOW_S = 300.0
+"""Throughput (games/hour) is measured over the folds of the last five minutes."""
+
+
+@dataclass(frozen=True)
+class Rejection:
+    key: str
+    reason: str
+
+
+class Engine:
+    """The farm's state machine for one campaign, over its store."""
+
+    def __init__(self, campaign: Campaign, store: Store) -> None:
+        self.campaign = campaign
+        self.store = store
+        self.plans: dict[str, ClusterPlan] = {}
+        self.worker_slots: dict[str, int] = {}
+        self.worker_done: dict[str, int] = {}
+        self.worker_seen: dict[str, float] = {}
+        self.fold_times: deque[float] = deque()
+        self.rejected_recent: list[Rejection] = []
+        self.rejected = store.rejection_count()
+        self.reissued = 0
+
+    # -- planning --------------------------------------------------------------------
+    def replan_all(self, now: float) -> None:
+        for cluster in self.campaign.clusters:
+            self.replan(cluster, now)
+
+    def replan(self, cluster: str, now: float) -> ClusterPlan:
+        """Ask the planner what the cluster needs now; persist decisions and new jobs."""
+        formations = [f.name for f in self.campaign.formations]
+        counts = self.store.posteriors(cluster)
+        arms = {f: ArmCounts(*counts[(cluster, f)]) for f in formations}
+        in_flight = self.store.in_flight(cluster)
+        decided = [PairVerdict(*row) for row in self.store.decided(cluster)]
+        folded = sum(a.games for a in arms.values())
+        index = self.campaign.clusters.index(cluster)
+        rng = np.random.default_rng([self.campaign.seed, index, folded, sum(in_flight.values())])
+        plan = plan_cluster(
+            cluster,
+            arms,
+            in_flight,
+            decided,
+            self.campaign.decision,
+            rng,
+            self._capacity(cluster, in_flight),
+        )
+        known = {(d.better, d.worse) for d in decided}
+        self.store.add_decided(
+            cluster,
+            [
+                (d.better, d.worse, d.verdict, d.detail)
+                for d in plan.decided
+                if (d.better, d.worse) not in known
+            ],
+            now,
+        )
+        if plan.finished and plan.association is not None:
+            a = plan.association
+            self.store.set_association(
+                AssociationRow(
+                    a.cluster,
+                    a.formation,
+                    a.mean,
+                    a.hdi,
+                    a.ratio,
+                    a.games,
+                    "best",
+                    a.reason,
+                    a.ranking,
+                )
+            )
+            self.store.drop_queued(cluster, now)
+        else:
+            self._schedule(cluster, plan.schedule, now)
+        self.plans[cluster] = plan
+        return plan
+
+    def _capacity(self, cluster: str, in_flight: dict[str, int]) -> int:
+        """How many more games to queue for a cluster (top-two keeps the queue short)."""
+        open_clusters = [
+            c for c in self.campaign.clusters if not (c in self.plans and self.plans[c].finished)
+        ]
+        slots = max(sum(self.worker_slots.values()), 1)
+        target = math.ceil(1.5 * slots / max(len(open_clusters), 1)) + 1
+        return max(0, target - sum(in_flight.values()))
+
+    def _schedule(self, cluster: str, formations: tuple[str, ...], now: float) -> None:
+        opponents = self.campaign.opponents_of(cluster)
+        fixed = self.campaign.games.seed_policy == "fixed"
+        for formation in formations:
+            turn = self.store.next_opponent_index(cluster, formation)
+            opponent = opponents[turn % len(opponents)]
+            self.store.add_job(cluster, formation, opponent.name, self.campaign.seed, fixed, now)
+
+    @property
+    def finished(self) -> bool:
+        return all(c in self.plans and self.plans[c].finished for c in self.campaign.clusters)
+
+    # -- handing out jobs ------------------------------------------------------------
+    def lease_jobs(self, worker: str, slots: int, backends: list[str], now: float) -> list[Job]:
+        """Up to `slots` queued jobs for `worker`, oldest first, each a new attempt."""
+        self.worker_slots[worker] = max(self.worker_slots.get(worker, 0), slots)
+        self.worker_seen[worker] = now
+        if self.campaign.backend not in backends or slots <= 0:
+            return []
+        lease_s = self.campaign.bus.job_lease_s
+        jobs: list[Job] = []
+        for row in self.store.jobs("queued")[:slots]:
+            leased = self.store.lease(row.job_id, worker, now + lease_s, now)
+            jobs.append(self.job_message(leased))
+        return jobs
+
+    def job_message(self, row: JobRow) -> Job:
+        formation = self.campaign.formation(row.formation)
+        opponent = self.campaign.opponent(row.opponent)
+        params = dict(self.campaign.backend_params)
+        if self.campaign.backend == "synthetic":
+            params["true_rate"] = opponent.true_rates[row.formation]
+        return Job(
+            job_id=row.job_id,
+            attempt=row.attempt,
+            campaign=self.campaign.name,
+            cluster=row.cluster,
+            formation=row.formation,
+            opponent=row.opponent,
+            seed=row.seed,
+            corner_kicks=self.campaign.games.corner_kicks,
+            success=list(self.campaign.games.success),
+            backend=self.campaign.backend,
+            lease_s=self.campaign.bus.job_lease_s,
+            formation_spec=dict(formation.spec),
+            opponent_spec=dict(opponent.spec),
+            params=params,
+        )
+
+    def renew(self, worker: str, jobs: list[list[object]], now: float) -> int:
+        self.worker_seen[worker] = now
+        renewed = 0
+        for entry in jobs:
+            if len(entry) == 2 and isinstance(entry[0], str) and isinstance(entry[1], int):
+                renewed += self.store.renew(
+                    entry[0], entry[1], worker, now + self.campaign.bus.job_lease_s
+                )
+        return renewed
+
+    def worker_lost(self, worker: str, now: float) -> list[str]:
+        """Re-issue every job leased to a worker whose liveliness token went away."""
+        lost = [j.job_id for j in self.store.jobs("leased") if j.worker == worker]
+        for job_id in lost:
+            self.store.requeue(job_id, now, error=f"worker {worker} went away")
+        self.reissued += len(lost)
+        self.worker_slots.pop(worker, None)
+        if lost:
+            log.warning("coordinator: worker %s went away; re-issuing %s", worker, lost)
+        return lost
+
+    def expire_leases(self, now: float, alive: set[str] | None = None) -> list[str]:
+        """Re-issue leased jobs whose lease ran out (or whose worker is not alive)."""
+        expired = []
+        for job in self.store.jobs("leased"):
+            gone = alive is not None and job.worker not in alive
+            if gone or (job.lease_expires is not None and job.lease_expires < now):
+                self.store.requeue(job.job_id, now, error="lease expired")
+                expired.append(job.job_id)
+        self.reissued += len(expired)
+        if expired:
+            log.warning("coordinator: leases expired, re-issuing %s", expired)
+        return expired
+
+    # -- folding results -------------------------------------------------------------
+    def reject(self, key: str, reason: str, now: float) -> None:
+        self.rejected += 1
+        self.rejected_recent.append(Rejection(key, reason))
+        self.store.add_rejections([(now, key, reason[:500])])
+        log.info("coordinator: rejected a message on %s: %s", key, reason)
+
+    def accept_result(self, result: Result, now: float) -> Ack:
+        """Fold a result exactly once, or say why not. The caller commits, then acks."""
+        job = self.store.job(result.job_id)
+
+        def refuse(reason: str, status: str = "rejected") -> Ack:
+            self.reject("results", f"job {result.job_id} attempt {result.attempt}: {reason}", now)
+            return Ack(result.job_id, result.attempt, status, reason)
+
+        if result.campaign != self.campaign.name:
+            return refuse(f"campaign {result.campaign!r} is not {self.campaign.name!r}")
+        if job is None:
+            return refuse("unknown job")
+        if job.state == "done":
+            return refuse("already folded", status="duplicate")
+        if result.attempt != job.attempt:
+            return refuse(f"stale attempt (current attempt is {job.attempt})")
+        if job.state != "leased":
+            return refuse(f"job is {job.state}, not leased")
+        if result.worker != job.worker:
+            return refuse(f"job was leased to {job.worker}, not {result.worker}")
+        if (result.cluster, result.formation, result.opponent) != (
+            job.cluster,
+            job.formation,
+            job.opponent,
+        ):
+            return refuse("cluster, formation or opponent do not match the job")
+        if not result.ok:
+            return self._failed(job, result.reason or "game failed", now)
+        if result.n < 0 or result.k < 0 or result.k > result.n:
+            return refuse(f"impossible counts n={result.n}, k={result.k}")
+        self.store.fold(
+            job, result.n, result.k, result.outcomes, result.worker, result.provenance, now
+        )
+        self.fold_times.append(now)
+        self.worker_done[result.worker] = self.worker_done.get(result.worker, 0) + 1
+        self.worker_seen[result.worker] = now
+        self.replan(job.cluster, now)
+        return Ack(result.job_id, result.attempt, "folded")
+
+    def _failed(self, job: JobRow, reason: str, now: float) -> Ack:
+        if job.failures + 1 >= self.campaign.games.retry_limit:
+            self.store.give_up(job, reason, now)
+            log.error(
+                "coordinator: job %s failed %d times (%s); pairing %s/%s/%s flagged",
+                job.job_id,
+                job.failures + 1,
+                reason,
+                job.cluster,
+                job.formation,
+                job.opponent,
+            )
+            self.replan(job.cluster, now)
+            return Ack(job.job_id, job.attempt, "failed", reason)
+        self.store.requeue(job.job_id, now, error=reason, failed_attempt=True)
+        self.reissued += 1
+        log.warning(
+            "coordinator: job %s attempt %d failed (%s); retrying", job.job_id, job.attempt, reason
+        )
+        return Ack(job.job_id, job.attempt, "retry-scheduled", reason)
+
+    # -- progress --------------------------------------------------------------------
+    def games_per_hour(self, now: float) -> float:
+        while self.fold_times and self.fold_times[0] < now - RATE_WINDOW_S:
+            self.fold_times.popleft()
+        if len(self.fold_times) < 2:
+            return 0.0
+        span = max(now - self.fold_times[0], 1e-3)
+        return 3600.0 * len(self.fold_times) / span
+
+    def summary(self, now: float, workers: int) -> dict[str, object]:
+        states = self.store.counts_by_state()
+        rate = self.games_per_hour(now)
+        budget_left = sum(
+            max(
+                0, self.campaign.decision.max_games - sum(f.games for f in self.plans[c].formations)
+            )
+            for c in self.campaign.clusters
+            if c in self.plans and not self.plans[c].finished
+        )
+        pending = states.get("queued", 0) + states.get("leased", 0)
+        return {
+            "campaign": self.campaign.name,
+            "games_done": states.get("done", 0),
+            "running": states.get("leased", 0),
+            "queued": states.get("queued", 0),
+            "failed": len(self.store.flagged()),
+            "rejected": self.rejected,
+            "reissued": self.reissued,
+            "workers": workers,
+            "slots": sum(self.worker_slots.values()),
+            "games_per_hour": round(rate, 1),
+            "eta_s": round(3600.0 * pending / rate, 1) if rate > 0 else None,
+            "eta_budget_s": round(3600.0 * budget_left / rate, 1) if rate > 0 else None,
+            "clusters_finished": sum(1 for p in self.plans.values() if p.finished),
+            "clusters": len(self.campaign.clusters),
+            "finished": self.finished,
+            "at": now,
+        }
+
+    def cluster_progress(self, cluster: str) -> dict[str, object]:
+        plan = self.plans[cluster]
+        a, b = self.campaign.decision.prior
+        return {
+            "cluster": cluster,
+            "finished": plan.finished,
+            "formations": [
+                {
+                    "formation": f.formation,
+                    "status": f.status,
+                    "games": f.games,
+                    "n": f.n,
+                    "k": f.k,
+                    "mean": f.mean,
+                    "hdi": list(f.hdi),
+                    "alpha": a + f.k,
+                    "beta": b + f.n - f.k,
+                }
+                for f in plan.formations
+            ],
+            "decided": [
+                {"better": d.better, "worse": d.worse, "verdict": d.verdict, "detail": d.detail}
+                for d in plan.decided
+            ],
+            "association": None
+            if plan.association is None
+            else {
+                "formation": plan.association.formation,
+                "mean": plan.association.mean,
+                "hdi": list(plan.association.hdi),
+                "ratio": plan.association.ratio,
+                "games": plan.association.games,
+                "reason": plan.association.reason,
+            },
+        }
+
+    def worker_progress(self, worker: str, alive: bool, now: float) -> dict[str, object]:
+        running = [j.job_id for j in self.store.jobs("leased") if j.worker == worker]
+        return {
+            "worker": worker,
+            "alive": alive,
+            "slots": self.worker_slots.get(worker, 0),
+            "running": running,
+            "done": self.worker_done.get(worker, 0),
+            "last_seen_s": round(now - self.worker_seen[worker], 1)
+            if worker in self.worker_seen
+            else None,
+        }
+
+
+def posterior_summary(alpha: float, beta: float, mass: float) -> tuple[float, tuple[float, float]]:
+    """Posterior mean and HDI of Beta(alpha, beta)."""
+    return alpha / (alpha + beta), beta_hdi(alpha, beta, mass)

@@ -1,0 +1,359 @@
+"""The coordinator on the bus: Zenoh callbacks hand events to one state thread.
+
+Callbacks never touch state: they put the query or sample on a queue. The state thread
+takes a batch of events, applies them to the Engine inside one store transaction,
+commits (durable), and only then replies: an Ack always follows a durable fold.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import queue
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+import zenoh
+
+from cornerfarm.common import messages
+from cornerfarm.common.bus import JSON, MSGPACK, BusConfig, open_session
+from cornerfarm.common.errors import DecodeError
+from cornerfarm.common.keys import Keys, worker_of_token
+from cornerfarm.coordinator.campaign import Campaign
+from cornerfarm.coordinator.engine import Engine
+from cornerfarm.coordinator.store import Store
+
+log = logging.getLogger(__name__)
+
+LONG_POLL_S = 1.0
+"""A job request with nothing to hand out is held this long before an empty answer."""
+TICK_S = 0.25
+PROGRESS_EVERY_S = 1.0
+STARTUP_GRACE_S = 3.0
+"""After a restart, jobs leased to workers that have not reappeared by then are re-issued."""
+FINISH_GRACE_S = 30.0
+"""Once every cluster is finished, wait this long at most for leased games to report."""
+MAX_BATCH = 512
+
+
+@dataclass
+class _Waiting:
+    query: zenoh.Query
+    request: messages.JobRequest
+    deadline: float
+
+
+@dataclass
+class CoordinatorOptions:
+    serve: bool = False
+    """Keep serving the table (and the Selector) after the campaign finished."""
+    on_finished: Callable[[Engine], None] | None = None
+    selector: Callable[[str], dict[str, Any]] | None = None
+    clock: Callable[[], float] = field(default=time.time)
+
+
+class CoordinatorNode:
+    """Runs one campaign on the bus until it is finished (or stopped)."""
+
+    def __init__(
+        self,
+        campaign: Campaign,
+        store: Store,
+        bus: BusConfig,
+        options: CoordinatorOptions | None = None,
+    ) -> None:
+        self.campaign = campaign
+        self.store = store
+        self.bus = bus
+        self.options = options or CoordinatorOptions()
+        self.keys = Keys(campaign.bus.prefix)
+        self.engine = Engine(campaign, store)
+        self.events: queue.Queue[tuple[str, Any]] = queue.Queue()
+        self.stop_event = threading.Event()
+        self.alive: set[str] = set()
+        self.waiting: list[_Waiting] = []
+        self.started = 0.0
+        self.finished_at: float | None = None
+        self.announced = False
+        self.last_progress: list[tuple[str, dict[str, Any]]] = []
+        self.ready = threading.Event()
+
+    # -- callbacks: hand on, nothing else ----------------------------------------------
+    def _on_jobs(self, query: zenoh.Query) -> None:
+        self.events.put(("jobs", query))
+
+    def _on_result(self, query: zenoh.Query) -> None:
+        self.events.put(("result", query))
+
+    def _on_renew(self, sample: zenoh.Sample) -> None:
+        self.events.put(("renew", sample.payload.to_bytes()))
+
+    def _on_token(self, sample: zenoh.Sample) -> None:
+        kind = "up" if sample.kind == zenoh.SampleKind.PUT else "down"
+        self.events.put((f"worker-{kind}", worker_of_token(str(sample.key_expr))))
+
+    def _on_table(self, query: zenoh.Query) -> None:
+        self.events.put(("table", query))
+
+    def _on_progress_query(self, query: zenoh.Query) -> None:
+        self.events.put(("progress", query))
+
+    def _on_select(self, query: zenoh.Query) -> None:
+        self.events.put(("select", query))
+
+    def stop(self) -> None:
+        self.stop_event.set()
+        self.events.put(("wake", None))
+
+    # -- main loop ---------------------------------------------------------------------
+    def run(self) -> int:
+        """Serve until finished (then exit 0), or until stop() is called."""
+        now = self.options.clock()
+        self.started = now
+        with self.store.transaction():
+            self.engine.replan_all(now)
+        with open_session(self.bus) as session:
+            entities = [
+                session.declare_queryable(self.keys.jobs, self._on_jobs),
+                session.declare_queryable(self.keys.results, self._on_result),
+                session.declare_subscriber(self.keys.renew, self._on_renew),
+                session.declare_queryable(self.keys.table, self._on_table),
+                session.declare_queryable(self.keys.progress_all, self._on_progress_query),
+                session.liveliness().declare_subscriber(
+                    self.keys.worker_tokens, self._on_token, history=True
+                ),
+            ]
+            if self.options.selector is not None:
+                entities.append(session.declare_queryable(self.keys.select, self._on_select))
+            self.session = session
+            log.info(
+                "coordinator: campaign %s on %s, store %s",
+                self.campaign.name,
+                ", ".join(self.bus.listen or self.bus.connect),
+                self.store.path,
+            )
+            self.ready.set()
+            try:
+                self._loop(session)
+            finally:
+                for entity in entities:
+                    entity.undeclare()
+        return 0
+
+    def _loop(self, session: zenoh.Session) -> None:
+        last_progress = 0.0
+        grace_done = False
+        while not self.stop_event.is_set():
+            batch = self._next_batch()
+            now = self.options.clock()
+            replies: list[Callable[[], None]] = []
+            with self.store.transaction():
+                for kind, payload in batch:
+                    replies.extend(self._apply(kind, payload, now))
+                if not grace_done and now - self.started >= STARTUP_GRACE_S:
+                    grace_done = True
+                    if self.engine.expire_leases(now, alive=set(self.alive)):
+                        self.engine.replan_all(now)
+                elif self.engine.expire_leases(now):
+                    self.engine.replan_all(now)
+                replies.extend(self._serve_waiting(now))
+            for reply in replies:  # the transaction is committed: now it is safe to answer
+                reply()
+            if now - last_progress >= PROGRESS_EVERY_S:
+                last_progress = now
+                self._publish_progress(session, now)
+            if not self.announced and self._finished_and_drained(now):
+                self.announced = True
+                self._publish_progress(session, now)
+                if self.options.on_finished is not None:
+                    self.options.on_finished(self.engine)
+                if not self.options.serve:
+                    return
+
+    def _next_batch(self) -> list[tuple[str, Any]]:
+        try:
+            first = self.events.get(timeout=TICK_S)
+        except queue.Empty:
+            return []
+        batch = [first]
+        while len(batch) < MAX_BATCH:
+            try:
+                batch.append(self.events.get_nowait())
+            except queue.Empty:
+                break
+        return batch
+
+    def _finished_and_drained(self, now: float) -> bool:
+        """Every cluster finished, and the games still leased reported (or grace over)."""
+        if not self.engine.finished:
+            return False
+        if self.finished_at is None:
+            self.finished_at = now
+            log.info("coordinator: every cluster is finished")
+        leased = self.store.counts_by_state().get("leased", 0)
+        return leased == 0 or now - self.finished_at > FINISH_GRACE_S
+
+    # -- applying events ---------------------------------------------------------------
+    def _apply(self, kind: str, payload: Any, now: float) -> list[Callable[[], None]]:
+        if kind == "jobs":
+            return self._job_request(payload, now)
+        if kind == "result":
+            return self._result(payload, now)
+        if kind == "renew":
+            try:
+                renewal = messages.decode(payload, messages.LeaseRenewal)
+            except DecodeError as exc:
+                self.engine.reject("renew", str(exc), now)
+                return []
+            self.engine.renew(renewal.worker, renewal.jobs, now)
+            return []
+        if kind == "worker-up":
+            self.alive.add(payload)
+            log.info("coordinator: worker %s is up", payload)
+            return []
+        if kind == "worker-down":
+            self.alive.discard(payload)
+            self.waiting = [w for w in self.waiting if w.request.worker != payload]
+            if self.engine.worker_lost(payload, now):
+                self.engine.replan_all(now)
+            return []
+        if kind == "table":
+            return [self._reply_json(payload, self.keys.table, self.table_payload())]
+        if kind == "progress":
+            return [self._progress_reply(payload, now)]
+        if kind == "select":
+            return [self._select_reply(payload)]
+        return []
+
+    def _job_request(self, query: zenoh.Query, now: float) -> list[Callable[[], None]]:
+        try:
+            request = messages.decode(_payload(query), messages.JobRequest)
+        except DecodeError as exc:
+            reason = f"rejected: {exc}"
+            self.engine.reject("jobs", str(exc), now)
+            return [lambda: _reply_error(query, reason)]
+        if self.engine.finished:
+            return [self._batch_reply(query, [], finished=True)]
+        jobs = self.engine.lease_jobs(request.worker, request.slots, request.backends, now)
+        if jobs:
+            return [self._batch_reply(query, jobs)]
+        self.waiting.append(_Waiting(query, request, now + LONG_POLL_S))
+        return []
+
+    def _serve_waiting(self, now: float) -> list[Callable[[], None]]:
+        replies = []
+        still = []
+        for waiting in self.waiting:
+            if self.engine.finished:
+                replies.append(self._batch_reply(waiting.query, [], finished=True))
+                continue
+            r = waiting.request
+            jobs = self.engine.lease_jobs(r.worker, r.slots, r.backends, now)
+            if jobs or now >= waiting.deadline:
+                replies.append(self._batch_reply(waiting.query, jobs))
+            else:
+                still.append(waiting)
+        self.waiting = still
+        return replies
+
+    def _batch_reply(
+        self, query: zenoh.Query, jobs: list[messages.Job], finished: bool = False
+    ) -> Callable[[], None]:
+        body = messages.encode(
+            messages.JobBatch(jobs=[messages.job_to_dict(j) for j in jobs], finished=finished)
+        )
+        return lambda: _reply(query, self.keys.jobs, body, MSGPACK)
+
+    def _result(self, query: zenoh.Query, now: float) -> list[Callable[[], None]]:
+        try:
+            result = messages.decode(_payload(query), messages.Result)
+        except DecodeError as exc:
+            reason = f"rejected: {exc}"
+            self.engine.reject("results", str(exc), now)
+            return [lambda: _reply_error(query, reason)]
+        ack = self.engine.accept_result(result, now)
+        body = messages.encode(ack)
+        return [lambda: _reply(query, self.keys.results, body, MSGPACK)]
+
+    # -- progress and table ------------------------------------------------------------
+    def table_payload(self) -> dict[str, Any]:
+        from cornerfarm.coordinator.table import association_table
+
+        return association_table(self.store, self.campaign.decision.mass)
+
+    def progress_items(self, now: float) -> list[tuple[str, dict[str, Any]]]:
+        items = [(self.keys.progress_summary, self.engine.summary(now, len(self.alive)))]
+        for cluster in self.campaign.clusters:
+            if cluster in self.engine.plans:
+                items.append(
+                    (self.keys.progress_cluster(cluster), self.engine.cluster_progress(cluster))
+                )
+        for worker in sorted(self.alive | set(self.engine.worker_slots)):
+            items.append(
+                (
+                    self.keys.progress_worker(worker),
+                    self.engine.worker_progress(worker, worker in self.alive, now),
+                )
+            )
+        return items
+
+    def _publish_progress(self, session: zenoh.Session, now: float) -> None:
+        items = self.progress_items(now)
+        self.last_progress = items  # read by an in-process dashboard (the demo)
+        for key, body in items:
+            session.put(key, json.dumps(body), encoding=JSON)
+
+    def _progress_reply(self, query: zenoh.Query, now: float) -> Callable[[], None]:
+        selector = str(query.key_expr)
+        items = [
+            (k, b)
+            for k, b in self.progress_items(now)
+            if zenoh.KeyExpr(k).intersects(zenoh.KeyExpr(selector))
+        ]
+
+        def send() -> None:
+            try:
+                for key, body in items:
+                    query.reply(key, json.dumps(body), encoding=JSON)
+            finally:
+                query.drop()
+
+        return send
+
+    def _reply_json(self, query: zenoh.Query, key: str, body: Any) -> Callable[[], None]:
+        return lambda: _reply(query, key, json.dumps(body), JSON)
+
+    def _select_reply(self, query: zenoh.Query) -> Callable[[], None]:
+        team = query.parameters.get("team") or ""
+        assert self.options.selector is not None
+        try:
+            answer = self.options.selector(team)
+        except Exception as exc:  # the Selector's own errors, named in the reply
+            message = f"{type(exc).__name__}: {exc}"
+            return lambda: _reply_error(query, message)
+        return self._reply_json(query, self.keys.select, answer)
+
+
+def _payload(query: zenoh.Query) -> bytes:
+    return b"" if query.payload is None else query.payload.to_bytes()
+
+
+def _reply(query: zenoh.Query, key: str, body: bytes | str, encoding: str) -> None:
+    try:
+        query.reply(key, body, encoding=encoding)
+    except zenoh.ZError as exc:  # the querier is gone: its lease or retry covers it
+        log.info("coordinator: reply on %s not delivered: %s", key, exc)
+    finally:
+        query.drop()
+
+
+def _reply_error(query: zenoh.Query, text: str) -> None:
+    try:
+        query.reply_err(text)
+    except zenoh.ZError as exc:
+        log.info("coordinator: error reply not delivered: %s", exc)
+    finally:
+        query.drop()

@@ -1,0 +1,56 @@
+"""Running a campaign as a process: store, bus node, signals, the final table."""
+
+from __future__ import annotations
+
+import logging
+import signal
+import threading
+from pathlib import Path
+from typing import Any
+
+from cornerfarm.common.bus import BusConfig
+from cornerfarm.coordinator.campaign import Campaign
+from cornerfarm.coordinator.node import CoordinatorNode, CoordinatorOptions
+from cornerfarm.coordinator.store import Store
+from cornerfarm.coordinator.table import association_table
+
+log = logging.getLogger(__name__)
+
+
+def open_store(campaign: Campaign, path: Path) -> Store:
+    """The campaign's database, created or resumed (StoreError if it is another's)."""
+    return Store.create_or_resume(Path(path), campaign)
+
+
+def run_coordinator(
+    campaign: Campaign, db_path: Path, bus: BusConfig, serve: bool = False
+) -> dict[str, Any]:
+    """Run until every cluster is finished (or SIGTERM/SIGINT); return the association table."""
+    store = open_store(campaign, db_path)
+    try:
+        options = CoordinatorOptions(serve=serve, selector=_selector(store) if serve else None)
+        node = CoordinatorNode(campaign, store, bus, options)
+        if threading.current_thread() is threading.main_thread():
+
+            def on_signal(signum: int, frame: object) -> None:
+                log.warning("coordinator: signal %d, stopping (state is in %s)", signum, db_path)
+                node.stop()
+
+            signal.signal(signal.SIGTERM, on_signal)
+            signal.signal(signal.SIGINT, on_signal)
+        node.run()
+        return association_table(store, campaign.decision.mass)
+    finally:
+        store.close()
+
+
+def _selector(store: Store) -> Any:
+    """The Selector for the coordinator's queryable (`cornerfarm/select?team=NAME`)."""
+    from cornerfarm.coordinator.selector import select_for_query
+
+    path = store.path
+
+    def answer(team: str) -> dict[str, Any]:
+        return select_for_query(path, team)
+
+    return answer

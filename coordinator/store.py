@@ -1,0 +1,469 @@
+"""The campaign database (SQLite, WAL): every piece of the coordinator's state.
+
+One writer (the coordinator's state thread) and any number of read-only readers
+(`cornerfarm table`, `plot`, `select`). A result is folded by inserting it into the
+ledger, whose primary key is the job id, and adding it to the posterior counts in the
+same transaction: a job can be folded once only, and the posteriors always equal the
+ledger's sums. Commits use synchronous=FULL, so a fold is on disk before it is acked.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import time
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from cornerfarm.common.errors import StoreError
+from cornerfarm.coordinator.campaign import Campaign
+
+SCHEMA_VERSION = 1
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT);
+CREATE TABLE IF NOT EXISTS formations (name TEXT PRIMARY KEY, position INTEGER, spec TEXT);
+CREATE TABLE IF NOT EXISTS opponents (
+    name TEXT PRIMARY KEY, cluster TEXT, position INTEGER, spec TEXT,
+    distribution TEXT, corners INTEGER);
+CREATE TABLE IF NOT EXISTS jobs (
+    job_id TEXT PRIMARY KEY, seq INTEGER UNIQUE, cluster TEXT, formation TEXT,
+    opponent TEXT, seed INTEGER, attempt INTEGER, state TEXT, worker TEXT,
+    lease_expires REAL, failures INTEGER DEFAULT 0, last_error TEXT,
+    created REAL, updated REAL);
+CREATE INDEX IF NOT EXISTS jobs_state ON jobs (state, seq);
+CREATE TABLE IF NOT EXISTS ledger (
+    job_id TEXT PRIMARY KEY, attempt INTEGER, cluster TEXT, formation TEXT,
+    opponent TEXT, n INTEGER, k INTEGER, outcomes TEXT, worker TEXT, provenance TEXT,
+    folded_at REAL);
+CREATE TABLE IF NOT EXISTS posteriors (
+    cluster TEXT, formation TEXT, games INTEGER, n INTEGER, k INTEGER,
+    PRIMARY KEY (cluster, formation));
+CREATE TABLE IF NOT EXISTS decided (
+    cluster TEXT, better TEXT, worse TEXT, verdict TEXT, detail TEXT, decided_at REAL,
+    PRIMARY KEY (cluster, better, worse));
+CREATE TABLE IF NOT EXISTS association (
+    cluster TEXT PRIMARY KEY, formation TEXT, mean REAL, hdi_lo REAL, hdi_hi REAL,
+    ratio REAL, games INTEGER, status TEXT, reason TEXT, ranking TEXT);
+CREATE TABLE IF NOT EXISTS flagged (
+    cluster TEXT, formation TEXT, opponent TEXT, reason TEXT, at REAL,
+    PRIMARY KEY (cluster, formation, opponent));
+CREATE TABLE IF NOT EXISTS rejections (at REAL, key TEXT, reason TEXT);
+"""
+
+JOB_STATES = ("queued", "leased", "done", "failed")
+
+
+@dataclass(frozen=True)
+class JobRow:
+    job_id: str
+    seq: int
+    cluster: str
+    formation: str
+    opponent: str
+    seed: int
+    attempt: int
+    state: str
+    worker: str | None
+    lease_expires: float | None
+    failures: int
+
+
+@dataclass(frozen=True)
+class AssociationRow:
+    cluster: str
+    formation: str
+    mean: float
+    hdi: tuple[float, float]
+    ratio: float | None
+    games: int
+    status: str
+    reason: str
+    ranking: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class LedgerEntry:
+    job_id: str
+    attempt: int
+    cluster: str
+    formation: str
+    opponent: str
+    n: int
+    k: int
+    outcomes: dict[str, int]
+    worker: str
+    provenance: dict[str, Any]
+
+
+class Store:
+    """The campaign database. Open with `Store.create_or_resume` or `Store.read_only`."""
+
+    def __init__(self, conn: sqlite3.Connection, path: Path) -> None:
+        self.conn = conn
+        self.path = path
+
+    # -- opening ---------------------------------------------------------------------
+    @classmethod
+    def create_or_resume(cls, path: Path, campaign: Campaign) -> Store:
+        """Open the campaign's database, creating it; refuse one of another campaign."""
+        path.parent.mkdir(parents=True, exist_ok=True)
+        try:
+            conn = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
+            conn.execute("PRAGMA journal_mode=WAL")
+            conn.execute("PRAGMA synchronous=FULL")
+            conn.execute("PRAGMA busy_timeout=5000")
+            conn.executescript(SCHEMA)
+        except sqlite3.DatabaseError as exc:
+            raise StoreError(f"{path}: cannot open as a campaign database: {exc}") from exc
+        store = cls(conn, path)
+        existing = store.meta("fingerprint")
+        if existing is None:
+            store._initialise(campaign)
+        elif existing != campaign.fingerprint:
+            raise StoreError(
+                f"{path} holds campaign {store.meta('campaign')!r} "
+                f"(fingerprint {existing}), not this campaign {campaign.name!r} "
+                f"(fingerprint {campaign.fingerprint}): use another store path or remove it"
+            )
+        return store
+
+    @classmethod
+    def read_only(cls, path: Path) -> Store:
+        """Open for reading while a coordinator may be writing."""
+        if not Path(path).exists():
+            raise StoreError(f"{path}: no such campaign database")
+        try:
+            conn = sqlite3.connect(f"file:{path}?mode=ro", uri=True, check_same_thread=False)
+            conn.execute("PRAGMA busy_timeout=5000")
+            conn.execute("SELECT value FROM meta WHERE key = 'fingerprint'").fetchone()
+        except sqlite3.DatabaseError as exc:
+            raise StoreError(f"{path}: not a campaign database: {exc}") from exc
+        return cls(conn, Path(path))
+
+    def close(self) -> None:
+        self.conn.close()
+
+    def _initialise(self, campaign: Campaign) -> None:
+        with self.transaction():
+            self.set_meta("schema", str(SCHEMA_VERSION))
+            self.set_meta("campaign", campaign.name)
+            self.set_meta("fingerprint", campaign.fingerprint)
+            self.set_meta("created", str(time.time()))
+            self.set_meta("next_seq", "0")
+            self.set_meta("prior", json.dumps(list(campaign.decision.prior)))
+            self.set_meta("mass", json.dumps(campaign.decision.mass))
+            for i, f in enumerate(campaign.formations):
+                self.conn.execute(
+                    "INSERT INTO formations VALUES (?, ?, ?)", (f.name, i, json.dumps(f.spec))
+                )
+            for i, o in enumerate(campaign.opponents):
+                self.conn.execute(
+                    "INSERT INTO opponents VALUES (?, ?, ?, ?, ?, ?)",
+                    (
+                        o.name,
+                        o.cluster,
+                        i,
+                        json.dumps(o.spec),
+                        json.dumps(list(o.distribution)) if o.distribution else None,
+                        o.corners,
+                    ),
+                )
+            for cluster in campaign.clusters:
+                for f in campaign.formations:
+                    self.conn.execute(
+                        "INSERT INTO posteriors VALUES (?, ?, 0, 0, 0)", (cluster, f.name)
+                    )
+
+    @contextmanager
+    def transaction(self) -> Iterator[None]:
+        """One durable commit for everything inside (group commit of many folds)."""
+        self.conn.execute("BEGIN IMMEDIATE")
+        try:
+            yield
+        except BaseException:
+            self.conn.execute("ROLLBACK")
+            raise
+        self.conn.execute("COMMIT")
+
+    # -- meta ------------------------------------------------------------------------
+    def meta(self, key: str) -> str | None:
+        row = self.conn.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
+        return None if row is None else row[0]
+
+    def set_meta(self, key: str, value: str) -> None:
+        self.conn.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, value))
+
+    # -- jobs ------------------------------------------------------------------------
+    def add_job(
+        self,
+        cluster: str,
+        formation: str,
+        opponent: str,
+        seed_base: int,
+        fixed_seed: bool,
+        now: float,
+    ) -> JobRow:
+        seq = int(self.meta("next_seq") or 0)
+        self.set_meta("next_seq", str(seq + 1))
+        job_id = f"j{seq:07d}"
+        seed = seed_base if fixed_seed else (seed_base * 1_000_003 + seq) % (2**31 - 1)
+        self.conn.execute(
+            "INSERT INTO jobs (job_id, seq, cluster, formation, opponent, seed, attempt, state,"
+            " worker, lease_expires, failures, created, updated)"
+            " VALUES (?, ?, ?, ?, ?, ?, 0, 'queued', NULL, NULL, 0, ?, ?)",
+            (job_id, seq, cluster, formation, opponent, seed, now, now),
+        )
+        return self.job(job_id)  # type: ignore[return-value]
+
+    def job(self, job_id: str) -> JobRow | None:
+        row = self.conn.execute(
+            "SELECT job_id, seq, cluster, formation, opponent, seed, attempt, state, worker,"
+            " lease_expires, failures FROM jobs WHERE job_id = ?",
+            (job_id,),
+        ).fetchone()
+        return None if row is None else JobRow(*row)
+
+    def jobs(self, state: str | None = None) -> list[JobRow]:
+        sql = (
+            "SELECT job_id, seq, cluster, formation, opponent, seed, attempt, state, worker,"
+            " lease_expires, failures FROM jobs"
+        )
+        rows = (
+            self.conn.execute(sql + " WHERE state = ? ORDER BY seq", (state,))
+            if state
+            else self.conn.execute(sql + " ORDER BY seq")
+        )
+        return [JobRow(*r) for r in rows]
+
+    def lease(self, job_id: str, worker: str, expires: float, now: float) -> JobRow:
+        """Hand a queued job to `worker` as a new attempt."""
+        self.conn.execute(
+            "UPDATE jobs SET state = 'leased', attempt = attempt + 1, worker = ?,"
+            " lease_expires = ?, updated = ? WHERE job_id = ? AND state = 'queued'",
+            (worker, expires, now, job_id),
+        )
+        return self.job(job_id)  # type: ignore[return-value]
+
+    def renew(self, job_id: str, attempt: int, worker: str, expires: float) -> bool:
+        cur = self.conn.execute(
+            "UPDATE jobs SET lease_expires = ? WHERE job_id = ? AND attempt = ? AND worker = ?"
+            " AND state = 'leased'",
+            (expires, job_id, attempt, worker),
+        )
+        return cur.rowcount == 1
+
+    def requeue(
+        self, job_id: str, now: float, error: str | None = None, failed_attempt: bool = False
+    ) -> None:
+        """Put a leased job back in the queue (lease lost, worker gone, or a failed game)."""
+        self.conn.execute(
+            "UPDATE jobs SET state = 'queued', worker = NULL, lease_expires = NULL,"
+            " failures = failures + ?, last_error = COALESCE(?, last_error), updated = ?"
+            " WHERE job_id = ? AND state = 'leased'",
+            (1 if failed_attempt else 0, error, now, job_id),
+        )
+
+    def give_up(self, job: JobRow, reason: str, now: float) -> None:
+        """A job that failed too often: mark it failed and flag its pairing."""
+        self.conn.execute(
+            "UPDATE jobs SET state = 'failed', failures = failures + 1, last_error = ?,"
+            " worker = NULL, lease_expires = NULL, updated = ? WHERE job_id = ?",
+            (reason, now, job.job_id),
+        )
+        self.conn.execute(
+            "INSERT OR REPLACE INTO flagged VALUES (?, ?, ?, ?, ?)",
+            (job.cluster, job.formation, job.opponent, reason, now),
+        )
+
+    def fold(
+        self,
+        job: JobRow,
+        n: int,
+        k: int,
+        outcomes: dict[str, int],
+        worker: str,
+        provenance: dict[str, Any],
+        now: float,
+    ) -> None:
+        """Record one job's result in the ledger and its posterior, exactly once."""
+        self.conn.execute(
+            "INSERT INTO ledger VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (
+                job.job_id,
+                job.attempt,
+                job.cluster,
+                job.formation,
+                job.opponent,
+                n,
+                k,
+                json.dumps(outcomes),
+                worker,
+                json.dumps(provenance),
+                now,
+            ),
+        )
+        self.conn.execute(
+            "UPDATE posteriors SET games = games + 1, n = n + ?, k = k + ?"
+            " WHERE cluster = ? AND formation = ?",
+            (n, k, job.cluster, job.formation),
+        )
+        self.conn.execute(
+            "UPDATE jobs SET state = 'done', lease_expires = NULL, updated = ? WHERE job_id = ?",
+            (now, job.job_id),
+        )
+
+    def drop_queued(self, cluster: str, now: float) -> int:
+        """Queued jobs of a finished cluster are no longer needed."""
+        cur = self.conn.execute(
+            "UPDATE jobs SET state = 'failed', last_error = 'cluster finished', updated = ?"
+            " WHERE cluster = ? AND state = 'queued'",
+            (now, cluster),
+        )
+        return cur.rowcount
+
+    def counts_by_state(self) -> dict[str, int]:
+        rows = self.conn.execute("SELECT state, COUNT(*) FROM jobs GROUP BY state")
+        return {state: count for state, count in rows}
+
+    def in_flight(self, cluster: str) -> dict[str, int]:
+        rows = self.conn.execute(
+            "SELECT formation, COUNT(*) FROM jobs WHERE cluster = ?"
+            " AND state IN ('queued', 'leased') GROUP BY formation",
+            (cluster,),
+        )
+        return {f: c for f, c in rows}
+
+    def next_opponent_index(self, cluster: str, formation: str) -> int:
+        row = self.conn.execute(
+            "SELECT COUNT(*) FROM jobs WHERE cluster = ? AND formation = ?", (cluster, formation)
+        ).fetchone()
+        return int(row[0])
+
+    # -- posteriors and decisions ----------------------------------------------------
+    def posteriors(self, cluster: str | None = None) -> dict[tuple[str, str], tuple[int, int, int]]:
+        sql = (
+            "SELECT p.cluster, p.formation, p.games, p.n, p.k FROM posteriors p"
+            " JOIN formations f ON f.name = p.formation"
+        )
+        rows = (
+            self.conn.execute(sql + " WHERE p.cluster = ? ORDER BY f.position", (cluster,))
+            if cluster is not None
+            else self.conn.execute(sql + " ORDER BY f.position")
+        )
+        return {(c, f): (g, n, k) for c, f, g, n, k in rows}
+
+    def ledger_sums(self) -> dict[tuple[str, str], tuple[int, int, int]]:
+        rows = self.conn.execute(
+            "SELECT cluster, formation, COUNT(*), SUM(n), SUM(k) FROM ledger"
+            " GROUP BY cluster, formation"
+        )
+        return {(c, f): (g, n, k) for c, f, g, n, k in rows}
+
+    def ledger(self) -> list[LedgerEntry]:
+        rows = self.conn.execute(
+            "SELECT job_id, attempt, cluster, formation, opponent, n, k, outcomes, worker,"
+            " provenance FROM ledger ORDER BY job_id"
+        )
+        return [
+            LedgerEntry(
+                r[0], r[1], r[2], r[3], r[4], r[5], r[6], json.loads(r[7]), r[8], json.loads(r[9])
+            )
+            for r in rows
+        ]
+
+    def per_team_sums(self) -> dict[tuple[str, str, str], tuple[int, int, int]]:
+        """(cluster, opponent, formation) -> (games, n, k), straight from the ledger."""
+        rows = self.conn.execute(
+            "SELECT cluster, opponent, formation, COUNT(*), SUM(n), SUM(k) FROM ledger"
+            " GROUP BY cluster, opponent, formation"
+        )
+        return {(c, o, f): (g, n, k) for c, o, f, g, n, k in rows}
+
+    def decided(self, cluster: str) -> list[tuple[str, str, str, str]]:
+        rows = self.conn.execute(
+            "SELECT better, worse, verdict, detail FROM decided WHERE cluster = ?"
+            " ORDER BY decided_at, better, worse",
+            (cluster,),
+        )
+        return list(rows)
+
+    def add_decided(
+        self, cluster: str, decisions: Iterable[tuple[str, str, str, str]], now: float
+    ) -> None:
+        for better, worse, verdict, detail in decisions:
+            self.conn.execute(
+                "INSERT OR IGNORE INTO decided VALUES (?, ?, ?, ?, ?, ?)",
+                (cluster, better, worse, verdict, detail, now),
+            )
+
+    def set_association(self, row: AssociationRow) -> None:
+        self.conn.execute(
+            "INSERT OR REPLACE INTO association VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            (
+                row.cluster,
+                row.formation,
+                row.mean,
+                row.hdi[0],
+                row.hdi[1],
+                row.ratio,
+                row.games,
+                row.status,
+                row.reason,
+                json.dumps(list(row.ranking)),
+            ),
+        )
+
+    def association(self) -> list[AssociationRow]:
+        rows = self.conn.execute(
+            "SELECT a.cluster, formation, mean, hdi_lo, hdi_hi, ratio, games, status, reason,"
+            " ranking FROM association a ORDER BY a.cluster"
+        )
+        return [
+            AssociationRow(
+                r[0],
+                r[1],
+                r[2],
+                (r[3], r[4]),
+                r[5],
+                r[6],
+                r[7],
+                r[8],
+                tuple(json.loads(r[9] or "[]")),
+            )
+            for r in rows
+        ]
+
+    def flagged(self) -> list[tuple[str, str, str, str]]:
+        return list(
+            self.conn.execute(
+                "SELECT cluster, formation, opponent, reason FROM flagged ORDER BY cluster"
+            )
+        )
+
+    # -- rejections ------------------------------------------------------------------
+    def add_rejections(self, rows: Iterable[tuple[float, str, str]]) -> None:
+        self.conn.executemany("INSERT INTO rejections VALUES (?, ?, ?)", rows)
+
+    def rejection_count(self) -> int:
+        return int(self.conn.execute("SELECT COUNT(*) FROM rejections").fetchone()[0])
+
+    # -- the campaign as stored ------------------------------------------------------
+    def formation_names(self) -> list[str]:
+        return [r[0] for r in self.conn.execute("SELECT name FROM formations ORDER BY position")]
+
+    def formation_specs(self) -> dict[str, dict[str, Any]]:
+        rows = self.conn.execute("SELECT name, spec FROM formations ORDER BY position")
+        return {name: json.loads(spec) for name, spec in rows}
+
+    def opponents(self) -> list[tuple[str, str]]:
+        return list(self.conn.execute("SELECT name, cluster FROM opponents ORDER BY position"))
+
+    def clusters(self) -> list[str]:
+        rows = self.conn.execute(
+            "SELECT cluster, MIN(position) p FROM opponents GROUP BY cluster ORDER BY p"
+        )
+        return [r[0] for r in rows]

@@ -1,0 +1,140 @@
+"""Helpers for farm tests: free ports, campaign files, real coordinator and worker processes."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import yaml
+
+from cornerfarm.coordinator.store import Store
+
+
+def free_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def write_campaign(
+    directory: Path,
+    port: int,
+    *,
+    duration_s: float = 0.0,
+    rates: dict[str, dict[str, float]] | None = None,
+    decision: dict | None = None,
+    lease_s: float = 30.0,
+    extra: dict | None = None,
+    backend_params: dict | None = None,
+) -> Path:
+    """A small two-cluster campaign with clear winners, listening on 127.0.0.1:port."""
+    rates = rates or {
+        "a1": {"F1": 0.15, "F2": 0.55},
+        "a2": {"F1": 0.10, "F2": 0.50},
+        "b1": {"F1": 0.60, "F2": 0.20},
+    }
+    clusters = {"a1": "A", "a2": "A", "b1": "B"}
+    body = {
+        "campaign": "farmtest",
+        "seed": 7,
+        "formations": [{"name": "F1"}, {"name": "F2"}],
+        "backend": {
+            "name": "synthetic",
+            "params": {"duration_s": duration_s, **(backend_params or {})},
+        },
+        "games": {"corner_kicks": 37},
+        "decision": {"block_games": 2, "max_games": 200, **(decision or {})},
+        "bus": {"listen": [f"tcp/127.0.0.1:{port}"], "job_lease_s": lease_s},
+        "store": {"path": str(directory / "farm.db")},
+        "opponents": [
+            {"name": n, "cluster": clusters.get(n, "A"), "true_rates": r} for n, r in rates.items()
+        ],
+        **(extra or {}),
+    }
+    path = directory / "campaign.yaml"
+    path.write_text(yaml.safe_dump(body, sort_keys=False))
+    return path
+
+
+def cornerfarm(*args: str, log: Path | None = None) -> subprocess.Popen[bytes]:
+    """Start `cornerfarm ARGS` as a real process (its output to `log`)."""
+    out = open(log, "ab") if log else subprocess.DEVNULL  # noqa: SIM115
+    return subprocess.Popen(
+        [sys.executable, "-m", "cornerfarm.cli.main", "-v", *args],
+        stdout=out,
+        stderr=subprocess.STDOUT,
+        start_new_session=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
+
+
+def start_worker(port: int, tmp: Path, name: str, *extra: str) -> subprocess.Popen[bytes]:
+    return cornerfarm(
+        "worker",
+        "--connect",
+        f"tcp/127.0.0.1:{port}",
+        "--id",
+        name,
+        "--spool",
+        str(tmp / f"spool-{name}.db"),
+        "--workdir",
+        str(tmp / f"games-{name}"),
+        *extra,
+        log=tmp / f"{name}.log",
+    )
+
+
+def wait_for(
+    predicate: Callable[[], bool], timeout: float, what: str, interval: float = 0.05
+) -> None:
+    """Poll `predicate` until true; fail the test naming `what` after `timeout` seconds."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return
+        time.sleep(interval)
+    raise AssertionError(f"timed out after {timeout:g} s waiting for {what}")
+
+
+def db_value(db: Path, sql: str, args: tuple = ()) -> object:
+    """One value from the campaign database (read-only), or None if not there yet."""
+    if not db.exists():
+        return None
+    try:
+        store = Store.read_only(db)
+    except Exception:
+        return None
+    try:
+        row = store.conn.execute(sql, args).fetchone()
+        return None if row is None else row[0]
+    except Exception:
+        return None
+    finally:
+        store.close()
+
+
+def stop(process: subprocess.Popen[bytes], sig: int = signal.SIGTERM, timeout: float = 20) -> int:
+    if process.poll() is None:
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(process.pid, sig)
+    try:
+        return process.wait(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        os.killpg(process.pid, signal.SIGKILL)
+        return process.wait()
+
+
+def ledger_matches_posteriors(db: Path) -> bool:
+    store = Store.read_only(db)
+    try:
+        posteriors = {key: v for key, v in store.posteriors().items() if v[0] > 0}
+        return posteriors == store.ledger_sums()
+    finally:
+        store.close()

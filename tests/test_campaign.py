@@ -1,0 +1,85 @@
+"""Campaign files: the shipped example loads; every problem names file, line and key."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from cornerfarm.common.errors import ConfigError
+from cornerfarm.coordinator.campaign import example_path, load_campaign
+
+
+def test_paper_example_is_the_papers_setup() -> None:
+    c = load_campaign(example_path("paper.yaml"))
+    assert c.clusters == ("1", "2", "3")
+    assert [f.name for f in c.formations] == ["F1", "F2", "F3"]
+    assert len(c.opponents) == 14
+    assert [len(c.opponents_of(k)) for k in c.clusters] == [3, 10, 1]
+    assert c.decision.prior == (2.0, 2.0) and c.decision.rope == (-0.015, 0.015)
+    # The cluster averages are the paper's Table 1 winners.
+    for cluster, best in (("1", "F2"), ("2", "F3"), ("3", "F1")):
+        teams = c.opponents_of(cluster)
+        means = {
+            f.name: sum(t.true_rates[f.name] for t in teams) / len(teams) for f in c.formations
+        }
+        assert max(means, key=means.get) == best
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "c.yaml"
+    path.write_text(text)
+    return path
+
+
+MINIMAL = """\
+campaign: t
+formations: [{name: F1}, {name: F2}]
+opponents:
+  - {name: A, cluster: c1, true_rates: {F1: 0.2, F2: 0.3}}
+"""
+
+
+def test_minimal_campaign_has_defaults(tmp_path: Path) -> None:
+    c = load_campaign(write(tmp_path, MINIMAL))
+    assert c.games.corner_kicks == 37 and c.games.success == ("goal",)
+    assert c.bus.listen == ("tcp/127.0.0.1:7447",)
+    assert c.store_path == tmp_path / "t.db"
+    assert c.fingerprint
+
+
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        (MINIMAL + "colour: red\n", "c.yaml:5: key 'colour': unknown key"),
+        (MINIMAL + "decision: {rope: [0.1, -0.1]}\n", "c.yaml:5: key 'decision.rope'"),
+        (MINIMAL + "decision: {rule: fancy}\n", "key 'decision.rule': rule must be one of"),
+        (MINIMAL + "decision: {mass: 1.5}\n", "key 'decision.mass'"),
+        (MINIMAL + "decision: {prior: [0, 2]}\n", "key 'decision.prior'"),
+        (MINIMAL + "games: {corner_kicks: 0}\n", "key 'games.corner_kicks': must be at least 1"),
+        (MINIMAL + "bus: {mode: client}\n", "key 'bus.connect': mode client needs"),
+        (MINIMAL + "bus: {listen: [localhost]}\n", "expected an endpoint like 'tcp/HOST:PORT'"),
+        (MINIMAL.replace("F2: 0.3", "F3: 0.3"), "c.yaml:4: key 'opponents[0].true_rates.F3'"),
+        (MINIMAL.replace("0.2", "1.2"), "a success rate must be a number in [0, 1]"),
+        (MINIMAL.replace("cluster: c1, ", ""), "key 'opponents[0].cluster': opponent 'A' needs"),
+        (MINIMAL.replace("{name: F2}", "{name: F1}"), "formation 'F1' is listed twice"),
+        ("campaign: [unclosed\n", "c.yaml:2: not valid YAML"),
+        ("", "the file is empty"),
+    ],
+)
+def test_problems_name_file_line_and_key(tmp_path: Path, text: str, expected: str) -> None:
+    with pytest.raises(ConfigError) as info:
+        load_campaign(write(tmp_path, text))
+    assert any(expected in p for p in info.value.problems), info.value.problems
+
+
+def test_all_problems_reported_at_once(tmp_path: Path) -> None:
+    text = MINIMAL + "colour: red\ngames: {corner_kicks: 0, retry_limit: 0}\n"
+    with pytest.raises(ConfigError) as info:
+        load_campaign(write(tmp_path, text))
+    assert len(info.value.problems) == 3
+
+
+def test_missing_file_is_named(tmp_path: Path) -> None:
+    with pytest.raises(ConfigError, match=r"nope\.yaml: cannot read"):
+        load_campaign(tmp_path / "nope.yaml")

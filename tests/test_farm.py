@@ -1,0 +1,247 @@
+"""The farm end to end: a real coordinator, real worker processes, real Zenoh on loopback.
+
+Each test runs a small two-cluster campaign (clusters A and B, formations F1 and F2,
+clear winners: A -> F2, B -> F1) and checks the ledger against the posteriors.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+from pathlib import Path
+
+import pytest
+import zenoh
+
+from cornerfarm.common import messages as m
+from cornerfarm.common.bus import BusConfig, open_session, reply_payload
+from cornerfarm.common.keys import Keys
+from cornerfarm.coordinator.store import Store
+
+from .farmkit import (
+    cornerfarm,
+    db_value,
+    free_port,
+    ledger_matches_posteriors,
+    start_worker,
+    stop,
+    wait_for,
+    write_campaign,
+)
+
+EXPECTED = {"A": "F2", "B": "F1"}
+
+
+def listening(port: int) -> bool:
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def start_coordinator(campaign: Path, tmp: Path, port: int, *extra: str):
+    process = cornerfarm("coordinator", str(campaign), *extra, log=tmp / "coordinator.log")
+    wait_for(lambda: listening(port) or process.poll() is not None, 20, "the coordinator")
+    assert process.poll() is None, (tmp / "coordinator.log").read_text()
+    return process
+
+
+def association(db: Path) -> dict[str, str]:
+    store = Store.read_only(db)
+    try:
+        return {row.cluster: row.formation for row in store.association()}
+    finally:
+        store.close()
+
+
+def logs(tmp: Path) -> str:
+    return "\n".join(f"--- {p.name}\n{p.read_text()[-3000:]}" for p in sorted(tmp.glob("*.log")))
+
+
+def test_campaign_runs_to_the_end(tmp_path: Path) -> None:
+    port = free_port()
+    campaign = write_campaign(tmp_path, port)
+    coordinator = start_coordinator(campaign, tmp_path, port)
+    workers = [
+        start_worker(port, tmp_path, f"w{i}", "--slots", "2", "--exit-when-done") for i in range(2)
+    ]
+    assert coordinator.wait(timeout=120) == 0, logs(tmp_path)
+    assert all(w.wait(timeout=60) == 0 for w in workers), logs(tmp_path)
+    db = tmp_path / "farm.db"
+    assert association(db) == EXPECTED
+    assert ledger_matches_posteriors(db)
+    assert db_value(db, "SELECT COUNT(*) FROM ledger") == db_value(
+        db, "SELECT COUNT(*) FROM jobs WHERE state = 'done'"
+    )
+    assert "F2" in (tmp_path / "coordinator.log").read_text()
+
+
+def test_sigkilled_worker_job_is_reissued_and_counted_once(tmp_path: Path) -> None:
+    port = free_port()
+    campaign = write_campaign(tmp_path, port, duration_s=1.0)
+    db = tmp_path / "farm.db"
+    coordinator = start_coordinator(campaign, tmp_path, port)
+    victim = start_worker(port, tmp_path, "victim", "--slots", "1")
+    wait_for(
+        lambda: (
+            db_value(db, "SELECT job_id FROM jobs WHERE state = 'leased' AND worker = 'victim'")
+            is not None
+        ),
+        30,
+        "a job leased to victim",
+    )
+    killed_job = db_value(db, "SELECT job_id FROM jobs WHERE worker = 'victim'")
+    os.killpg(victim.pid, signal.SIGKILL)
+    victim.wait()
+    wait_for(
+        lambda: db_value(db, "SELECT state FROM jobs WHERE job_id = ?", (killed_job,)) == "queued",
+        15,
+        "the killed worker's job to be re-issued",
+    )
+    rescuer = start_worker(port, tmp_path, "rescuer", "--slots", "2", "--exit-when-done")
+    assert coordinator.wait(timeout=120) == 0, logs(tmp_path)
+    assert rescuer.wait(timeout=60) == 0
+    assert db_value(db, "SELECT attempt FROM jobs WHERE job_id = ?", (killed_job,)) >= 2
+    assert db_value(db, "SELECT COUNT(*) FROM ledger WHERE job_id = ?", (killed_job,)) == 1
+    assert db_value(db, "SELECT worker FROM ledger WHERE job_id = ?", (killed_job,)) == "rescuer"
+    assert ledger_matches_posteriors(db)
+    assert association(db) == EXPECTED
+
+
+def test_coordinator_killed_and_restarted_loses_and_doubles_nothing(tmp_path: Path) -> None:
+    port = free_port()
+    rates = {"a1": {"F1": 0.30, "F2": 0.42}, "b1": {"F1": 0.45, "F2": 0.30}}
+    campaign = write_campaign(tmp_path, port, duration_s=0.2, rates=rates)
+    db = tmp_path / "farm.db"
+    coordinator = start_coordinator(campaign, tmp_path, port)
+    workers = [
+        start_worker(port, tmp_path, f"w{i}", "--slots", "2", "--exit-when-done") for i in range(2)
+    ]
+    wait_for(
+        lambda: (db_value(db, "SELECT COUNT(*) FROM ledger") or 0) >= 4, 60, "four folded games"
+    )
+    os.killpg(coordinator.pid, signal.SIGKILL)
+    coordinator.wait()
+    folded_before = db_value(db, "SELECT COUNT(*) FROM ledger")
+    assert ledger_matches_posteriors(db)
+    coordinator = start_coordinator(campaign, tmp_path, port)
+    assert coordinator.wait(timeout=180) == 0, logs(tmp_path)
+    assert all(w.wait(timeout=60) == 0 for w in workers), logs(tmp_path)
+    assert db_value(db, "SELECT COUNT(*) FROM ledger") > folded_before
+    assert ledger_matches_posteriors(db)
+    assert db_value(db, "SELECT COUNT(*) FROM ledger") == db_value(
+        db, "SELECT COUNT(*) FROM jobs WHERE state = 'done'"
+    )
+    assert set(association(db)) == {"A", "B"}
+
+
+def _ask(session: zenoh.Session, key: str, payload: bytes) -> list[bytes | None]:
+    return [reply_payload(r) for r in session.get(key, payload=payload, timeout=10)]
+
+
+def test_malformed_and_duplicate_messages_are_rejected_never_folded(tmp_path: Path) -> None:
+    port = free_port()
+    campaign = write_campaign(tmp_path, port)
+    db = tmp_path / "farm.db"
+    coordinator = start_coordinator(campaign, tmp_path, port)
+    keys = Keys()
+    bus = BusConfig(mode="client", connect=(f"tcp/127.0.0.1:{port}",))
+    try:
+        with open_session(bus) as session:
+            token = session.liveliness().declare_token(keys.worker_token("tester"))
+            assert _ask(session, keys.jobs, b"\xc1 not msgpack") == [None]
+            request = m.encode(m.JobRequest("tester", 1, ["synthetic"]))
+            (body,) = _ask(session, keys.jobs, request)
+            job = m.job_from_dict(m.decode(body, m.JobBatch).jobs[0])
+            good = m.Result(
+                job.job_id,
+                job.attempt,
+                job.campaign,
+                job.cluster,
+                job.formation,
+                job.opponent,
+                True,
+                37,
+                9,
+                {"goal": 9},
+                "tester",
+            )
+
+            def ack(result: m.Result) -> m.Ack:
+                (reply,) = _ask(session, keys.results, m.encode(result))
+                return m.decode(reply, m.Ack)
+
+            import dataclasses
+
+            bad = {
+                "unknown job": dataclasses.replace(good, job_id="j9999999"),
+                "impossible counts": dataclasses.replace(good, k=38),
+                "stale attempt": dataclasses.replace(good, attempt=job.attempt - 1),
+                "not tester2": dataclasses.replace(good, worker="tester2"),
+                "campaign": dataclasses.replace(good, campaign="other"),
+            }
+            for reason, result in bad.items():
+                answer = ack(result)
+                assert answer.status == "rejected" and reason.split()[0] in answer.reason
+            assert _ask(session, keys.results, b"garbage") == [None]
+            wrong_schema = m.encode(good).replace(b"\xa6schema\x01", b"\xa6schema\x02")
+            assert _ask(session, keys.results, wrong_schema) == [None]
+            assert db_value(db, "SELECT COUNT(*) FROM ledger") == 0
+            assert ack(good).status == "folded"
+            assert ack(good).status == "duplicate"
+            assert db_value(db, "SELECT COUNT(*) FROM ledger") == 1
+            assert db_value(db, "SELECT k FROM ledger") == 9
+            replies = list(session.get(keys.progress_summary, timeout=10))
+            summary = json.loads(reply_payload(replies[0]))
+            assert summary["rejected"] == 9
+            assert summary["games_done"] == 1
+            token.undeclare()
+        assert ledger_matches_posteriors(db)
+        assert coordinator.poll() is None
+    finally:
+        assert stop(coordinator) == 0
+
+
+def test_table_and_monitor_over_the_bus(tmp_path: Path) -> None:
+    port = free_port()
+    campaign = write_campaign(tmp_path, port)
+    coordinator = start_coordinator(campaign, tmp_path, port, "--serve")
+    worker = start_worker(port, tmp_path, "w0", "--slots", "2")
+    endpoint = f"tcp/127.0.0.1:{port}"
+    try:
+        wait_for(lambda: len(association(tmp_path / "farm.db")) == 2, 90, "the campaign's end")
+        out = cornerfarm_output("table", "--connect", endpoint, "--format", "json")
+        rows = {r["cluster"]: r["formation"] for r in json.loads(out)["rows"]}
+        assert rows == EXPECTED
+        state = json.loads(cornerfarm_output("monitor", "--connect", endpoint, "--once", "--json"))
+        assert state["summary"]["finished"] is True
+        assert set(state["clusters"]) == {"A", "B"}
+        assert "w0" in state["workers"]
+        csv_text = cornerfarm_output("table", "--db", str(tmp_path / "farm.db"), "--format", "csv")
+        assert csv_text.splitlines()[0].startswith("cluster,formation,mean,hdi_lo")
+    finally:
+        stop(worker)
+        stop(coordinator)
+
+
+def cornerfarm_output(*args: str) -> str:
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-m", "cornerfarm.cli.main", *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert done.returncode == 0, done.stderr
+    return done.stdout
+
+
+@pytest.mark.parametrize("workers", [4])
+def test_demo_finishes_with_the_papers_association(tmp_path: Path, workers: int) -> None:
+    out = cornerfarm_output(
+        "demo", "--quiet", "--workers", str(workers), "--db", str(tmp_path / "demo.db")
+    )
+    rows = {line.split()[0]: line.split()[1] for line in out.splitlines()[1:4]}
+    assert rows == {"1": "F2", "2": "F3", "3": "F1"}, out

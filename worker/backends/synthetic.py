@@ -1,0 +1,53 @@
+"""The synthetic backend: a game is n Bernoulli corner kicks at the campaign's true rate.
+
+For demos, tests and benchmarks of the farm itself, and for the paper's system
+validation on the real farm. Seeded by the job, so a job replays identically.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from cornerfarm.common import __version__
+from cornerfarm.common.errors import BackendError, GameFailedError
+from cornerfarm.common.messages import Job
+from cornerfarm.worker.backends.base import GameOutcome
+
+
+class SyntheticBackend:
+    """Binomial(corner_kicks, true_rate) successes, after an optional simulated duration."""
+
+    name = "synthetic"
+
+    def version(self) -> str:
+        return f"cornerfarm-synthetic {__version__}"
+
+    def missing(self, params: dict[str, Any]) -> list[str]:
+        return []
+
+    def play(self, job: Job, workdir: Path) -> GameOutcome:
+        rate = job.params.get("true_rate")
+        if not isinstance(rate, int | float) or not 0.0 <= rate <= 1.0:
+            raise BackendError(
+                f"job {job.job_id}: synthetic games need a true_rate in [0, 1], got {rate!r}"
+            )
+        duration = float(job.params.get("duration_s", 0.0))
+        fail_rate = float(job.params.get("fail_rate", 0.0))
+        rng = np.random.default_rng([job.seed, job.attempt])
+        if duration > 0:
+            time.sleep(duration)
+        if fail_rate > 0 and rng.random() < fail_rate:
+            raise GameFailedError(f"simulated failure (fail_rate {fail_rate})")
+        n = job.corner_kicks
+        k = int(np.random.default_rng(job.seed).binomial(n, rate))
+        success = job.success[0] if job.success else "goal"
+        return GameOutcome(
+            n=n,
+            k=k,
+            outcomes={success: k, "captured": n - k},
+            provenance={"true_rate": rate, "duration_s": duration},
+        )
