@@ -1,0 +1,423 @@
+"""Hierarchical clustering of opponents by the EMD between their defending distributions.
+
+The distance between two teams is the exact EMD between their distributions (mean metres
+a defender moves, see common/emd.py). The matrix is exactly symmetric with a zero
+diagonal, as `squareform` needs. Clusters are what `linkage` + `fcluster(criterion=
+"distance")` give: with complete linkage (the default) every pair of teams inside a
+cluster is within the threshold, so the threshold is "the maximum distance between
+clusters before merging" of the paper. Teams are sorted by name before clustering and
+clusters are named c1, c2, ... by decreasing size, ties by their first team's name, so
+the same logs always give the same names.
+
+The clusters file (`dump_clusters` / `load_clusters`) is what a campaign includes with
+`clusters_from:`; it always carries the partition, so a Selector can redo a distribution.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from collections.abc import Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+from scipy.cluster.hierarchy import fcluster, linkage
+from scipy.spatial.distance import squareform
+
+from cornerfarm.common.emd import GroundDistance
+from cornerfarm.common.errors import ConfigError, InvalidInputError
+from cornerfarm.common.partition import Partition, default_partition
+from cornerfarm.coordinator.distributions import PLAYERS, TeamDistribution, Unplaced
+from cornerfarm.coordinator.yamlsource import KeyPath, LineMap, load_with_lines
+
+METHODS = ("complete", "average", "single", "weighted")
+"""Linkages that need no Euclidean embedding (centroid, median and ward do)."""
+DEFAULT_METHOD = "complete"
+DEFAULT_THRESHOLD = 3.0
+"""Metres of mean EMD: two set-ups whose players stand 3 m apart on average are alike."""
+PARALLEL_MIN_PAIRS = 20_000
+"""Below this many pairs the matrix is computed in-process (start-up costs more)."""
+MASS_TOLERANCE = 1e-6
+CLUSTER_KEYS = {"threshold", "method", "partition", "clusters", "unplaced"}
+
+
+@dataclass(frozen=True)
+class Cluster:
+    """A named group of teams with similar defending set-ups."""
+
+    name: str
+    teams: tuple[TeamDistribution, ...]
+
+    @property
+    def team_names(self) -> tuple[str, ...]:
+        return tuple(team.name for team in self.teams)
+
+
+@dataclass(frozen=True)
+class ClusterSet:
+    """The clusters file: how it was made, the partition, the clusters, the unplaced."""
+
+    threshold: float
+    method: str
+    partition: Partition
+    clusters: tuple[Cluster, ...]
+    unplaced: tuple[Unplaced, ...] = ()
+
+    def cluster_of(self, team: str) -> Cluster | None:
+        for cluster in self.clusters:
+            if team in cluster.team_names:
+                return cluster
+        return None
+
+
+@dataclass(frozen=True)
+class Clustering:
+    """A ClusterSet with what it was computed from: the team order and distance matrix."""
+
+    clusters: ClusterSet
+    names: tuple[str, ...]
+    matrix: np.ndarray
+    linkage: np.ndarray | None
+    """scipy's linkage matrix (None for a single team)."""
+
+
+def distance_matrix(
+    distributions: Sequence[Sequence[float]], ground: np.ndarray, workers: int = 1
+) -> np.ndarray:
+    """EMD between every pair: exactly symmetric, zero diagonal.
+
+    With `workers` > 1 and many pairs, rows are shared among that many processes.
+    """
+    rows = [[float(v) for v in d] for d in distributions]
+    n = len(rows)
+    matrix = np.zeros((n, n))
+    pairs = n * (n - 1) // 2
+    if workers > 1 and pairs >= PARALLEL_MIN_PAIRS:
+        chunks = _balanced_chunks(n, workers * 4)
+        with ProcessPoolExecutor(
+            max_workers=workers, initializer=_init_worker, initargs=(rows, ground)
+        ) as pool:
+            for chunk, values in zip(chunks, pool.map(_rows_worker, chunks), strict=True):
+                for i, row in zip(chunk, values, strict=True):
+                    matrix[i, i + 1 :] = row
+    else:
+        g = GroundDistance(ground)
+        for i in range(n):
+            matrix[i, i + 1 :] = [g.emd(rows[i], rows[j]) for j in range(i + 1, n)]
+    upper = np.triu(matrix, 1)
+    return upper + upper.T
+
+
+def default_workers() -> int:
+    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else 1)
+
+
+_WORKER_STATE: dict[str, Any] = {}
+
+
+def _init_worker(rows: list[list[float]], ground: np.ndarray) -> None:
+    _WORKER_STATE["rows"] = rows
+    _WORKER_STATE["ground"] = GroundDistance(ground)
+
+
+def _rows_worker(chunk: list[int]) -> list[list[float]]:
+    rows, g = _WORKER_STATE["rows"], _WORKER_STATE["ground"]
+    return [[g.emd(rows[i], rows[j]) for j in range(i + 1, len(rows))] for i in chunk]
+
+
+def _balanced_chunks(n: int, parts: int) -> list[list[int]]:
+    """Row indices in `parts` groups of about equal work (row i has n - 1 - i pairs)."""
+    chunks: list[list[int]] = [[] for _ in range(max(1, parts))]
+    for k, i in enumerate(range(n)):
+        lap, pos = divmod(k, len(chunks))
+        chunks[pos if lap % 2 == 0 else len(chunks) - 1 - pos].append(i)
+    return [c for c in chunks if c]
+
+
+def cluster_teams(
+    teams: Sequence[TeamDistribution],
+    partition: Partition,
+    threshold: float = DEFAULT_THRESHOLD,
+    method: str = DEFAULT_METHOD,
+    unplaced: Sequence[Unplaced] = (),
+    workers: int = 1,
+) -> Clustering:
+    """Cluster teams by EMD; see the module docstring for the rules and the naming."""
+    if not (isinstance(threshold, int | float) and math.isfinite(threshold) and threshold >= 0):
+        raise InvalidInputError(f"threshold must be a finite number >= 0, got {threshold!r}")
+    if method not in METHODS:
+        raise InvalidInputError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    if not teams:
+        raise InvalidInputError("no team with defended corner kicks to cluster")
+    ordered = sorted(teams, key=lambda t: t.name)
+    names = tuple(t.name for t in ordered)
+    if len(set(names)) != len(names):
+        raise InvalidInputError("each team may appear only once (pool its corners first)")
+    for team in ordered:
+        if len(team.distribution) != partition.size:
+            raise InvalidInputError(
+                f"team {team.name}: distribution has {len(team.distribution)} entries, "
+                f"the partition has {partition.size} blocks"
+            )
+    matrix = distance_matrix(
+        [t.distribution for t in ordered], partition.ground_distance(), workers
+    )
+    if len(ordered) == 1:
+        labels = np.array([1])
+        tree = None
+    else:
+        tree = linkage(squareform(matrix, checks=True), method=method)
+        labels = fcluster(tree, t=float(threshold), criterion="distance")
+    groups: dict[int, list[TeamDistribution]] = {}
+    for team, label in zip(ordered, labels, strict=True):
+        groups.setdefault(int(label), []).append(team)
+    ranked = sorted(groups.values(), key=lambda g: (-len(g), g[0].name))
+    clusters = tuple(Cluster(f"c{k}", tuple(group)) for k, group in enumerate(ranked, start=1))
+    return Clustering(
+        ClusterSet(float(threshold), method, partition, clusters, tuple(unplaced)),
+        names,
+        matrix,
+        tree,
+    )
+
+
+# --- the clusters file -----------------------------------------------------------------
+
+
+def clusters_to_dict(cluster_set: ClusterSet) -> dict[str, Any]:
+    partition = cluster_set.partition.to_dict()
+    return {
+        "threshold": cluster_set.threshold,
+        "method": cluster_set.method,
+        "partition": {
+            "blocks": [_Flow(block) for block in partition["blocks"]],
+            "rest": _Flow(partition["rest"]),
+        },
+        "clusters": [
+            {
+                "name": cluster.name,
+                "teams": [
+                    _Flow(name=t.name, corners=t.corners, distribution=list(t.distribution))
+                    for t in cluster.teams
+                ],
+            }
+            for cluster in cluster_set.clusters
+        ],
+        "unplaced": [_Flow(name=u.name, reason=u.reason) for u in cluster_set.unplaced],
+    }
+
+
+class _Flow(dict[str, Any]):
+    """A mapping written on one line ({name: ..., ...}) in the clusters file."""
+
+
+class _Dumper(yaml.SafeDumper):
+    pass
+
+
+_Dumper.add_representer(
+    _Flow, lambda dumper, data: dumper.represent_mapping("tag:yaml.org,2002:map", data, True)
+)
+
+
+def dump_clusters(cluster_set: ClusterSet, path: str | Path) -> None:
+    """Write the clusters file (YAML, distributions at full float precision)."""
+    text = yaml.dump(
+        clusters_to_dict(cluster_set),
+        Dumper=_Dumper,
+        sort_keys=False,
+        default_flow_style=False,
+        width=100,
+    )
+    Path(path).write_text(text, encoding="utf-8")
+
+
+def load_clusters(path: str | Path) -> ClusterSet:
+    """Read and validate a clusters file; ConfigError lists every problem with file and key."""
+    source = Path(path)
+    data, lines = load_with_lines(source)
+    return _Reader(source, lines).cluster_set(data)
+
+
+class _Reader:
+    def __init__(self, source: Path, lines: LineMap) -> None:
+        self.source = source
+        self.lines = lines
+        self.problems: list[str] = []
+
+    def problem(self, key: KeyPath, text: str) -> None:
+        self.problems.append(f"{self.lines.where(key)}: {text}")
+
+    def cluster_set(self, data: Any) -> ClusterSet:
+        if not isinstance(data, dict):
+            raise ConfigError(f"{self.source}: expected a mapping with 'clusters'")
+        for key in sorted(set(data) - CLUSTER_KEYS):
+            self.problem((key,), f"unknown key; expected one of {sorted(CLUSTER_KEYS)}")
+        threshold = data.get("threshold", DEFAULT_THRESHOLD)
+        if not _number(threshold) or threshold < 0:
+            self.problem(("threshold",), f"expected a number >= 0, got {threshold!r}")
+            threshold = DEFAULT_THRESHOLD
+        method = data.get("method", DEFAULT_METHOD)
+        if method not in METHODS:
+            self.problem(("method",), f"expected one of {', '.join(METHODS)}, got {method!r}")
+            method = DEFAULT_METHOD
+        partition = default_partition()
+        if "partition" in data:
+            try:
+                partition = Partition.from_dict(data["partition"], f"{self.source}: partition")
+            except ConfigError as exc:
+                self.problems.extend(exc.problems)
+        clusters = self.clusters(data.get("clusters"), partition)
+        unplaced = self.unplaced(data.get("unplaced", []))
+        if self.problems:
+            raise ConfigError(self.problems)
+        return ClusterSet(float(threshold), method, partition, clusters, unplaced)
+
+    def clusters(self, raw: Any, partition: Partition) -> tuple[Cluster, ...]:
+        if not isinstance(raw, list):
+            self.problem(("clusters",), "expected a list of {name, teams}")
+            return ()
+        clusters: list[Cluster] = []
+        seen_teams: set[str] = set()
+        seen_clusters: set[str] = set()
+        for index, entry in enumerate(raw):
+            key: KeyPath = ("clusters", index)
+            if not isinstance(entry, dict) or set(entry) != {"name", "teams"}:
+                self.problem(key, "expected {name: TEXT, teams: [...]}")
+                continue
+            name = entry["name"]
+            if not isinstance(name, str) or not name or name in seen_clusters:
+                self.problem((*key, "name"), f"expected a new non-empty text, got {name!r}")
+                continue
+            seen_clusters.add(name)
+            teams = []
+            if not isinstance(entry["teams"], list) or not entry["teams"]:
+                self.problem((*key, "teams"), "expected a non-empty list of teams")
+                continue
+            for t_index, raw_team in enumerate(entry["teams"]):
+                team = self.team(raw_team, (*key, "teams", t_index), partition)
+                if team is None:
+                    continue
+                if team.name in seen_teams:
+                    self.problem((*key, "teams", t_index), f"team {team.name!r} is listed twice")
+                    continue
+                seen_teams.add(team.name)
+                teams.append(team)
+            clusters.append(Cluster(name, tuple(teams)))
+        return tuple(clusters)
+
+    def team(self, raw: Any, key: KeyPath, partition: Partition) -> TeamDistribution | None:
+        if not isinstance(raw, dict) or "name" not in raw:
+            self.problem(key, "expected {name: TEXT, corners: N, distribution: [...]}")
+            return None
+        for extra in sorted(set(raw) - {"name", "corners", "distribution"}):
+            self.problem((*key, extra), "unknown key; expected name, corners, distribution")
+        name = raw["name"]
+        if not isinstance(name, str) or not name:
+            self.problem((*key, "name"), f"expected a non-empty text, got {name!r}")
+            return None
+        corners = raw.get("corners", 0)
+        if not isinstance(corners, int) or isinstance(corners, bool) or corners < 0:
+            self.problem((*key, "corners"), f"expected a whole number >= 0, got {corners!r}")
+            corners = 0
+        distribution = raw.get("distribution")
+        values: tuple[float, ...] = ()
+        if distribution is not None:
+            if (
+                not isinstance(distribution, list)
+                or len(distribution) != partition.size
+                or not all(_number(v) and v >= 0 for v in distribution)
+            ):
+                self.problem(
+                    (*key, "distribution"),
+                    f"expected {partition.size} numbers >= 0 (one per block of the partition)",
+                )
+                return None
+            if abs(sum(distribution) - PLAYERS) > MASS_TOLERANCE * PLAYERS:
+                self.problem(
+                    (*key, "distribution"),
+                    f"expected numbers summing to {PLAYERS}, got {sum(distribution):.6g}",
+                )
+                return None
+            values = tuple(float(v) for v in distribution)
+        return TeamDistribution(name, corners, values)
+
+    def unplaced(self, raw: Any) -> tuple[Unplaced, ...]:
+        if not isinstance(raw, list):
+            self.problem(("unplaced",), "expected a list of {name, reason}")
+            return ()
+        out = []
+        for index, entry in enumerate(raw):
+            if (
+                not isinstance(entry, dict)
+                or not isinstance(entry.get("name"), str)
+                or not isinstance(entry.get("reason", ""), str)
+            ):
+                self.problem(("unplaced", index), "expected {name: TEXT, reason: TEXT}")
+                continue
+            out.append(Unplaced(entry["name"], entry.get("reason", "")))
+        return tuple(out)
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+# --- the other outputs -----------------------------------------------------------------
+
+
+def write_distance_csv(path: str | Path, names: Sequence[str], matrix: np.ndarray) -> None:
+    """The distance matrix as CSV: a header row of team names, then one row per team."""
+    with open(path, "w", newline="", encoding="utf-8") as handle:
+        writer = csv.writer(handle)
+        writer.writerow(["team", *names])
+        for name, row in zip(names, matrix, strict=True):
+            writer.writerow([name, *(f"{v:.6f}" for v in row)])
+
+
+def diameter(clustering: Clustering, cluster: Cluster) -> float:
+    """The largest distance between two teams of the cluster (0 for one team)."""
+    index = [clustering.names.index(n) for n in cluster.team_names]
+    return float(clustering.matrix[np.ix_(index, index)].max()) if index else 0.0
+
+
+def summary(clustering: Clustering) -> str:
+    """The text summary printed by `cornerfarm cluster`."""
+    cs = clustering.clusters
+    out = [
+        f"{len(clustering.names)} team(s), {cs.method} linkage, threshold {cs.threshold:g} m "
+        f"(mean EMD per player): {len(cs.clusters)} cluster(s)"
+    ]
+    width = max(len(c.name) for c in cs.clusters)
+    for cluster in cs.clusters:
+        members = ", ".join(f"{t.name} ({t.corners})" for t in cluster.teams)
+        out.append(
+            f"  {cluster.name:<{width}}  {len(cluster.teams):>3} team(s)  "
+            f"diameter {diameter(clustering, cluster):6.2f} m  {members}"
+        )
+    if len(cs.clusters) > 1:
+        out.append("  nearest other cluster (largest distance between their teams):")
+        for cluster in cs.clusters:
+            other, gap = _nearest_cluster(clustering, cluster)
+            out.append(f"  {cluster.name:<{width}}  -> {other} at {gap:.2f} m")
+    for team in cs.unplaced:
+        out.append(f"  not clustered: {team.name} ({team.reason})")
+    return "\n".join(out)
+
+
+def _nearest_cluster(clustering: Clustering, cluster: Cluster) -> tuple[str, float]:
+    mine = [clustering.names.index(n) for n in cluster.team_names]
+    best = ("", math.inf)
+    for other in clustering.clusters.clusters:
+        if other.name == cluster.name:
+            continue
+        theirs = [clustering.names.index(n) for n in other.team_names]
+        gap = float(clustering.matrix[np.ix_(mine, theirs)].max())
+        if gap < best[1]:
+            best = (other.name, gap)
+    return best

@@ -1,0 +1,206 @@
+"""From game logs to each team's defending distribution at corner kicks.
+
+A corner kick is the play mode corner_kick_l (the left team kicks, the right team
+defends) or corner_kick_r. The defending set-up is the last show frame before the mode
+becomes play_on, i.e. the positions at the moment the kick is taken; a corner whose mode
+changes to anything else first (a foul, a re-staged corner) was never taken and is
+skipped. Positions are turned into the canonical corner frame of `partition`: the
+attacker plays towards +x and the corner is on the y < 0 side.
+
+A team's distribution is the mean, over all the corner kicks it defended in all the
+logs read, of its block counts; it sums to 11. A corner defended by n != 11 players
+(a red card, a player lost) counts each player 11 / n times, so that all corners weigh
+the same.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Iterable, Iterator, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from cornerfarm.common.errors import LogFormatError
+from cornerfarm.common.partition import Partition
+from cornerfarm.common.rcglog import LogEvent, PlayModeChange, ShowFrame, TeamChange, read_log
+
+log = logging.getLogger(__name__)
+
+PLAYERS = 11
+CORNER_MODES = {"corner_kick_l": "l", "corner_kick_r": "r"}
+"""Play mode -> the side that takes the corner kick."""
+KICK_TAKEN_MODE = "play_on"
+LOG_SUFFIXES = (".rcg", ".rcg.gz", ".json", ".json.gz")
+"""Files picked up when a directory is given instead of a log."""
+NO_CORNERS = "no defended corner kicks"
+
+
+@dataclass(frozen=True)
+class DefendedCorner:
+    """One corner kick as the defending team stood when it was taken."""
+
+    source: str
+    time: int
+    defender: str
+    attacker: str
+    positions: tuple[tuple[float, float], ...]
+    """The defenders on the field, in the canonical corner frame."""
+
+
+@dataclass(frozen=True)
+class TeamDistribution:
+    """A team's mean block counts over the corner kicks it defended."""
+
+    name: str
+    corners: int
+    distribution: tuple[float, ...]
+    logs: tuple[str, ...] = ()
+
+
+@dataclass(frozen=True)
+class Unplaced:
+    """A team seen in the logs that has no distribution, and why."""
+
+    name: str
+    reason: str
+
+
+@dataclass(frozen=True)
+class LogProblem:
+    """A log that could not be used (its corners are left out), with the reader's message."""
+
+    source: str
+    message: str
+
+
+@dataclass(frozen=True)
+class Collection:
+    """What a set of logs yields: distributions, teams without one, and unusable logs."""
+
+    teams: tuple[TeamDistribution, ...]
+    unplaced: tuple[Unplaced, ...]
+    problems: tuple[LogProblem, ...]
+    logs_read: int
+
+
+def defended_corners(events: Iterable[LogEvent]) -> Iterator[DefendedCorner]:
+    """The corner kicks of one log, in order; see the module docstring for the rules."""
+    names: tuple[str | None, str | None] = (None, None)
+    kicking: str | None = None
+    last_frame: ShowFrame | None = None
+    for event in events:
+        if isinstance(event, ShowFrame):
+            if kicking is not None:
+                last_frame = event
+        elif isinstance(event, PlayModeChange):
+            if kicking is not None and event.mode == KICK_TAKEN_MODE and last_frame is not None:
+                corner = _corner(last_frame, kicking, names)
+                if corner is not None:
+                    yield corner
+            kicking = CORNER_MODES.get(event.mode)
+            last_frame = None
+        elif isinstance(event, TeamChange):
+            names = (event.left, event.right)
+
+
+def _corner(
+    frame: ShowFrame, kicking: str, names: tuple[str | None, str | None]
+) -> DefendedCorner | None:
+    defending = "r" if kicking == "l" else "l"
+    attacker, defender = (names[0], names[1]) if kicking == "l" else (names[1], names[0])
+    if defender is None or attacker is None:
+        log.warning(
+            "%s:%d: corner kick before both teams are named; skipped", frame.source, frame.line
+        )
+        return None
+    snapshot = frame.snapshot()
+    sx = 1.0 if kicking == "l" else -1.0
+    sy = sx if snapshot.ball[1] * sx <= 0 else -sx
+    positions = tuple(
+        (p.x * sx, p.y * sy) for p in snapshot.players if p.side == defending and p.on_field
+    )
+    return DefendedCorner(frame.source, frame.time, defender, attacker, positions)
+
+
+def corner_counts(corner: DefendedCorner, partition: Partition) -> np.ndarray:
+    """Block counts of one corner kick, scaled to 11 players (see the module docstring)."""
+    if not corner.positions:
+        return np.zeros(partition.size)
+    counts = partition.counts(corner.positions)
+    return counts * (PLAYERS / len(corner.positions))
+
+
+@dataclass
+class _Tally:
+    total: np.ndarray
+    corners: int = 0
+    logs: list[str] = field(default_factory=list)
+
+
+def collect(paths: Sequence[str | Path], partition: Partition) -> Collection:
+    """Read every log (directories: the logs inside) and pool each team's corners.
+
+    A log that cannot be read is reported in `problems` and none of its corners is used;
+    the others still are. Teams named in the logs without any defended corner kick are
+    reported in `unplaced`.
+    """
+    tallies: dict[str, _Tally] = {}
+    seen: dict[str, int] = {}
+    problems: list[LogProblem] = []
+    files = expand_logs(paths)
+    read = 0
+    for path in files:
+        source = str(path)
+        names: set[str] = set()
+        per_log: dict[str, _Tally] = {}
+        try:
+            for corner in defended_corners(_named(read_log(path), names)):
+                tally = per_log.setdefault(corner.defender, _Tally(np.zeros(partition.size)))
+                tally.total += corner_counts(corner, partition)
+                tally.corners += 1
+        except LogFormatError as exc:
+            problems.append(LogProblem(source, str(exc)))
+            continue
+        read += 1
+        for name in names:
+            seen[name] = seen.get(name, 0) + 1
+        for name, tally in per_log.items():
+            pooled = tallies.setdefault(name, _Tally(np.zeros(partition.size)))
+            pooled.total += tally.total
+            pooled.corners += tally.corners
+            pooled.logs.append(source)
+    teams = tuple(
+        TeamDistribution(
+            name, t.corners, tuple(float(v) for v in t.total / t.corners), tuple(t.logs)
+        )
+        for name, t in sorted(tallies.items())
+    )
+    unplaced = tuple(
+        Unplaced(name, f"{NO_CORNERS} in {count} log{'s' if count > 1 else ''}")
+        for name, count in sorted(seen.items())
+        if name not in tallies
+    )
+    return Collection(teams, unplaced, tuple(problems), read)
+
+
+def expand_logs(paths: Sequence[str | Path]) -> list[Path]:
+    """Files as given, directories replaced by the logs they hold (sorted, recursively)."""
+    files: list[Path] = []
+    for raw in paths:
+        path = Path(raw)
+        if path.is_dir():
+            files.extend(
+                sorted(p for p in path.rglob("*") if p.is_file() and p.name.endswith(LOG_SUFFIXES))
+            )
+        else:
+            files.append(path)
+    return files
+
+
+def _named(events: Iterator[LogEvent], names: set[str]) -> Iterator[LogEvent]:
+    for event in events:
+        if isinstance(event, TeamChange):
+            names.update(name for name in (event.left, event.right) if name is not None)
+        yield event

@@ -1,0 +1,357 @@
+"""The Selector: which of our corner-kick formations to use against a given opponent.
+
+A known opponent (one of the campaign's) gets its cluster's formation. An unknown one
+is placed from a game log: its defending distribution is computed with the campaign's
+partition, and it joins the cluster whose members are nearest on average (the mean EMD
+from it to each member with a distribution). The answer carries how sure the learned
+association is: the formation's posterior mean success rate, its HDI and the ratio to
+the runner-up, as the Learner stored them.
+
+`place` is the pure core (rows in, a frozen Selection out); `select` reads the campaign
+database (read-only) and the log, and calls it. A coach process or the coordinator's
+queryable can call either.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sqlite3
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from enum import StrEnum
+from pathlib import Path
+from typing import Any
+
+from cornerfarm.common.emd import GroundDistance
+from cornerfarm.common.errors import ConfigError, LogFormatError, SelectionError, StoreError
+from cornerfarm.common.partition import Partition, default_partition
+from cornerfarm.coordinator.distributions import TeamDistribution, collect
+
+FORMATION_PATH_KEYS = ("formation_dir", "formation_file")
+"""Keys of a formation's spec that `--print formation-dir` prints (the first present)."""
+
+
+class Placement(StrEnum):
+    """How the opponent was put in its cluster."""
+
+    KNOWN = "known team"
+    NEAREST = "nearest cluster by mean EMD to members"
+
+
+@dataclass(frozen=True)
+class Association:
+    """One row of the `association` table: a cluster's learned formation."""
+
+    cluster: str
+    formation: str | None
+    mean: float | None = None
+    hdi_lo: float | None = None
+    hdi_hi: float | None = None
+    ratio: float | None = None
+    games: int | None = None
+    status: str = ""
+    reason: str = ""
+
+
+@dataclass(frozen=True)
+class Member:
+    """One row of the `opponents` table: a campaign opponent and its cluster."""
+
+    name: str
+    cluster: str
+    distribution: tuple[float, ...] | None = None
+    corners: int | None = None
+
+
+@dataclass(frozen=True)
+class Selection:
+    """The Selector's answer for one opponent."""
+
+    team: str
+    cluster: str
+    placed_by: Placement
+    formation: str
+    formation_spec_json: str
+    """The campaign's entry for the formation, as JSON text (see `formation_spec`)."""
+    distance: float | None = None
+    """Mean EMD (m) to the cluster's members; None for a known team."""
+    corners: int | None = None
+    """Corner kicks the opponent's distribution came from (placement from a log)."""
+    candidates: tuple[tuple[str, float], ...] = ()
+    """Every cluster with its mean EMD to the opponent, nearest first."""
+    mean: float | None = None
+    hdi: tuple[float, float] | None = None
+    ratio: float | None = None
+    games: int | None = None
+    status: str = ""
+    reason: str = ""
+
+    @property
+    def formation_spec(self) -> dict[str, Any]:
+        return dict(json.loads(self.formation_spec_json))
+
+    @property
+    def formation_path(self) -> str | None:
+        """The formation's directory or file as the campaign gives it, if it has one."""
+        spec = self.formation_spec
+        for key in FORMATION_PATH_KEYS:
+            if isinstance(spec.get(key), str):
+                return str(spec[key])
+        return None
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "team": self.team,
+            "cluster": self.cluster,
+            "placed_by": str(self.placed_by),
+            "distance": self.distance,
+            "corners": self.corners,
+            "candidates": [{"cluster": c, "distance": d} for c, d in self.candidates],
+            "formation": self.formation,
+            "formation_spec": self.formation_spec,
+            "mean": self.mean,
+            "hdi": list(self.hdi) if self.hdi else None,
+            "ratio": self.ratio,
+            "games": self.games,
+            "status": self.status,
+            "reason": self.reason,
+        }
+
+    def describe(self) -> str:
+        """The human text of `cornerfarm select`."""
+        lines = [f"opponent   {self.team}"]
+        if self.placed_by is Placement.KNOWN:
+            lines.append(f"cluster    {self.cluster} (known team)")
+        else:
+            others = ", ".join(f"{c} {d:.2f} m" for c, d in self.candidates[1:]) or "none"
+            lines.append(
+                f"cluster    {self.cluster} ({self.placed_by}: {self.distance:.2f} m over "
+                f"{self.corners} corner kick(s); other clusters: {others})"
+            )
+        path = self.formation_path
+        lines.append(f"formation  {self.formation}" + (f" ({path})" if path else ""))
+        sure = []
+        if self.mean is not None:
+            sure.append(f"posterior mean {self.mean:.3f}")
+        if self.hdi is not None:
+            sure.append(f"HDI [{self.hdi[0]:.3f}, {self.hdi[1]:.3f}]")
+        if self.ratio is not None:
+            sure.append(f"ratio {self.ratio:.2f} to the runner-up")
+        if self.games is not None:
+            sure.append(f"{self.games} games")
+        lines.append("success    " + (", ".join(sure) or "no estimate stored"))
+        status = self.status + (f" ({self.reason})" if self.reason else "")
+        if status:
+            lines.append(f"status     {status}")
+        return "\n".join(lines)
+
+
+def place(
+    team: str,
+    observed: TeamDistribution | None,
+    members: Sequence[Member],
+    associations: Sequence[Association],
+    formations: Mapping[str, Mapping[str, Any]],
+    partition: Partition,
+) -> Selection:
+    """Place `team` (by name, else by its `observed` distribution) and give its formation."""
+    by_name = {m.name: m for m in members}
+    if team in by_name:
+        return _with_formation(
+            team, by_name[team].cluster, Placement.KNOWN, associations, formations
+        )
+    if observed is None:
+        raise SelectionError(
+            f"unknown team {team!r}: it is not one of the {len(by_name)} opponents of the "
+            "campaign; give a game log in which it defends corner kicks (--log)"
+        )
+    if observed.corners == 0:
+        raise SelectionError(f"team {team!r} defends no corner kick in the log given")
+    if len(observed.distribution) != partition.size:
+        raise SelectionError(
+            f"team {team!r}: distribution has {len(observed.distribution)} entries, "
+            f"the partition has {partition.size} blocks"
+        )
+    candidates = nearest_clusters(observed.distribution, members, partition)
+    if not candidates:
+        raise SelectionError(
+            "no cluster has a member with a stored distribution, so an unknown team "
+            "cannot be compared with any"
+        )
+    cluster, distance = candidates[0]
+    selection = _with_formation(team, cluster, Placement.NEAREST, associations, formations)
+    return replace(selection, distance=distance, corners=observed.corners, candidates=candidates)
+
+
+def nearest_clusters(
+    distribution: Sequence[float], members: Sequence[Member], partition: Partition
+) -> tuple[tuple[str, float], ...]:
+    """Each cluster with the mean EMD from `distribution` to its members, nearest first."""
+    ground = GroundDistance(partition.ground_distance())
+    sums: dict[str, list[float]] = {}
+    for member in members:
+        if member.distribution is None:
+            continue
+        if len(member.distribution) != partition.size:
+            raise SelectionError(
+                f"opponent {member.name!r}: stored distribution has "
+                f"{len(member.distribution)} entries, the partition has {partition.size}"
+            )
+        sums.setdefault(member.cluster, []).append(ground.emd(distribution, member.distribution))
+    means = ((cluster, math.fsum(d) / len(d)) for cluster, d in sums.items())
+    return tuple(sorted(means, key=lambda item: (item[1], item[0])))
+
+
+def _with_formation(
+    team: str,
+    cluster: str,
+    placed_by: Placement,
+    associations: Sequence[Association],
+    formations: Mapping[str, Mapping[str, Any]],
+) -> Selection:
+    row = next((a for a in associations if a.cluster == cluster), None)
+    if row is None or not row.formation:
+        state = f" (status {row.status}: {row.reason})" if row is not None and row.status else ""
+        raise SelectionError(
+            f"team {team!r} is in cluster {cluster!r}, which has no associated formation "
+            f"yet{state}; run the campaign further"
+        )
+    spec = formations.get(row.formation, {"name": row.formation})
+    hdi = (row.hdi_lo, row.hdi_hi) if row.hdi_lo is not None and row.hdi_hi is not None else None
+    return Selection(
+        team=team,
+        cluster=cluster,
+        placed_by=placed_by,
+        formation=row.formation,
+        formation_spec_json=json.dumps(dict(spec), sort_keys=True),
+        mean=row.mean,
+        hdi=hdi,
+        ratio=row.ratio,
+        games=row.games,
+        status=row.status,
+        reason=row.reason,
+    )
+
+
+# --- reading the campaign database and the log -----------------------------------------
+
+
+@dataclass(frozen=True)
+class SelectorData:
+    """What the Selector needs from the campaign database."""
+
+    members: tuple[Member, ...]
+    associations: tuple[Association, ...]
+    formations: Mapping[str, Mapping[str, Any]]
+    partition: Partition
+
+
+def read_db(db_path: str | Path) -> SelectorData:
+    """Read the four tables the Selector uses, with SQLite opened read-only."""
+    path = Path(db_path)
+    if not path.is_file():
+        raise StoreError(f"{path}: no such campaign database")
+    try:
+        connection = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
+    except sqlite3.Error as exc:
+        raise StoreError(f"{path}: cannot open the campaign database: {exc}") from exc
+    try:
+        return _read_tables(connection, path)
+    except sqlite3.Error as exc:
+        raise StoreError(f"{path}: not a campaign database the Selector can read: {exc}") from exc
+    finally:
+        connection.close()
+
+
+def _read_tables(connection: sqlite3.Connection, path: Path) -> SelectorData:
+    formations: dict[str, Mapping[str, Any]] = {}
+    for name, spec in connection.execute("SELECT name, spec FROM formations"):
+        formations[name] = _json_value(spec, path, f"formations[{name!r}].spec", dict) or {}
+    members = tuple(
+        Member(
+            name,
+            cluster,
+            tuple(float(v) for v in _json_value(dist, path, f"opponents[{name!r}]", list))
+            if dist is not None
+            else None,
+            corners,
+        )
+        for name, cluster, dist, corners in connection.execute(
+            "SELECT name, cluster, distribution, corners FROM opponents ORDER BY name"
+        )
+    )
+    associations = tuple(
+        Association(*row)
+        for row in connection.execute(
+            "SELECT cluster, formation, mean, hdi_lo, hdi_hi, ratio, games, "
+            "COALESCE(status, ''), COALESCE(reason, '') FROM association ORDER BY cluster"
+        )
+    )
+    partition = default_partition()
+    row = connection.execute("SELECT value FROM meta WHERE key = 'partition'").fetchone()
+    if row is not None and row[0]:
+        data = _json_value(row[0], path, "meta['partition']", dict)
+        try:
+            partition = Partition.from_dict(data, f"{path}: meta['partition']")
+        except ConfigError as exc:
+            raise StoreError(f"{path}: the stored partition is not valid: {exc}") from exc
+    return SelectorData(members, associations, formations, partition)
+
+
+def _json_value(text: str, path: Path, where: str, kind: type) -> Any:
+    try:
+        value = json.loads(text)
+    except (TypeError, json.JSONDecodeError) as exc:
+        raise StoreError(f"{path}: {where} is not valid JSON: {exc}") from exc
+    if not isinstance(value, kind):
+        raise StoreError(f"{path}: {where}: expected a JSON {kind.__name__}")
+    return value
+
+
+def select(
+    db_path: str | Path,
+    team: str | None = None,
+    log: str | Path | None = None,
+    *,
+    us: str | None = None,
+) -> Selection:
+    """The formation to use against `team`, or against the opponent playing in `log`.
+
+    With a log and no team, the opponent is the log's one team with defended corner
+    kicks that is not `us`. Raises SelectionError when the opponent cannot be placed.
+    """
+    data = read_db(db_path)
+    known = {m.name for m in data.members}
+    if team is not None and (log is None or team in known):
+        return place(team, None, data.members, data.associations, data.formations, data.partition)
+    if log is None:
+        raise SelectionError("name the opponent (team) or give a game log it played (log)")
+    collection = collect([log], data.partition)
+    if collection.problems:
+        raise LogFormatError(collection.problems[0].message)
+    observed = {t.name: t for t in collection.teams}
+    everyone = sorted([*observed, *(u.name for u in collection.unplaced)])
+    if team is None:
+        theirs = [name for name in observed if name != us]
+        if len(theirs) != 1:
+            found = ", ".join(theirs) or "none"
+            raise SelectionError(
+                f"{log}: cannot tell the opponent: teams defending corner kicks other than "
+                f"ours: {found}; name it with --team (or ours with --us)"
+            )
+        team = theirs[0]
+        if team in known:
+            return place(
+                team, None, data.members, data.associations, data.formations, data.partition
+            )
+    if team not in observed:
+        reason = (
+            "defends no corner kick in it"
+            if team in everyone
+            else f"does not play in it (teams: {', '.join(everyone) or 'none'})"
+        )
+        raise SelectionError(f"{log}: team {team!r} {reason}, so it cannot be placed")
+    return place(
+        team, observed[team], data.members, data.associations, data.formations, data.partition
+    )
