@@ -1,0 +1,297 @@
+"""The rcss backend's settings: `backend.params` and the team entries of a campaign.
+
+`check_spec` is what the campaign loader calls; it checks shape only (types, names,
+placeholders), because the campaign is read where the binaries need not be. Whether a
+machine can run a game is `missing()`'s question, asked on the worker.
+
+backend.params keys (all optional):
+  rcssserver        path or name of the server binary (env CORNERFARM_RCSSSERVER wins)
+  host              address the teams and the trainer use (127.0.0.1)
+  player, coach     default launch templates of a team entry
+  vars              extra placeholders for the templates; values expand $ENV variables
+  env               extra environment of every game process; values expand $ENV variables
+  base_formation_dir  where a team's other formation files come from for `formation_file`
+  move_players_home   move all 22 to their formation's home positions before each kick (true)
+  corner_side       alternate | top | bottom (alternate)
+  game_log, text_log, transcript   keep the gzipped .rcg / .rcl / the trainer's transcript
+  time_limit_s      wall time limit of one game (30 + 2 s per corner)
+  connect_timeout_s seconds for 11 + 11 players to connect (60)
+  think_timeout_s   seconds without a server cycle before the server counts as hung (10)
+  max_restages      corners staged again (never kicked) before the game fails (10)
+  port_base         first player port tried (16000)
+  half_time_s       rcssserver half time in seconds (3000)
+  server_options    {server::NAME: value} passed to rcssserver as is
+  rules             {touch_cycles, capture_grace, kick_timeout, play_timeout,
+                     shot_min_speed, shot_max_x}: how a corner is judged
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field, fields
+from pathlib import Path
+from typing import Any
+
+from cornerfarm.common.errors import ConfigError
+from cornerfarm.worker.rcss import server
+from cornerfarm.worker.rcss.outcomes import Rules
+from cornerfarm.worker.rcss.teams import PLACEHOLDERS, expand
+
+ENV_SERVER = "CORNERFARM_RCSSSERVER"
+DEFAULT_SERVER = "rcssserver"
+OUR_HOME_FILE = "kickin-our-formation.conf"
+"""helios-base uses this formation for our corner kicks (and kick-ins)."""
+THEIR_HOME_FILE = "setplay-opp-formation.conf"
+"""helios-base uses this formation to defend the opponent's set plays, corners included."""
+HELIOS_FORMATION_FILES = (
+    "before-kick-off.conf",
+    "defense-formation.conf",
+    "goal-kick-opp.conf",
+    "goal-kick-our.conf",
+    "goalie-catch-opp.conf",
+    "goalie-catch-our.conf",
+    "goalie-formation.conf",
+    "indirect-freekick-opp-formation.conf",
+    "indirect-freekick-our-formation.conf",
+    "kickin-our-formation.conf",
+    "normal-formation.conf",
+    "offense-formation.conf",
+    "setplay-opp-formation.conf",
+    "setplay-our-formation.conf",
+)
+"""The files a helios-base `--config_dir` must hold (it reads all 14 at start-up)."""
+
+PARAM_KEYS = {
+    "rcssserver": str,
+    "host": str,
+    "player": str,
+    "coach": str,
+    "vars": dict,
+    "env": dict,
+    "base_formation_dir": str,
+    "move_players_home": bool,
+    "corner_side": str,
+    "game_log": bool,
+    "text_log": bool,
+    "transcript": bool,
+    "time_limit_s": (int, float),
+    "connect_timeout_s": (int, float),
+    "think_timeout_s": (int, float),
+    "max_restages": int,
+    "port_base": int,
+    "half_time_s": int,
+    "server_options": dict,
+    "rules": dict,
+}
+TEAM_KEYS = {
+    "name": str,
+    "cluster": str,
+    "team": str,
+    "formation_dir": str,
+    "formation_file": str,
+    "formation_role": str,
+    "base_formation_dir": str,
+    "home_formation": str,
+    "player": str,
+    "coach": str,
+    "goalie_flag": str,
+    "vars": dict,
+}
+RULE_KEYS = {
+    "touch_cycles",
+    "capture_grace",
+    "kick_timeout",
+    "play_timeout",
+    "shot_min_speed",
+    "shot_max_x",
+}
+CORNER_SIDES = {"alternate": (-1, 1), "top": (-1,), "bottom": (1,)}
+
+
+@dataclass(frozen=True)
+class TeamSpec:
+    """One team entry of the campaign (a formation or an opponent), resolved."""
+
+    label: str
+    team: str
+    """The name the team plays under (at most 15 characters, no spaces)."""
+    player: str
+    coach: str
+    goalie_flag: str
+    formation_dir: Path | None
+    formation_file: Path | None
+    formation_role: str
+    base_formation_dir: Path | None
+    home_formation: str
+    vars: dict[str, str] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Params:
+    rcssserver: str = DEFAULT_SERVER
+    host: str = "127.0.0.1"
+    player: str = ""
+    coach: str = ""
+    vars: dict[str, str] = field(default_factory=dict)
+    env: dict[str, str] = field(default_factory=dict)
+    base_formation_dir: str = ""
+    move_players_home: bool = True
+    corner_side: str = "alternate"
+    game_log: bool = False
+    text_log: bool = False
+    transcript: bool = False
+    time_limit_s: float = 0.0
+    """0: 30 s plus 2 s per corner."""
+    connect_timeout_s: float = 60.0
+    think_timeout_s: float = 10.0
+    max_restages: int = 10
+    port_base: int = 16000
+    half_time_s: int = server.HALF_TIME_S
+    server_options: dict[str, str] = field(default_factory=dict)
+    rules: dict[str, float] = field(default_factory=dict)
+
+    def time_limit(self, corners: int) -> float:
+        return self.time_limit_s or 30.0 + 2.0 * corners
+
+    def corner_signs(self) -> tuple[int, ...]:
+        return CORNER_SIDES[self.corner_side]
+
+    def judge(self, attackers: str, side: str = "l") -> Rules:
+        known = {f.name for f in fields(Rules)}
+        return Rules(
+            attackers=attackers, side=side, **{k: v for k, v in self.rules.items() if k in known}
+        )
+
+
+def check_spec(kind: str, spec: dict[str, Any]) -> list[str]:
+    """Problems with one campaign entry: kind is 'params', 'formation' or 'opponent'."""
+    if kind == "params":
+        return _check_params(spec)
+    if kind in ("formation", "opponent"):
+        return _check_team(kind, spec)
+    return [f"unknown kind {kind!r}: expected params, formation or opponent"]
+
+
+def _check_types(where: str, spec: dict[str, Any], keys: dict[str, Any]) -> list[str]:
+    if not isinstance(spec, dict):
+        return [f"{where}: expected a mapping, got {type(spec).__name__}"]
+    problems = []
+    for key, value in spec.items():
+        if key not in keys:
+            problems.append(f"{where}: unknown key {key!r}; known: {', '.join(sorted(keys))}")
+        elif not isinstance(value, keys[key]) or (
+            isinstance(value, bool) and keys[key] is not bool
+        ):
+            expected = getattr(keys[key], "__name__", "number")
+            problems.append(f"{where}.{key}: expected {expected}, got {value!r}")
+    return problems
+
+
+def _check_params(spec: dict[str, Any]) -> list[str]:
+    problems = _check_types("backend.params", spec, PARAM_KEYS)
+    if problems:
+        return problems
+    side = spec.get("corner_side", "alternate")
+    if side not in CORNER_SIDES:
+        problems.append(
+            f"backend.params.corner_side: expected one of {', '.join(CORNER_SIDES)}, got {side!r}"
+        )
+    for key in ("time_limit_s", "connect_timeout_s", "think_timeout_s"):
+        if key in spec and spec[key] <= 0:
+            problems.append(f"backend.params.{key}: expected a positive number, got {spec[key]}")
+    if "port_base" in spec and not 1024 <= spec["port_base"] <= 65000:
+        problems.append(f"backend.params.port_base: expected 1024..65000, got {spec['port_base']}")
+    for key in spec.get("rules", {}):
+        if key not in RULE_KEYS:
+            problems.append(
+                f"backend.params.rules: unknown key {key!r}; known: {', '.join(sorted(RULE_KEYS))}"
+            )
+    vars_ = {**spec.get("vars", {})}
+    for key in ("player", "coach"):
+        if spec.get(key):
+            problems += _check_template(f"backend.params.{key}", spec[key], vars_)
+    return problems
+
+
+def _check_team(kind: str, spec: dict[str, Any]) -> list[str]:
+    where = f"{kind} {spec.get('name', '?')!s}" if isinstance(spec, dict) else kind
+    problems = _check_types(where, spec, TEAM_KEYS)
+    if problems:
+        return problems
+    if "formation_dir" in spec and "formation_file" in spec:
+        problems.append(f"{where}: give formation_dir or formation_file, not both")
+    if "formation_dir" not in spec and "formation_file" not in spec:
+        problems.append(
+            f"{where}: needs formation_dir (a helios-base formation directory) "
+            f"or formation_file (one formation file)"
+        )
+    team = spec.get("team", spec.get("name", ""))
+    if team and (len(team) > 15 or not team.replace("_", "").replace("-", "").isalnum()):
+        problems.append(
+            f"{where}.team: a team name has at most 15 letters, digits, '_' or '-', got {team!r}"
+        )
+    role = spec.get("formation_role")
+    if role is not None and role not in HELIOS_FORMATION_FILES:
+        problems.append(
+            f"{where}.formation_role: expected one of the helios-base file names "
+            f"({', '.join(HELIOS_FORMATION_FILES)}), got {role!r}"
+        )
+    for key in ("player", "coach"):
+        if spec.get(key):
+            problems += _check_template(f"{where}.{key}", spec[key], spec.get("vars", {}))
+    return problems
+
+
+def _check_template(where: str, template: str, vars_: dict[str, Any]) -> list[str]:
+    values = {name: "x" for name in (*PLACEHOLDERS, *vars_)}
+    try:
+        expand(template, values)
+    except ConfigError as exc:
+        return [f"{where}: {p}" for p in exc.problems]
+    return []
+
+
+def resolve_params(raw: dict[str, Any]) -> Params:
+    """Params from `backend.params` (checked), with $ENV expanded and CORNERFARM_RCSSSERVER."""
+    problems = _check_params(raw)
+    if problems:
+        raise ConfigError(problems)
+    values = dict(raw)
+    values["vars"] = {k: os.path.expandvars(str(v)) for k, v in raw.get("vars", {}).items()}
+    values["env"] = {k: os.path.expandvars(str(v)) for k, v in raw.get("env", {}).items()}
+    values["server_options"] = {str(k): str(v) for k, v in raw.get("server_options", {}).items()}
+    values["rcssserver"] = os.environ.get(ENV_SERVER) or raw.get("rcssserver", DEFAULT_SERVER)
+    return Params(**values)
+
+
+def resolve_team(kind: str, raw: dict[str, Any], params: Params) -> TeamSpec:
+    """A TeamSpec from a formation/opponent entry, with the params' defaults filled in."""
+    problems = _check_team(kind, raw)
+    if problems:
+        raise ConfigError(problems)
+    label = str(raw.get("name", kind))
+    player = raw.get("player") or params.player
+    if not player:
+        raise ConfigError(
+            f"{kind} {label}: no player launch template (set {kind}.player or "
+            f"backend.params.player)"
+        )
+
+    def path(key: str) -> Path | None:
+        value = raw.get(key) or (params.base_formation_dir if key == "base_formation_dir" else "")
+        return Path(os.path.expandvars(value)).expanduser() if value else None
+
+    ours = kind == "formation"
+    return TeamSpec(
+        label=label,
+        team=str(raw.get("team", label)),
+        player=player,
+        coach=raw.get("coach", params.coach),
+        goalie_flag=raw.get("goalie_flag", "-g"),
+        formation_dir=path("formation_dir"),
+        formation_file=path("formation_file"),
+        formation_role=raw.get("formation_role", OUR_HOME_FILE if ours else THEIR_HOME_FILE),
+        base_formation_dir=path("base_formation_dir"),
+        home_formation=raw.get("home_formation", OUR_HOME_FILE if ours else THEIR_HOME_FILE),
+        vars={k: os.path.expandvars(str(v)) for k, v in raw.get("vars", {}).items()},
+    )

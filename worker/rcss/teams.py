@@ -1,0 +1,146 @@
+"""Team launch templates, and the one process group that holds every process of a game.
+
+A template is a command line with placeholders, expanded token by token after shell-like
+splitting, so a value with spaces stays one argument and a placeholder that expands to
+nothing (`{goalie_flag}` for a field player) drops out. Every process of a game (server,
+22 players, 2 coaches) joins the server's process group; clean-up signals that group, and
+never looks a process up by name.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import shlex
+import shutil
+import signal
+import subprocess
+import time
+from collections.abc import Mapping
+from pathlib import Path
+from typing import IO
+
+from cornerfarm.common.errors import BackendError, ConfigError
+
+PLACEHOLDERS = (
+    "host",
+    "port",
+    "coach_port",
+    "olcoach_port",
+    "team",
+    "formation_dir",
+    "goalie_flag",
+    "unum",
+    "workdir",
+)
+"""Placeholders every launch template may use; campaign `vars` add more."""
+KILL_GRACE_S = 2.0
+"""Seconds between SIGTERM and SIGKILL to the game's process group."""
+
+
+def expand(template: str, values: Mapping[str, object]) -> list[str]:
+    """The argument vector of `template` with its placeholders filled in."""
+    try:
+        tokens = shlex.split(template)
+    except ValueError as exc:
+        raise ConfigError(f"launch template {template!r} does not split: {exc}") from exc
+    argv = []
+    for token in tokens:
+        try:
+            value = token.format_map(values)
+        except KeyError as exc:
+            known = ", ".join("{" + k + "}" for k in values)
+            raise ConfigError(
+                f"launch template {template!r} uses unknown placeholder {{{exc.args[0]}}}; "
+                f"known: {known}"
+            ) from exc
+        except (ValueError, IndexError) as exc:
+            raise ConfigError(f"launch template {template!r}: bad placeholder: {exc}") from exc
+        if value != "":
+            argv.append(value)
+    if not argv:
+        raise ConfigError(f"launch template {template!r} expands to an empty command")
+    return argv
+
+
+def program_problem(argv: list[str], env: Mapping[str, str] | None = None) -> str | None:
+    """Why the program of `argv` cannot be started here, or None when it can."""
+    program = argv[0]
+    if "$" in program:
+        return f"{program!r}: an environment variable in it is not set"
+    search = (env or os.environ).get("PATH", os.defpath)
+    if os.sep in program:
+        path = Path(program)
+        if not path.is_file():
+            return f"{program} does not exist"
+        if not os.access(path, os.X_OK):
+            return f"{program} is not executable"
+        return None
+    if shutil.which(program, path=search) is None:
+        return f"{program!r} is not on PATH"
+    return None
+
+
+class ProcessGroup:
+    """The processes of one game, in one process group led by the first one started."""
+
+    def __init__(self) -> None:
+        self.pgid: int | None = None
+        self.processes: list[tuple[str, subprocess.Popen[bytes]]] = []
+        self._logs: list[IO[bytes]] = []
+
+    def start(
+        self,
+        label: str,
+        argv: list[str],
+        *,
+        env: Mapping[str, str],
+        cwd: Path,
+        log: Path,
+    ) -> subprocess.Popen[bytes]:
+        out = open(log, "ab")  # noqa: SIM115 - closed in close()
+        self._logs.append(out)
+        try:
+            proc = subprocess.Popen(
+                argv,
+                env=dict(env),
+                cwd=cwd,
+                stdin=subprocess.DEVNULL,
+                stdout=out,
+                stderr=subprocess.STDOUT,
+                process_group=0 if self.pgid is None else self.pgid,
+            )
+        except OSError as exc:
+            raise BackendError(f"cannot start {label} ({argv[0]}): {exc.strerror}") from exc
+        if self.pgid is None:
+            self.pgid = proc.pid
+        self.processes.append((label, proc))
+        return proc
+
+    def exited(self) -> list[tuple[str, int]]:
+        """(label, exit code) of every process that has ended."""
+        return [(label, rc) for label, p in self.processes if (rc := p.poll()) is not None]
+
+    def kill(self, grace_s: float = KILL_GRACE_S) -> None:
+        """SIGTERM the whole group, SIGKILL it after `grace_s`, reap everything."""
+        if self.pgid is not None:
+            self._signal(signal.SIGTERM)
+            deadline = time.monotonic() + grace_s
+            for _, proc in self.processes:
+                try:
+                    proc.wait(timeout=max(0.0, deadline - time.monotonic()))
+                except subprocess.TimeoutExpired:
+                    break
+            self._signal(signal.SIGKILL)
+        for _, proc in self.processes:
+            if proc.poll() is None:
+                proc.kill()
+            proc.wait()
+        for out in self._logs:
+            out.close()
+        self._logs.clear()
+
+    def _signal(self, sig: signal.Signals) -> None:
+        assert self.pgid is not None
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            os.killpg(self.pgid, sig)
