@@ -17,6 +17,9 @@ ALLOCATIONS = ("blocks", "top-two")
 """blocks: M games per active formation per round (the paper); top-two: Top-Two Thompson."""
 GOALS = ("best", "ranking")
 """best: stop once the best formation is certain; ranking: stop once every pair is decided."""
+CHECK_ORDERS = ("rope-first", "sign-first")
+"""paper rule: whether "HDI inside the ROPE" (equal) is checked before "HDI excludes 0"
+(rope-first, Kruschke's order) or after (sign-first). See coordinator/decision.py."""
 
 DEFAULT_PRIOR = (2.0, 2.0)
 DEFAULT_MASS = 0.95
@@ -46,6 +49,9 @@ class DecisionPolicy:
     goal: str = "best"
     max_games: int = DEFAULT_MAX_GAMES
     top_two_beta: float = DEFAULT_TOP_TWO_BETA
+    check_order: str = "rope-first"
+    """paper rule: which of "equal" (HDI inside the ROPE) and "greater"/"less" (HDI on one
+    side of 0) is checked first when both hold."""
 
     def __post_init__(self) -> None:
         a, b = self.prior
@@ -59,6 +65,15 @@ class DecisionPolicy:
         if not lo < hi:
             raise InvalidInputError(
                 f"rope must be a non-empty interval [low, high] with low < high, got {self.rope!r}"
+            )
+        if self.rule == "paper" and min(a, b) < 1.0:
+            raise InvalidInputError(
+                "the paper rule needs a prior with a, b >= 1, so that every difference of "
+                f"posteriors has a single HDI interval; got {self.prior!r}"
+            )
+        if self.check_order not in CHECK_ORDERS:
+            raise InvalidInputError(
+                f"check_order must be one of {', '.join(CHECK_ORDERS)}, got {self.check_order!r}"
             )
         if self.rule not in RULES:
             raise InvalidInputError(f"rule must be one of {', '.join(RULES)}, got {self.rule!r}")

@@ -1,0 +1,107 @@
+"""Which formation plays the next games: blocks (the paper) or Top-Two Thompson sampling.
+
+blocks: every active formation plays M games per round, and formations are compared
+only between rounds, as in the paper's experiments (M = 10 or 60).
+
+top-two (Russo 2016, "Simple Bayesian algorithms for best arm identification"): draw a
+success rate for each active formation from its posterior; with probability beta play
+the formation whose draw is highest (the leader), otherwise play a challenger: the
+highest of a fresh draw that is not led by the same formation. Over time each formation
+gets close to the share of games that identifies the best one fastest, instead of the
+equal share that blocks give. Randomness comes only from the generator passed in.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from cornerfarm.common.errors import InvalidInputError
+
+CHALLENGER_REDRAWS = 64
+"""Fresh draws tried for a challenger before taking the runner-up of the last draw."""
+
+
+def blocks_schedule(active: Sequence[str], block_games: int) -> tuple[str, ...]:
+    """One round of the paper: `block_games` games for every active formation, in turn."""
+    if block_games < 1:
+        raise InvalidInputError(f"block_games must be at least 1, got {block_games!r}")
+    return tuple(name for _ in range(block_games) for name in active)
+
+
+def top_two_draws(
+    a: ArrayLike,
+    b: ArrayLike,
+    active: ArrayLike,
+    beta: float,
+    rng: np.random.Generator,
+    count: int,
+) -> NDArray[np.intp]:
+    """Indices of the formations to play `count` games, drawn by Top-Two Thompson sampling.
+
+    `a`, `b` have the Beta posterior of every formation, `active` marks those still in.
+    """
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    active = np.asarray(active, dtype=bool)
+    if not 0.0 < beta < 1.0:
+        raise InvalidInputError(f"top-two beta must be strictly between 0 and 1, got {beta!r}")
+    if count < 0:
+        raise InvalidInputError(f"count must be non-negative, got {count!r}")
+    choices = np.flatnonzero(active)
+    if choices.size == 0:
+        raise InvalidInputError("top-two needs at least one active formation, got none")
+    if choices.size == 1 or count == 0:
+        return np.full(count, choices[0], dtype=np.intp)
+    out = np.empty(count, dtype=np.intp)
+    ca, cb = a[choices], b[choices]
+    for i in range(count):
+        leader = int(np.argmax(rng.beta(ca, cb)))
+        if rng.random() < beta:
+            out[i] = choices[leader]
+            continue
+        out[i] = choices[_challenger(ca, cb, leader, rng)]
+    return out
+
+
+def _challenger(a: NDArray, b: NDArray, leader: int, rng: np.random.Generator) -> int:
+    draw = rng.beta(a, b)
+    for _ in range(CHALLENGER_REDRAWS):
+        best = int(np.argmax(draw))
+        if best != leader:
+            return best
+        draw = rng.beta(a, b)
+    draw[leader] = -np.inf
+    return int(np.argmax(draw))
+
+
+def top_two_many(
+    a: NDArray,
+    b: NDArray,
+    active: NDArray,
+    beta: float,
+    rng: np.random.Generator,
+) -> NDArray[np.intp]:
+    """One Top-Two choice per row of (runs, formations) arrays, for simulations."""
+    masked = np.where(active, rng.beta(a, b), -np.inf)
+    leader = np.argmax(masked, axis=1)
+    choice = leader.copy()
+    want = rng.random(a.shape[0]) >= beta
+    pending = want & (active.sum(axis=1) > 1)
+    for _ in range(CHALLENGER_REDRAWS):
+        if not pending.any():
+            break
+        idx = np.flatnonzero(pending)
+        draw = np.where(active[idx], rng.beta(a[idx], b[idx]), -np.inf)
+        best = np.argmax(draw, axis=1)
+        found = best != leader[idx]
+        choice[idx[found]] = best[found]
+        pending[idx[found]] = False
+    if pending.any():
+        idx = np.flatnonzero(pending)
+        draw = np.where(active[idx], rng.beta(a[idx], b[idx]), -np.inf)
+        draw[np.arange(idx.size), leader[idx]] = -np.inf
+        choice[idx] = np.argmax(draw, axis=1)
+    return choice
