@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import os
 import subprocess
+import tempfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -92,14 +93,17 @@ def server_env(home: Path, base: dict[str, str] | None = None) -> dict[str, str]
 def server_version(binary: str, env: dict[str, str] | None = None, timeout: float = 10.0) -> str:
     """rcssserver's version as it prints it (`rcssserver-19.0.0` -> `19.0.0`)."""
     try:
-        done = subprocess.run(
-            [binary, "--version"],
-            capture_output=True,
-            text=True,
-            timeout=timeout,
-            env=env,
-            stdin=subprocess.DEVNULL,
-        )
+        # rcssserver writes its config files even for --version: keep them in a scratch home.
+        with tempfile.TemporaryDirectory(prefix="rcss-version-") as scratch:
+            done = subprocess.run(
+                [binary, "--version"],
+                capture_output=True,
+                text=True,
+                timeout=timeout,
+                env=server_env(Path(scratch), env),
+                cwd=scratch,
+                stdin=subprocess.DEVNULL,
+            )
     except FileNotFoundError as exc:
         raise BackendError(f"rcssserver not found at {binary!r}") from exc
     except (OSError, subprocess.TimeoutExpired) as exc:
