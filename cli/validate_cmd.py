@@ -1,0 +1,119 @@
+"""`cornerfarm validate`: the paper's system validation of the decision engine."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from rich.console import Console
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+from cornerfarm.cli import exitcodes
+from cornerfarm.common.errors import CornerfarmError
+from cornerfarm.coordinator.policy import ALLOCATIONS, CHECK_ORDERS, RULES, DecisionPolicy
+from cornerfarm.coordinator.validation import ValidationSettings, format_table, run_validation
+
+
+def register(subparsers: Any) -> None:
+    parser = subparsers.add_parser(
+        "validate",
+        help="check how well the decision engine orders known success rates",
+        description="The paper's system validation: pairs of known success rates whose "
+        "difference falls in 0.01-wide bins, n samples per formation per step, the "
+        "decision engine deciding. Prints a table per bin; optionally JSON and a figure.",
+    )
+    defaults = ValidationSettings()
+    parser.add_argument("--n", type=_positive, default=defaults.n, help="samples per step (20)")
+    parser.add_argument(
+        "--max-steps",
+        type=_positive,
+        default=defaults.max_steps,
+        help="steps before a pair counts as undecided (50)",
+    )
+    parser.add_argument(
+        "--pairs-per-bin",
+        type=_positive,
+        default=defaults.pairs_per_bin,
+        help="pairs per 0.01-wide bin (10)",
+    )
+    parser.add_argument("--bins", type=_positive, default=defaults.bins, help="bins (10)")
+    parser.add_argument("--rule", choices=RULES, default=defaults.rule, help="paper or glr")
+    parser.add_argument(
+        "--allocation",
+        choices=ALLOCATIONS,
+        default=defaults.allocation,
+        help="blocks (n per formation per step) or top-two (2n shared)",
+    )
+    parser.add_argument(
+        "--check-order",
+        choices=CHECK_ORDERS,
+        default="rope-first",
+        help="paper rule: check the ROPE before the sign, or after",
+    )
+    parser.add_argument(
+        "--hdi-shortcut",
+        action="store_true",
+        help="paper rule: difference from the two HDIs, as in the paper",
+    )
+    parser.add_argument(
+        "--delta",
+        type=float,
+        default=DecisionPolicy().delta,
+        help="glr rule: error probability (0.05)",
+    )
+    parser.add_argument("--seed", type=int, default=defaults.seed, help="random seed (0)")
+    parser.add_argument("--json", type=Path, metavar="OUT", help="write the results as JSON")
+    parser.add_argument("--plot", type=Path, metavar="OUT.png", help="write the figure")
+    parser.set_defaults(func=run)
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def run(args: argparse.Namespace) -> int:
+    policy = DecisionPolicy(
+        check_order=args.check_order, hdi_shortcut=args.hdi_shortcut, delta=args.delta
+    )
+    settings = ValidationSettings(
+        n=args.n,
+        max_steps=args.max_steps,
+        pairs_per_bin=args.pairs_per_bin,
+        bins=args.bins,
+        rule=args.rule,
+        allocation=args.allocation,
+        seed=args.seed,
+        policy=policy,
+    )
+    console = Console(stderr=True)
+    columns = (
+        TextColumn("validating"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TextColumn("steps"),
+        TimeElapsedColumn(),
+    )
+    with Progress(
+        *columns, console=console, transient=True, disable=not console.is_terminal
+    ) as bar:
+        task = bar.add_task("validate", total=settings.max_steps)
+        report = run_validation(settings, lambda done, _: bar.update(task, completed=done))
+    print(format_table(report))
+    try:
+        if args.json:
+            args.json.write_text(json.dumps(report.to_json(), indent=2) + "\n")
+        if args.plot:
+            from cornerfarm.coordinator.validation_plot import plot_validation
+
+            plot_validation(report, args.plot)
+    except OSError as exc:
+        raise CornerfarmError(f"cannot write {exc.filename}: {exc.strerror}") from exc
+    return exitcodes.OK
