@@ -1,0 +1,271 @@
+"""The Selector: the pure placement, the database reader, and `cornerfarm select`."""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cornerfarm.common.emd import GroundDistance
+from cornerfarm.common.errors import SelectionError, StoreError
+from cornerfarm.common.partition import Block, Partition, default_partition
+from cornerfarm.coordinator.distributions import TeamDistribution
+from cornerfarm.coordinator.selector import (
+    Association,
+    Member,
+    Placement,
+    place,
+    select,
+)
+
+from .rcgfixtures import StagedCorner, write_log
+
+PARTITION = default_partition()
+PACKED = [(51.0, -3.0 + k * 0.6) for k in range(9)] + [(10.0, 0.0), (12.0, 5.0)]
+HIGH = [(41.0, y) for y in (-16.0, -13.0, -6.0, -3.0, 3.0, 6.0, 13.0, 16.0, -4.5)] + [
+    (51.0, -4.5),
+    (10.0, 0.0),
+]
+NEAR_PACKED = [(x - 0.5, y + 0.3) for x, y in PACKED]
+
+
+def counts(points: list[tuple[float, float]]) -> tuple[float, ...]:
+    return tuple(PARTITION.counts(points).tolist())
+
+
+MEMBERS = (
+    Member("PackA", "c1", counts(PACKED), 37),
+    Member("PackB", "c1", counts([(x, y + 0.4) for x, y in PACKED]), 37),
+    Member("HighA", "c2", counts(HIGH), 37),
+    Member("NoLog", "c3", None, None),
+)
+ASSOCIATIONS = (
+    Association("c1", "F2", 0.22, 0.20, 0.24, 1.73, 600, "decided", "HDI above the others"),
+    Association("c2", "F1", 0.49, 0.47, 0.51, None, 300, "budget", "budget spent"),
+    Association("c3", None, None, None, None, None, 40, "running", "too few games"),
+)
+FORMATIONS = {
+    "F1": {"name": "F1", "formation_dir": "formations/F1"},
+    "F2": {"name": "F2", "formation_file": "formations/F2.conf"},
+}
+
+
+# --- the pure core ----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("team", "cluster", "formation", "path", "hdi"),
+    [
+        ("PackA", "c1", "F2", "formations/F2.conf", (0.20, 0.24)),
+        ("HighA", "c2", "F1", "formations/F1", (0.47, 0.51)),
+    ],
+)
+def test_a_known_team_gets_its_clusters_formation(
+    team: str, cluster: str, formation: str, path: str, hdi: tuple[float, float]
+) -> None:
+    got = place(team, None, MEMBERS, ASSOCIATIONS, FORMATIONS, PARTITION)
+    assert (got.cluster, got.formation, got.formation_path, got.hdi) == (
+        cluster,
+        formation,
+        path,
+        hdi,
+    )
+    assert got.placed_by is Placement.KNOWN
+    assert got.distance is None
+
+
+def test_an_unknown_team_joins_the_cluster_nearest_on_average() -> None:
+    observed = TeamDistribution("New", 5, counts(NEAR_PACKED))
+    got = place("New", observed, MEMBERS, ASSOCIATIONS, FORMATIONS, PARTITION)
+    g = GroundDistance(PARTITION.ground_distance())
+    to_c1 = np.mean([g.emd(observed.distribution, m.distribution) for m in MEMBERS[:2]])
+    to_c2 = g.emd(observed.distribution, MEMBERS[2].distribution)
+    assert got.placed_by is Placement.NEAREST
+    assert (got.cluster, got.formation, got.corners) == ("c1", "F2", 5)
+    assert got.distance == pytest.approx(to_c1)
+    assert got.candidates == (("c1", pytest.approx(to_c1)), ("c2", pytest.approx(to_c2)))
+    assert (got.mean, got.ratio, got.status) == (0.22, 1.73, "decided")
+
+
+@pytest.mark.parametrize(
+    ("team", "observed", "message"),
+    [
+        ("Stranger", None, "unknown team 'Stranger'"),
+        ("Empty", TeamDistribution("Empty", 0, (0.0,) * 19), "defends no corner kick"),
+        ("Short", TeamDistribution("Short", 3, (11.0,)), "the partition has 19 blocks"),
+        ("NoLog", None, "cluster 'c3', which has no associated formation yet"),
+    ],
+)
+def test_teams_that_cannot_be_placed(team: str, observed, message: str) -> None:
+    with pytest.raises(SelectionError, match=message):
+        place(team, observed, MEMBERS, ASSOCIATIONS, FORMATIONS, PARTITION)
+
+
+def test_the_nearest_cluster_needs_an_association() -> None:
+    members = (Member("Lone", "c3", counts(PACKED)), *MEMBERS[2:3])
+    observed = TeamDistribution("New", 2, counts(PACKED))
+    with pytest.raises(SelectionError, match=r"cluster 'c3'.*status running: too few games"):
+        place("New", observed, members, ASSOCIATIONS, FORMATIONS, PARTITION)
+
+
+# --- the database and the command -------------------------------------------------------
+
+SCHEMA = """
+CREATE TABLE formations(name TEXT PRIMARY KEY, spec TEXT);
+CREATE TABLE opponents(name TEXT PRIMARY KEY, cluster TEXT, distribution TEXT NULL,
+                       corners INTEGER NULL);
+CREATE TABLE association(cluster TEXT PRIMARY KEY, formation TEXT, mean REAL, hdi_lo REAL,
+                         hdi_hi REAL, ratio REAL NULL, games INTEGER, status TEXT, reason TEXT);
+CREATE TABLE meta(key TEXT PRIMARY KEY, value TEXT);
+"""
+
+
+def make_db(path: Path, members=MEMBERS, partition: Partition | None = None) -> Path:
+    with sqlite3.connect(path) as db:
+        db.executescript(SCHEMA)
+        db.executemany(
+            "INSERT INTO formations VALUES (?, ?)",
+            [(name, json.dumps(spec)) for name, spec in FORMATIONS.items()],
+        )
+        db.executemany(
+            "INSERT INTO opponents VALUES (?, ?, ?, ?)",
+            [
+                (
+                    m.name,
+                    m.cluster,
+                    json.dumps(m.distribution) if m.distribution else None,
+                    m.corners,
+                )
+                for m in members
+            ],
+        )
+        db.executemany(
+            "INSERT INTO association VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            [tuple(a.__dict__.values()) for a in ASSOCIATIONS],
+        )
+        if partition is not None:
+            db.execute(
+                "INSERT INTO meta VALUES ('partition', ?)", (json.dumps(partition.to_dict()),)
+            )
+    db.close()
+    return path
+
+
+def run_select(*args: str | Path, cwd: Path) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "cornerfarm.cli.main", "select", *map(str, args)],
+        cwd=cwd, capture_output=True, text=True, timeout=60, check=False,
+    )  # fmt: skip
+
+
+def test_select_reads_the_database_without_changing_it(tmp_path: Path) -> None:
+    db = make_db(tmp_path / "farm.db")
+    before = db.read_bytes()
+    got = select(db, team="HighA")
+    assert (got.cluster, got.formation, got.formation_path) == ("c2", "F1", "formations/F1")
+    assert db.read_bytes() == before
+    assert not (tmp_path / "farm.db-journal").exists()
+
+
+def test_select_places_an_unknown_team_from_its_log(tmp_path: Path) -> None:
+    db = make_db(tmp_path / "farm.db")
+    log = write_log(tmp_path / "g.rcg.gz", [StagedCorner(NEAR_PACKED)] * 3, right="New")
+    got = select(db, team="New", log=log)
+    assert (got.cluster, got.formation, got.corners) == ("c1", "F2", 3)
+    assert got.placed_by is Placement.NEAREST
+    # without a name, the opponent is the one team of the log defending corners
+    assert select(db, log=log).team == "New"
+
+
+def test_select_uses_the_campaigns_partition(tmp_path: Path) -> None:
+    halves = Partition((Block("box", 36.0, 52.5, -34.0, 34.0),), (0.0, 0.0))
+    members = (
+        Member("Deep", "c1", (11.0, 0.0), 5),
+        Member("Up", "c2", (2.0, 9.0), 5),
+    )
+    db = make_db(tmp_path / "farm.db", members, halves)
+    log = write_log(tmp_path / "g.rcg", [StagedCorner(HIGH)], right="New")
+    got = select(db, team="New", log=log)
+    assert got.cluster == "c1"  # 10 of 11 in the box by this two-block partition
+    assert got.distance == pytest.approx(44.25 / 11)  # one player from rest into the box
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "message"),
+    [
+        ({"team": "Stranger"}, "unknown team 'Stranger'"),
+        ({"team": "Ghost", "log": "g.rcg"}, "team 'Ghost' does not play in it"),
+        ({"team": "Attack", "log": "g.rcg"}, "team 'Attack' defends no corner kick in it"),
+        ({"log": "two.rcg"}, "cannot tell the opponent"),
+    ],
+)
+def test_select_errors(tmp_path: Path, kwargs: dict, message: str) -> None:
+    db = make_db(tmp_path / "farm.db")
+    write_log(tmp_path / "g.rcg", [StagedCorner(PACKED)], right="New")
+    write_log(tmp_path / "two.rcg", [StagedCorner(PACKED), StagedCorner(HIGH, "r")])
+    if "log" in kwargs:
+        kwargs["log"] = tmp_path / kwargs["log"]
+    with pytest.raises(SelectionError, match=message):
+        select(db, **kwargs)
+
+
+def test_our_name_tells_the_opponent_apart(tmp_path: Path) -> None:
+    db = make_db(tmp_path / "farm.db")
+    log = write_log(tmp_path / "two.rcg", [StagedCorner(PACKED), StagedCorner(HIGH, "r")])
+    assert select(db, log=log, us="Attack").team == "Defend"
+
+
+def test_a_missing_or_foreign_database_is_a_store_error(tmp_path: Path) -> None:
+    with pytest.raises(StoreError, match="no such campaign database"):
+        select(tmp_path / "none.db", team="X")
+    sqlite3.connect(tmp_path / "other.db").execute("CREATE TABLE t(x)").connection.commit()
+    with pytest.raises(StoreError, match="not a campaign database"):
+        select(tmp_path / "other.db", team="X")
+
+
+@pytest.mark.parametrize(
+    ("args", "code", "stdout"),
+    [
+        (["--team", "PackB", "--print", "formation"], 0, "F2\n"),
+        (["--team", "HighA", "--print", "formation-dir"], 0, "formations/F1\n"),
+        (["--team", "PackA", "--print", "formation-dir"], 0, "formations/F2.conf\n"),
+        (["--team", "Stranger", "--print", "formation-dir"], 5, ""),
+        (["--team", "NoLog"], 5, ""),
+    ],
+)
+def test_the_command_prints_what_a_start_script_needs(
+    tmp_path: Path, args: list[str], code: int, stdout: str
+) -> None:
+    make_db(tmp_path / "farm.db")
+    result = run_select("--db", "farm.db", *args, cwd=tmp_path)
+    assert (result.returncode, result.stdout) == (code, stdout), result.stderr
+    if code:
+        assert result.stderr.startswith("cornerfarm: ")
+
+
+def test_the_command_json_and_text(tmp_path: Path) -> None:
+    make_db(tmp_path / "farm.db")
+    write_log(tmp_path / "g.rcg", [StagedCorner(NEAR_PACKED)], right="New")
+    result = run_select("--db", "farm.db", "--log", "g.rcg", "--print", "json", cwd=tmp_path)
+    assert result.returncode == 0, result.stderr
+    answer = json.loads(result.stdout)
+    assert answer["team"] == "New"
+    assert answer["placed_by"] == "nearest cluster by mean EMD to members"
+    assert answer["formation_spec"] == FORMATIONS["F2"]
+    assert answer["hdi"] == [0.20, 0.24]
+    text = run_select("--db", "farm.db", "--log", "g.rcg", cwd=tmp_path).stdout
+    assert "nearest cluster by mean EMD to members" in text
+    assert "HDI [0.200, 0.240]" in text
+    assert "ratio 1.73" in text
+
+
+def test_the_command_wants_a_team_or_a_log(tmp_path: Path) -> None:
+    make_db(tmp_path / "farm.db")
+    result = run_select("--db", "farm.db", cwd=tmp_path)
+    assert result.returncode == 2
+    assert "--team NAME or --log" in result.stderr
