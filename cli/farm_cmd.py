@@ -275,12 +275,18 @@ def snapshot(bus: BusConfig, prefix: str, timeout: float = 5.0) -> dict[str, Any
 
 
 def _file(state: dict[str, Any], key: str, body: dict[str, Any], keys: Keys) -> None:
+    """Put one progress sample where the dashboard looks for it."""
     if key == keys.progress_summary:
         state["summary"] = body
     elif key.startswith(f"{keys.prefix}/progress/cluster/"):
         state["clusters"][body.get("cluster", key.rsplit("/", 1)[-1])] = body
+    elif key.startswith(f"{keys.prefix}/progress/worker-state/"):
+        worker = body.get("worker", key.rsplit("/", 1)[-1])
+        entry = state["workers"].setdefault(worker, {"worker": worker})
+        entry.update({"state": body.get("state"), "spooled": body.get("spooled")})
     elif key.startswith(f"{keys.prefix}/progress/worker/"):
-        state["workers"][body.get("worker", key.rsplit("/", 1)[-1])] = body
+        worker = body.get("worker", key.rsplit("/", 1)[-1])
+        state["workers"].setdefault(worker, {"worker": worker}).update(body)
 
 
 def cmd_monitor(args: argparse.Namespace) -> int:

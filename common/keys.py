@@ -52,6 +52,10 @@ class Keys:
         """Per worker: jobs running, games done, last seen."""
         return f"{self.prefix}/progress/worker/{worker}"
 
+    def worker_state(self, worker: str) -> str:
+        """Published by each worker: running | draining | stopped, its games and spool."""
+        return f"{self.prefix}/progress/worker-state/{worker}"
+
     @property
     def table(self) -> str:
         """Queryable (coordinator): the association table."""

@@ -36,6 +36,8 @@ STARTUP_GRACE_S = 3.0
 """After a restart, jobs leased to workers that have not reappeared by then are re-issued."""
 FINISH_GRACE_S = 30.0
 """Once every cluster is finished, wait this long at most for leased games to report."""
+FINISHED_LINGER_S = 2 * LONG_POLL_S + 3.0
+"""After the end, keep answering "finished" this long so workers waiting for it hear it."""
 MAX_BATCH = 512
 
 
@@ -78,6 +80,7 @@ class CoordinatorNode:
         self.started = 0.0
         self.finished_at: float | None = None
         self.announced = False
+        self.told_finished: set[str] = set()
         self.last_progress: list[tuple[str, dict[str, Any]]] = []
         self.ready = threading.Event()
 
@@ -146,6 +149,7 @@ class CoordinatorNode:
     def _loop(self, session: zenoh.Session) -> None:
         last_progress = 0.0
         grace_done = False
+        linger_until = 0.0
         while not self.stop_event.is_set():
             batch = self._next_batch()
             now = self.options.clock()
@@ -170,8 +174,11 @@ class CoordinatorNode:
                 self._publish_progress(session, now)
                 if self.options.on_finished is not None:
                     self.options.on_finished(self.engine)
-                if not self.options.serve:
-                    return
+                linger_until = now + FINISHED_LINGER_S
+            if self.announced and not self.options.serve and (
+                now >= linger_until or self.alive <= self.told_finished
+            ):
+                return
 
     def _next_batch(self) -> list[tuple[str, Any]]:
         try:
@@ -236,6 +243,7 @@ class CoordinatorNode:
             self.engine.reject("jobs", str(exc), now)
             return [lambda: _reply_error(query, reason)]
         if self.engine.finished:
+            self.told_finished.add(request.worker)
             return [self._batch_reply(query, [], finished=True)]
         jobs = self.engine.lease_jobs(request.worker, request.slots, request.backends, now)
         if jobs:
@@ -248,6 +256,7 @@ class CoordinatorNode:
         still = []
         for waiting in self.waiting:
             if self.engine.finished:
+                self.told_finished.add(waiting.request.worker)
                 replies.append(self._batch_reply(waiting.query, [], finished=True))
                 continue
             r = waiting.request

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+import json
 import logging
 import signal
 import threading
@@ -46,11 +48,11 @@ def run_coordinator(
 
 def _selector(store: Store) -> Any:
     """The Selector for the coordinator's queryable (`cornerfarm/select?team=NAME`)."""
-    from cornerfarm.coordinator.selector import select_for_query
+    from cornerfarm.coordinator.selector import select
 
     path = store.path
 
     def answer(team: str) -> dict[str, Any]:
-        return select_for_query(path, team)
+        return json.loads(json.dumps(dataclasses.asdict(select(path, team=team)), default=str))
 
     return answer

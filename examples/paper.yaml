@@ -15,7 +15,7 @@ formations:
 backend:
   name: synthetic
   params:
-    duration_s: 0.05        # simulated wall time of one game
+    duration_s: 0.2         # simulated wall time of one game
 
 games:
   corner_kicks: 37

@@ -29,7 +29,7 @@ import zenoh
 
 from cornerfarm.common import messages
 from cornerfarm.common.bus import MSGPACK, BusConfig, open_session, reply_payload
-from cornerfarm.common.errors import DecodeError
+from cornerfarm.common.errors import BusError, DecodeError
 from cornerfarm.common.keys import Keys
 from cornerfarm.worker.spool import Spool
 
@@ -40,6 +40,8 @@ REQUEST_TIMEOUT_S = 10.0
 IDLE_RETRY_S = 1.0
 """Pause before asking again when the coordinator is unreachable."""
 FINISHED_RETRY_S = 5.0
+CONNECT_RETRY_FIRST_S = 1.0
+CONNECT_RETRY_MAX_S = 10.0
 DRAIN_DELIVERY_S = 30.0
 """While draining, keep trying to deliver spooled results this long; the rest stay spooled."""
 
@@ -83,6 +85,8 @@ class WorkerNode:
         self.jobs_taken = 0
         self.state = "starting"
         self.last_renewal = 0.0
+        self.last_state: tuple[str, int, int] | None = None
+        self.last_state_at = 0.0
         self.drain_started: float | None = None
         self.host = socket.gethostname()
 
@@ -257,6 +261,25 @@ class WorkerNode:
             else:
                 self.spool.backoff(result, now)
 
+    def _report_state(self, session: zenoh.Session, force: bool = False) -> None:
+        """Publish this worker's own state (running, draining, stopped) when it changes."""
+        state = "draining" if self.draining.is_set() and self.state != "stopped" else self.state
+        snapshot = (state, self.running(), len(self.spool))
+        now = time.monotonic()
+        if not force and snapshot == self.last_state and now - self.last_state_at < 5.0:
+            return
+        self.last_state, self.last_state_at = snapshot, now
+        body = {
+            "worker": self.id,
+            "state": state,
+            "running": snapshot[1],
+            "spooled": snapshot[2],
+            "slots": self.options.slots,
+            "jobs_taken": self.jobs_taken,
+            "host": self.host,
+        }
+        session.put(self.keys.worker_state(self.id), json.dumps(body), encoding="application/json")
+
     def _renew(self, session: zenoh.Session, lease_s: float) -> None:
         now = time.monotonic()
         if now - self.last_renewal < max(0.5, lease_s / 3):
@@ -275,7 +298,10 @@ class WorkerNode:
         self.slots = [self._start_slot(i) for i in range(self.options.slots)]
         lease_s = 60.0
         try:
-            with open_session(self.bus) as session:
+            session = self._connect()
+            if session is None:
+                return 0
+            with session:
                 token = session.liveliness().declare_token(self.keys.worker_token(self.id))
                 log.info(
                     "worker %s: connected to %s with %d slots (%s), %d results spooled",
@@ -287,6 +313,7 @@ class WorkerNode:
                 )
                 self.state = "running"
                 while not self.stopping.is_set():
+                    self._report_state(session)
                     self._drain_answers(block=False)
                     self._deliver(session)
                     if self.draining.is_set() or self.state == "done":
@@ -315,12 +342,27 @@ class WorkerNode:
                         self._renew(session, lease_s)
                         self._drain_answers(block=True)
                     self._renew(session, lease_s)
+                self.state = "stopped"
+                self._report_state(session, force=True)
                 token.undeclare()
         finally:
             self._stop_slots()
             self.spool.close()
         log.info("worker %s: stopped (%d jobs played)", self.id, self.jobs_taken)
         return 0
+
+    def _connect(self) -> zenoh.Session | None:
+        """Open the session, waiting for the coordinator's router if it is not up yet."""
+        delay = CONNECT_RETRY_FIRST_S
+        while True:
+            try:
+                return open_session(self.bus)
+            except BusError as exc:
+                if self.draining.is_set() or self.stopping.is_set():
+                    return None
+                log.warning("worker %s: %s; retrying in %.0f s", self.id, exc, delay)
+                self.draining.wait(delay)
+                delay = min(delay * 2, CONNECT_RETRY_MAX_S)
 
     def _may_exit(self) -> bool:
         if self.running() > 0:
