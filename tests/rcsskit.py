@@ -81,13 +81,13 @@ def job(params: dict[str, Any], corners: int, **overrides: Any) -> Job:
 
 
 def processes_in(directory: Path) -> list[int]:
-    """Pids of live processes whose working directory is `directory` (a game's processes)."""
+    """Pids of live processes working in `directory` or below (a game's processes)."""
     found = []
     for entry in Path("/proc").iterdir():
         if not entry.name.isdigit():
             continue
         try:
-            if Path(os.readlink(entry / "cwd")) == directory.resolve():
+            if Path(os.readlink(entry / "cwd")).is_relative_to(directory.resolve()):
                 state = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
                 if state != "Z":
                     found.append(int(entry.name))

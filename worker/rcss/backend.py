@@ -24,7 +24,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from cornerfarm.common.errors import BackendError, ConfigError, GameFailedError
+from cornerfarm.common.errors import BackendError, ConfigError, GameFailedError, InvalidInputError
 from cornerfarm.common.messages import Job
 from cornerfarm.worker.backends.base import GameOutcome
 from cornerfarm.worker.rcss import settings as cfg
@@ -146,6 +146,10 @@ def _template_problems(where: str, template: str, vars_: dict[str, str], env: di
 
 
 def _formation_problems(where: str, team: TeamSpec, need_home: bool) -> list[str]:
+    for key in ("formation_dir", "formation_file", "base_formation_dir"):
+        value = getattr(team, key)
+        if value is not None and "$" in str(value):
+            return [f"{where}.{key}: {value}: an environment variable in it is not set"]
     if team.formation_dir is not None:
         root = team.formation_dir
         if not root.is_dir():
@@ -162,7 +166,23 @@ def _formation_problems(where: str, team: TeamSpec, need_home: bool) -> list[str
                 f"{where}: formation_file needs base_formation_dir (the team's other "
                 f"formation files), got {team.base_formation_dir}"
             ]
+    if need_home:
+        home = _home_file(team)
+        try:
+            read_formation(home)
+        except InvalidInputError as exc:
+            return [f"{where}: move_players_home needs a readable {team.home_formation}: {exc}"]
     return []
+
+
+def _home_file(team: TeamSpec) -> Path:
+    """The file whose home positions the team is moved to before a corner."""
+    if team.formation_dir is not None:
+        return team.formation_dir / team.home_formation
+    assert team.formation_file is not None and team.base_formation_dir is not None
+    if team.formation_role == team.home_formation:
+        return team.formation_file
+    return team.base_formation_dir / team.home_formation
 
 
 @contextlib.contextmanager
