@@ -86,6 +86,15 @@ class Selection:
     games: int | None = None
     status: str = ""
     reason: str = ""
+    threshold: float | None = None
+    """The clustering threshold (m) when the campaign stored one: a placement farther than
+    this joins a cluster the opponent would not have been merged into."""
+
+    @property
+    def beyond_threshold(self) -> bool:
+        if self.distance is None or self.threshold is None:
+            return False
+        return self.distance > self.threshold
 
     @property
     def formation_spec(self) -> dict[str, Any]:
@@ -116,6 +125,8 @@ class Selection:
             "games": self.games,
             "status": self.status,
             "reason": self.reason,
+            "threshold": self.threshold,
+            "beyond_threshold": self.beyond_threshold,
         }
 
     def describe(self) -> str:
@@ -128,6 +139,11 @@ class Selection:
             lines.append(
                 f"cluster    {self.cluster} ({self.placed_by}: {self.distance:.2f} m over "
                 f"{self.corners} corner kick(s); other clusters: {others})"
+            )
+        if self.beyond_threshold:
+            lines.append(
+                f"warning    farther than the clustering threshold ({self.threshold:g} m): "
+                "it defends unlike every cluster, so the formation is a guess"
             )
         path = self.formation_path
         lines.append(f"formation  {self.formation}" + (f" ({path})" if path else ""))
@@ -154,8 +170,12 @@ def place(
     associations: Sequence[Association],
     formations: Mapping[str, Mapping[str, Any]],
     partition: Partition,
+    threshold: float | None = None,
 ) -> Selection:
-    """Place `team` (by name, else by its `observed` distribution) and give its formation."""
+    """Place `team` (by name, else by its `observed` distribution) and give its formation.
+
+    `threshold` (the clustering threshold, if known) only marks a far placement.
+    """
     by_name = {m.name: m for m in members}
     if team in by_name:
         return _with_formation(
@@ -181,7 +201,13 @@ def place(
         )
     cluster, distance = candidates[0]
     selection = _with_formation(team, cluster, Placement.NEAREST, associations, formations)
-    return replace(selection, distance=distance, corners=observed.corners, candidates=candidates)
+    return replace(
+        selection,
+        distance=distance,
+        corners=observed.corners,
+        candidates=candidates,
+        threshold=threshold,
+    )
 
 
 def nearest_clusters(
@@ -245,6 +271,8 @@ class SelectorData:
     associations: tuple[Association, ...]
     formations: Mapping[str, Mapping[str, Any]]
     partition: Partition
+    threshold: float | None = None
+    """meta 'threshold', when the campaign stored the clustering threshold."""
 
 
 def read_db(db_path: str | Path) -> SelectorData:
@@ -296,7 +324,14 @@ def _read_tables(connection: sqlite3.Connection, path: Path) -> SelectorData:
             partition = Partition.from_dict(data, f"{path}: meta['partition']")
         except ConfigError as exc:
             raise StoreError(f"{path}: the stored partition is not valid: {exc}") from exc
-    return SelectorData(members, associations, formations, partition)
+    threshold = None
+    row = connection.execute("SELECT value FROM meta WHERE key = 'threshold'").fetchone()
+    if row is not None and row[0] is not None:
+        try:
+            threshold = float(row[0])
+        except ValueError as exc:
+            raise StoreError(f"{path}: meta['threshold'] is not a number: {row[0]!r}") from exc
+    return SelectorData(members, associations, formations, partition, threshold)
 
 
 def _json_value(text: str, path: Path, where: str, kind: type) -> Any:
@@ -353,5 +388,11 @@ def select(
         )
         raise SelectionError(f"{log}: team {team!r} {reason}, so it cannot be placed")
     return place(
-        team, observed[team], data.members, data.associations, data.formations, data.partition
+        team,
+        observed[team],
+        data.members,
+        data.associations,
+        data.formations,
+        data.partition,
+        data.threshold,
     )

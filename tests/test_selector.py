@@ -106,6 +106,16 @@ def test_teams_that_cannot_be_placed(team: str, observed, message: str) -> None:
         place(team, observed, MEMBERS, ASSOCIATIONS, FORMATIONS, PARTITION)
 
 
+@pytest.mark.parametrize(("threshold", "beyond"), [(None, False), (0.1, True), (50.0, False)])
+def test_a_placement_beyond_the_clustering_threshold_is_flagged(
+    threshold: float | None, beyond: bool
+) -> None:
+    observed = TeamDistribution("New", 5, counts(NEAR_PACKED))
+    got = place("New", observed, MEMBERS, ASSOCIATIONS, FORMATIONS, PARTITION, threshold)
+    assert got.beyond_threshold is beyond
+    assert ("farther than the clustering threshold" in got.describe()) is beyond
+
+
 def test_the_nearest_cluster_needs_an_association() -> None:
     members = (Member("Lone", "c3", counts(PACKED)), *MEMBERS[2:3])
     observed = TeamDistribution("New", 2, counts(PACKED))
@@ -125,7 +135,12 @@ CREATE TABLE meta(key TEXT PRIMARY KEY, value TEXT);
 """
 
 
-def make_db(path: Path, members=MEMBERS, partition: Partition | None = None) -> Path:
+def make_db(
+    path: Path,
+    members=MEMBERS,
+    partition: Partition | None = None,
+    threshold: float | None = None,
+) -> Path:
     with sqlite3.connect(path) as db:
         db.executescript(SCHEMA)
         db.executemany(
@@ -152,6 +167,8 @@ def make_db(path: Path, members=MEMBERS, partition: Partition | None = None) -> 
             db.execute(
                 "INSERT INTO meta VALUES ('partition', ?)", (json.dumps(partition.to_dict()),)
             )
+        if threshold is not None:
+            db.execute("INSERT INTO meta VALUES ('threshold', ?)", (str(threshold),))
     db.close()
     return path
 
@@ -188,11 +205,13 @@ def test_select_uses_the_campaigns_partition(tmp_path: Path) -> None:
         Member("Deep", "c1", (11.0, 0.0), 5),
         Member("Up", "c2", (2.0, 9.0), 5),
     )
-    db = make_db(tmp_path / "farm.db", members, halves)
+    db = make_db(tmp_path / "farm.db", members, halves, threshold=3.0)
     log = write_log(tmp_path / "g.rcg", [StagedCorner(HIGH)], right="New")
     got = select(db, team="New", log=log)
     assert got.cluster == "c1"  # 10 of 11 in the box by this two-block partition
     assert got.distance == pytest.approx(44.25 / 11)  # one player from rest into the box
+    assert got.threshold == 3.0
+    assert got.beyond_threshold
 
 
 @pytest.mark.parametrize(
