@@ -2,9 +2,9 @@
 
 Nothing here shares code with cornerfarm.common.bayes: the incomplete Beta function is
 Lentz's continued fraction in 20-digit arithmetic, integrals are mpmath quadratures.
-`refine` takes a candidate HDI, evaluates both defining conditions (equal density at the
-endpoints, the mass between them) to high precision and returns the endpoints after one
-Newton step, which are exact to far below 1e-9 when the candidate is within 1e-6.
+`refine_beta` and `refine_diff` take a candidate HDI, evaluate both defining conditions
+(equal density at the endpoints, the mass between them) to high precision and return the
+endpoints after one Newton step, exact to far below 1e-9 from a candidate within 1e-6.
 """
 
 from __future__ import annotations
@@ -122,10 +122,11 @@ def diff_conditions(
 
 def refine_diff(
     a1: float, b1: float, a2: float, b2: float, lo: float, hi: float, mass: float
-) -> tuple[float, float]:
+) -> tuple[float, float, float, float]:
+    """(refined lo, refined hi, mass between lo and hi, log density ratio at lo and hi)."""
     lo_, hi_ = mp.mpf(lo), mp.mpf(hi)
-    e1, e2 = diff_conditions(a1, b1, a2, b2, lo, hi)
-    e1 -= mass
+    got_mass, e2 = diff_conditions(a1, b1, a2, b2, lo, hi)
+    e1 = got_mass - mass
     h = mp.mpf(10) ** -7
 
     def slope(x: mp.mpf) -> mp.mpf:
@@ -133,7 +134,8 @@ def refine_diff(
         return (mp.log(up) - mp.log(down)) / (2 * h)
 
     fl, fu = diff_pdf(lo_, a1, b1, a2, b2), diff_pdf(hi_, a1, b1, a2, b2)
-    return _newton(lo_, hi_, e1, e2, fl, fu, slope(lo_), slope(hi_))
+    new_lo, new_hi = _newton(lo_, hi_, e1, e2, fl, fu, slope(lo_), slope(hi_))
+    return new_lo, new_hi, float(got_mass), float(e2)
 
 
 def _newton(lo, hi, e1, e2, fl, fu, gl, gu) -> tuple[float, float]:

@@ -1,0 +1,157 @@
+"""The paper's rule (check order, shortcut), GLR, and the allocation policies."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cornerfarm.common.bayes import BetaPosterior, beta_hdi, diff_hdi_many
+from cornerfarm.common.errors import InvalidInputError
+from cornerfarm.coordinator.allocation import blocks_schedule, top_two_draws, top_two_many
+from cornerfarm.coordinator.decision import (
+    EQUAL,
+    GREATER,
+    LESS,
+    UNDECIDED,
+    bernoulli_kl,
+    compare_glr,
+    compare_paper,
+    glr_statistic,
+    glr_threshold,
+    interval_codes,
+    paper_codes,
+)
+from cornerfarm.coordinator.policy import DecisionPolicy
+
+ROPE = (-0.015, 0.015)
+
+
+@pytest.mark.parametrize(
+    ("interval", "rope_first", "sign_first"),
+    [
+        ((0.012, 0.071), GREATER, GREATER),
+        ((-0.071, -0.012), LESS, LESS),
+        ((-0.010, 0.012), EQUAL, EQUAL),
+        ((0.002, 0.013), EQUAL, GREATER),  # both hold: the order decides
+        ((-0.013, -0.002), EQUAL, LESS),
+        ((-0.02, 0.03), UNDECIDED, UNDECIDED),
+        ((0.0, 0.05), GREATER, GREATER),  # u >= 0 includes 0
+        ((-0.015, 0.015), EQUAL, EQUAL),  # the ROPE is closed
+    ],
+)
+def test_interval_verdicts_in_both_check_orders(interval, rope_first, sign_first) -> None:
+    lo, hi = interval
+    assert interval_codes([lo], [hi], ROPE, "rope-first")[0] == rope_first
+    assert interval_codes([lo], [hi], ROPE, "sign-first")[0] == sign_first
+
+
+def test_compare_paper_exact_and_shortcut() -> None:
+    first = BetaPosterior(n=740, k=185)  # ~0.25
+    second = BetaPosterior(n=740, k=148)  # ~0.20
+    exact = compare_paper(first, second, 0.95, ROPE)
+    assert exact.verdict == "greater"
+    assert exact.detail.startswith("HDI of difference [")
+    short = compare_paper(first, second, 0.95, ROPE, shortcut=True)
+    l1, u1 = beta_hdi(first.a, first.b)
+    l2, u2 = beta_hdi(second.a, second.b)
+    assert short.interval == pytest.approx((l1 - u2, u1 - l2))
+    # The shortcut's interval is wider than the exact one: it decides later.
+    assert short.interval[0] < exact.interval[0] and short.interval[1] > exact.interval[1]
+    assert short.verdict == "undecided"
+
+
+def test_paper_codes_fast_path_agrees_with_exact_everywhere() -> None:
+    rng = np.random.default_rng(3)
+    size = 4000
+    n = rng.integers(20, 3000, size)
+    p1 = rng.uniform(0.1, 0.5, size)
+    p2 = p1 + rng.normal(0, 0.02, size)
+    k1, k2 = rng.binomial(n, p1), rng.binomial(n, np.clip(p2, 0, 1))
+    a1, b1, a2, b2 = 2.0 + k1, 2.0 + n - k1, 2.0 + k2, 2.0 + n - k2
+    fast = paper_codes(a1, b1, a2, b2, 0.95, ROPE)
+    lo, hi = diff_hdi_many(a1, b1, a2, b2, 0.95)
+    assert np.array_equal(fast, interval_codes(lo, hi, ROPE))
+    assert len(set(fast.tolist())) >= 3
+
+
+@pytest.mark.parametrize(
+    ("p", "q", "expected"),
+    [
+        (0.5, 0.5, 0.0),
+        (0.0, 0.5, np.log(2)),
+        (1.0, 0.25, np.log(4)),
+        (0.2, 0.1, 0.2 * np.log(2) + 0.8 * np.log(0.8 / 0.9)),
+    ],
+)
+def test_bernoulli_kl(p: float, q: float, expected: float) -> None:
+    assert float(bernoulli_kl(p, q)) == pytest.approx(expected)
+
+
+def test_glr_statistic_and_threshold() -> None:
+    # Equal rates: no evidence. Clear gap: evidence grows with the sample.
+    assert float(glr_statistic(100, 20, 100, 20)) == 0.0
+    small = float(glr_statistic(100, 30, 100, 20))
+    large = float(glr_statistic(1000, 300, 1000, 200))
+    assert 0 < small < large
+    assert float(glr_statistic(1000, 200, 1000, 300)) == pytest.approx(-large)
+    assert float(glr_statistic(0, 0, 10, 5)) == 0.0
+    assert float(glr_threshold(np.e, 0.05)) == pytest.approx(np.log(2 / 0.05))
+    assert float(glr_threshold(10_000, 0.01)) > float(glr_threshold(10_000, 0.05))
+    verdict = compare_glr(BetaPosterior(n=1000, k=300), BetaPosterior(n=1000, k=200), 2000, 0.05)
+    assert verdict.verdict == "greater" and verdict.detail.startswith("GLR ")
+    verdict = compare_glr(BetaPosterior(n=100, k=21), BetaPosterior(n=100, k=20), 200, 0.05)
+    assert verdict.verdict == "undecided"
+
+
+def test_blocks_schedule_round_robin() -> None:
+    assert blocks_schedule(["a", "b"], 2) == ("a", "b", "a", "b")
+    assert blocks_schedule([], 3) == ()
+
+
+def test_top_two_is_deterministic_and_favours_the_leader() -> None:
+    a, b = [60, 40, 10], [140, 160, 190]
+    draws = top_two_draws(a, b, [True, True, True], 0.5, np.random.default_rng(1), 2000)
+    again = top_two_draws(a, b, [True, True, True], 0.5, np.random.default_rng(1), 2000)
+    assert np.array_equal(draws, again)
+    share = np.bincount(draws, minlength=3) / draws.size
+    assert share[0] == pytest.approx(0.5, abs=0.05)  # the leader, with beta = 1/2
+    assert share[1] > share[2]  # the closer challenger is played more
+    only = top_two_draws(a, b, [False, True, False], 0.5, np.random.default_rng(1), 5)
+    assert only.tolist() == [1] * 5
+
+
+def test_top_two_many_respects_active_formations() -> None:
+    rng = np.random.default_rng(2)
+    a = np.tile([30.0, 20.0, 10.0], (500, 1))
+    b = np.tile([70.0, 80.0, 90.0], (500, 1))
+    active = np.tile([True, False, True], (500, 1))
+    picks = top_two_many(a, b, active, 0.5, rng)
+    assert set(picks.tolist()) <= {0, 2}
+    assert 0.4 < np.mean(picks == 0) < 0.7
+
+
+@pytest.mark.parametrize(
+    ("call", "message"),
+    [
+        (lambda: interval_codes([0], [1], (0.01, -0.01)), "rope"),
+        (lambda: interval_codes([0], [1], (0.0, 0.0)), "rope"),
+        (lambda: interval_codes([0], [1], ROPE, "sideways"), "check order"),
+        (lambda: glr_threshold(10, 0.0), "delta"),
+        (lambda: top_two_draws([1], [1], [True], 1.0, np.random.default_rng(), 1), "beta"),
+        (lambda: top_two_draws([1], [1], [False], 0.5, np.random.default_rng(), 1), "active"),
+        (lambda: blocks_schedule(["a"], 0), "block_games"),
+        (lambda: DecisionPolicy(rule="bayes"), "rule"),
+        (lambda: DecisionPolicy(allocation="random"), "allocation"),
+        (lambda: DecisionPolicy(check_order="any"), "check_order"),
+        (lambda: DecisionPolicy(prior=(0.5, 0.5)), "a, b >= 1"),
+        (lambda: DecisionPolicy(rope=(0.01, -0.01)), "rope"),
+        (lambda: DecisionPolicy(mass=1.0), "mass"),
+    ],
+)
+def test_bad_input_is_refused_with_a_clear_error(call, message: str) -> None:
+    with pytest.raises(InvalidInputError, match=message):
+        call()
+
+
+def test_glr_prior_below_one_is_allowed() -> None:
+    assert DecisionPolicy(prior=(0.5, 0.5), rule="glr").prior == (0.5, 0.5)
