@@ -202,14 +202,15 @@ def test_the_process_group_takes_grandchildren_with_it(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("cores", "per_game", "slots"),
     [
-        (1, 1.6, 1),
+        (1, 1.2, 1),
+        (2, 1.2, 2),
+        (3, 1.2, 3),
+        (4, 1.2, 4),
+        (8, 1.2, 7),
+        (16, 1.2, 14),
         (2, 1.6, 2),
-        (3, 1.6, 2),
-        (4, 1.6, 3),
-        (8, 1.6, 5),
-        (16, 1.6, 10),
         (2, 2.0, 1),
-        (0, 1.6, 1),
+        (0, 1.2, 1),
     ],
 )
 def test_auto_slots(cores: int, per_game: float, slots: int) -> None:

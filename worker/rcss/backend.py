@@ -62,8 +62,14 @@ class RcssBackend:
         self._hashes: dict[tuple[str, int, int], str] = {}
 
     def version(self) -> str:
+        """The version of the server this backend last ran (or would run by default)."""
+        if self._versions:
+            return list(self._versions.values())[-1]
         binary = os.environ.get(cfg.ENV_SERVER) or cfg.DEFAULT_SERVER
-        return self._server_version(binary, None)
+        try:
+            return self._server_version(binary, None)
+        except BackendError:
+            return "rcssserver (not found)"
 
     def _server_version(self, binary: str, env: dict[str, str] | None) -> str:
         if binary not in self._versions:

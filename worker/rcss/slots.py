@@ -1,10 +1,13 @@
 """How many real games one machine should run at once (`--slots auto`).
 
-A synch-mode game with two helios-base teams keeps about 1.6 cores busy (server ~0.3,
-22 players ~1.2, coaches ~0.1). Synch mode never misses a cycle, it only runs slower
-when cores are short, so a little oversubscription costs nothing and fills the cores
-that one game alone leaves idle: the number of games is the cores divided by the cores
-a game uses, rounded up (benchmarks/bench_rcss.py measures the throughput per count).
+A whole 6000-cycle synch-mode game of two helios-base teams keeps about 1.6 cores busy;
+a corner-kick-only game with players moved home measured about 1.0 core for server and
+teams (12.5 CPU-s in 12.4 s wall) plus the trainer, because the agents wait on each
+other in synch mode. Synch mode never misses a cycle, it only runs slower when cores are
+short, so mild oversubscription costs nothing and fills the cores one game leaves idle:
+the number of games is the cores divided by the cores a game uses, rounded up
+(benchmarks/bench_rcss.py measures corners per minute per count: on 2 cores 180 for one
+game, 220 for two, 230 for three).
 """
 
 from __future__ import annotations
@@ -12,8 +15,8 @@ from __future__ import annotations
 import math
 import os
 
-CORES_PER_GAME = 1.6
-"""Cores one synch-mode game of two helios-base teams keeps busy."""
+CORES_PER_GAME = 1.2
+"""Cores one corner-kick-only game of two helios-base teams, trainer included, keeps busy."""
 
 
 def available_cores() -> int:

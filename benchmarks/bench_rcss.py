@@ -1,0 +1,84 @@
+"""Corner kicks per minute on this machine for 1, 2, ... real games at once.
+
+For each level c it plays c games at the same time, then the same c games one at a
+time, and prints both wall times and their ratio (how much faster running them together
+is). Needs rcssserver and helios-base, found as the tests find them:
+
+    CORNERFARM_RCSSSERVER=... CORNERFARM_HELIOS_DIR=... python benchmarks/bench_rcss.py \
+        --levels 1,2,3 --corners 37
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing
+import os
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import replace
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from cornerfarm.worker.backends.base import GameOutcome
+from cornerfarm.worker.rcss.backend import RcssBackend
+from cornerfarm.worker.rcss.slots import auto_slots
+from tests import rcsskit
+
+
+def play(corners: int, seed: int, workdir: str) -> GameOutcome:
+    params, why = rcsskit.find_rcss()
+    assert params is not None, why
+    job = replace(rcsskit.job(params, corners), seed=seed, job_id=f"bench-{seed}")
+    return RcssBackend().play(job, Path(workdir))
+
+
+def run(games: int, at_once: int, corners: int, root: Path, tag: str) -> tuple[float, list]:
+    """Wall time of `games` games with `at_once` running concurrently, and their outcomes."""
+    context = multiprocessing.get_context("spawn")
+    started = time.monotonic()
+    with ProcessPoolExecutor(max_workers=at_once, mp_context=context) as pool:
+        futures = [
+            pool.submit(play, corners, seed, str(root / f"{tag}-{seed}")) for seed in range(games)
+        ]
+        outcomes = [f.result() for f in futures]
+    return time.monotonic() - started, outcomes
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--levels", default="1,2,3", help="concurrent games to try")
+    parser.add_argument("--corners", type=int, default=37, help="corner kicks per game")
+    args = parser.parse_args()
+    params, why = rcsskit.find_rcss()
+    if params is None:
+        print(f"skipped: {why}")
+        return 0
+    levels = [int(v) for v in args.levels.split(",")]
+    print(
+        f"cores: {os.cpu_count()}, auto_slots(): {auto_slots()}, corners per game: {args.corners}"
+    )
+    print(
+        f"{'at once':>7} {'games':>5} {'wall s':>7} {'corners/min':>11} "
+        f"{'one at a time s':>15} {'ratio':>6} {'cpu s/game':>10} {'restaged':>8}"
+    )
+    with tempfile.TemporaryDirectory(prefix="bench-rcss-") as tmp:
+        root = Path(tmp)
+        for c in levels:
+            together, outcomes = run(c, c, args.corners, root, f"together{c}")
+            alone, _ = run(c, 1, args.corners, root, f"alone{c}")
+            corners = sum(o.n for o in outcomes)
+            cpu = sum(o.provenance["cpu_s"] for o in outcomes) / c
+            restaged = sum(o.provenance["restaged"] for o in outcomes)
+            print(
+                f"{c:>7} {c:>5} {together:>7.1f} {corners / together * 60:>11.0f} "
+                f"{alone:>15.1f} {alone / together:>6.2f} {cpu:>10.1f} {restaged:>8}",
+                flush=True,
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
