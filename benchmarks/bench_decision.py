@@ -1,0 +1,212 @@
+"""Decision-engine benchmark: HDI speed, and samples to a decision against the lower bound.
+
+Prints, in one run:
+1. the time of one difference HDI: exact (scalar and vectorised) against the normal
+   fast path;
+2. for each case of true success rates (one sample = one corner kick), the mean number
+   of samples until the best formation is identified and the error rate, for the paper's
+   rule with blocks (n = 20 samples per formation per step), GLR with uniform blocks and
+   GLR with Top-Two Thompson sampling, each as a ratio to the lower bound
+   T*(mu) * kl(delta, 1 - delta) of Garivier & Kaufmann (2016).
+
+GLR runs are checked after batches of about 1/200 of the samples so far (at least one
+sample per formation), which is how a farm with many games in flight behaves.
+
+    python benchmarks/bench_decision.py [--runs 200] [--seed 1]
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import time
+
+import numpy as np
+from scipy import optimize
+
+from cornerfarm.common.bayes import diff_hdi, diff_hdi_many, normal_diff_hdi
+from cornerfarm.coordinator.allocation import top_two_many
+from cornerfarm.coordinator.decision import (
+    EQUAL,
+    GREATER,
+    LESS,
+    bernoulli_kl,
+    glr_codes,
+    paper_codes,
+)
+from cornerfarm.coordinator.policy import DecisionPolicy
+
+CASES = {
+    ".22/.20/.12": (0.22, 0.20, 0.12),
+    ".25/.20": (0.25, 0.20),
+    ".23/.20": (0.23, 0.20),
+    ".30/.26/.22/.18/.14": (0.30, 0.26, 0.22, 0.18, 0.14),
+}
+METHODS = (("paper", "blocks"), ("glr", "blocks"), ("glr", "top-two"))
+PAPER_BLOCK = 20
+MAX_SAMPLES = 2_000_000
+"""Per run; a run that reaches it counts as undecided (none did in the recorded runs)."""
+
+
+def characteristic_time(mu: tuple[float, ...]) -> float:
+    """T*(mu) for best-arm identification with Bernoulli arms (the best arm is unique)."""
+    mu_arr = np.asarray(mu, dtype=float)
+    best = int(np.argmax(mu_arr))
+    others = [a for a in range(mu_arr.size) if a != best]
+
+    def costs(w: np.ndarray) -> np.ndarray:
+        out = []
+        for a in others:
+            m = (w[best] * mu_arr[best] + w[a] * mu_arr[a]) / (w[best] + w[a])
+            out.append(w[best] * bernoulli_kl(mu_arr[best], m) + w[a] * bernoulli_kl(mu_arr[a], m))
+        return np.array(out, dtype=float)
+
+    k = mu_arr.size
+    x0 = np.append(np.full(k, 1.0 / k), 0.0)
+    cons = [
+        {"type": "eq", "fun": lambda x: np.sum(x[:k]) - 1.0},
+        {"type": "ineq", "fun": lambda x: costs(np.maximum(x[:k], 1e-12)) - x[k]},
+    ]
+    res = optimize.minimize(
+        lambda x: -x[k],
+        x0,
+        method="SLSQP",
+        constraints=cons,
+        bounds=[(1e-9, 1.0)] * k + [(0.0, None)],
+        options={"ftol": 1e-14, "maxiter": 500},
+    )
+    return 1.0 / float(min(costs(np.maximum(res.x[:k], 1e-12))))
+
+
+def race(
+    mu: tuple[float, ...], rule: str, allocation: str, runs: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Samples used and the formation identified as best, for `runs` independent runs."""
+    policy = DecisionPolicy()
+    pa, pb = policy.prior
+    truth = np.asarray(mu)
+    k_arms = truth.size
+    n = np.zeros((runs, k_arms), dtype=np.int64)
+    s = np.zeros((runs, k_arms), dtype=np.int64)
+    active = np.ones((runs, k_arms), dtype=bool)
+    done = np.zeros(runs, dtype=bool)
+    pairs = list(itertools.combinations(range(k_arms), 2))
+    while not done.all():
+        live = np.flatnonzero(~done)
+        plays = _plays(rule, allocation, n[live], s[live], active[live], policy, rng)
+        s[live] += rng.binomial(plays, truth)
+        n[live] += plays
+        t = n[live].sum(axis=1)
+        for i, j in pairs:
+            rows = live[active[live, i] & active[live, j]]
+            if rows.size == 0:
+                continue
+            if rule == "glr":
+                codes = glr_codes(
+                    n[rows, i],
+                    s[rows, i],
+                    n[rows, j],
+                    s[rows, j],
+                    n[rows].sum(axis=1),
+                    policy.delta,
+                )
+            else:
+                a1, b1 = pa + s[rows, i], pb + n[rows, i] - s[rows, i]
+                a2, b2 = pa + s[rows, j], pb + n[rows, j] - s[rows, j]
+                codes = paper_codes(a1, b1, a2, b2, policy.mass, policy.rope)
+                var1 = a1 * b1 / ((a1 + b1) ** 2 * (a1 + b1 + 1))
+                var2 = a2 * b2 / ((a2 + b2) ** 2 * (a2 + b2 + 1))
+                codes = np.where(codes == EQUAL, np.where(var1 <= var2, GREATER, LESS), codes)
+            active[rows[codes == GREATER], j] = False
+            active[rows[codes == LESS], i] = False
+        done[live] = (active[live].sum(axis=1) == 1) | (t >= MAX_SAMPLES)
+    means = (pa + s) / (pa + pb + n)
+    chosen = np.argmax(np.where(active, means, -np.inf), axis=1)
+    return n.sum(axis=1), chosen
+
+
+def _plays(rule, allocation, n, s, active, policy, rng) -> np.ndarray:
+    """Samples per formation for this round, shape (runs, formations)."""
+    runs, k_arms = n.shape
+    if rule == "paper":
+        return np.where(active, PAPER_BLOCK, 0)
+    t = n.sum(axis=1)
+    batch = np.maximum(t // 200, 1)
+    if allocation == "blocks":
+        per = np.maximum(batch // active.sum(axis=1), 1)
+        return np.where(active, per[:, None], 0)
+    size = int(batch.max())
+    pa, pb = policy.prior
+    a = np.repeat(pa + s, size, axis=0)
+    b = np.repeat(pb + n - s, size, axis=0)
+    picks = top_two_many(a, b, np.repeat(active, size, axis=0), policy.top_two_beta, rng)
+    picks = picks.reshape(runs, size)
+    keep = np.arange(size)[None, :] < batch[:, None]
+    plays = np.zeros((runs, k_arms), dtype=np.int64)
+    for arm in range(k_arms):
+        plays[:, arm] = np.sum((picks == arm) & keep, axis=1)
+    return plays
+
+
+def time_hdi() -> None:
+    rng = np.random.default_rng(0)
+    size = 2000
+    n = rng.integers(20, 5000, size)
+    k1, k2 = rng.binomial(n, 0.22), rng.binomial(n, 0.20)
+    a1, b1, a2, b2 = 2.0 + k1, 2.0 + n - k1, 2.0 + k2, 2.0 + n - k2
+    started = time.perf_counter()
+    for i in range(200):
+        diff_hdi(a1[i], b1[i], a2[i], b2[i])
+    scalar = (time.perf_counter() - started) / 200
+    started = time.perf_counter()
+    diff_hdi_many(a1, b1, a2, b2)
+    many = (time.perf_counter() - started) / size
+    started = time.perf_counter()
+    for _ in range(20):
+        normal_diff_hdi(a1, b1, a2, b2)
+    fast = (time.perf_counter() - started) / (20 * size)
+    policy = DecisionPolicy()
+    started = time.perf_counter()
+    paper_codes(a1, b1, a2, b2, policy.mass, policy.rope)
+    verdicts = (time.perf_counter() - started) / size
+    print("Difference HDI, per pair (posteriors after 20-5000 kicks at .22 vs .20)")
+    print(f"  exact, one pair (diff_hdi)          {scalar * 1e3:8.3f} ms   1.0x")
+    print(f"  exact, vectorised (diff_hdi_many)   {many * 1e3:8.3f} ms   {scalar / many:5.1f}x")
+    print(
+        f"  verdict, fast path + exact fallback {verdicts * 1e3:8.3f} ms   "
+        f"{scalar / verdicts:5.1f}x"
+    )
+    print(f"  normal fast path alone              {fast * 1e3:8.4f} ms {scalar / fast:7.0f}x")
+    print()
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--runs", type=int, default=200)
+    parser.add_argument("--seed", type=int, default=1)
+    args = parser.parse_args()
+    time_hdi()
+    delta = DecisionPolicy().delta
+    kl = float(bernoulli_kl(delta, 1.0 - delta))
+    print(
+        f"Samples to identify the best formation / lower bound T*(mu) kl(delta, 1-delta), "
+        f"delta = {delta}, {args.runs} runs per cell (error rate in brackets)"
+    )
+    header = f"  {'case':<22}{'bound':>9}"
+    for rule, allocation in METHODS:
+        header += f"  {rule + ' + ' + allocation:>20}"
+    print(header)
+    rng = np.random.default_rng(args.seed)
+    for name, mu in CASES.items():
+        bound = characteristic_time(mu) * kl
+        row = f"  {name:<22}{bound:>9.0f}"
+        for rule, allocation in METHODS:
+            samples, chosen = race(mu, rule, allocation, args.runs, rng)
+            error = float(np.mean(chosen != int(np.argmax(mu))))
+            cell = f"{samples.mean() / bound:.2f} ({error:.1%})"
+            row += f"  {cell:>20}"
+        print(row, flush=True)
+
+
+if __name__ == "__main__":
+    main()
