@@ -1,0 +1,164 @@
+"""The deployment files: systemd units, the Ansible playbook and its templates.
+
+Checked without touching any host: `systemd-analyze verify` on the units,
+`ansible-playbook --syntax-check` on the playbook, the templates rendered with the
+example settings and read back by Zenoh and by cornerfarm's own argument parser.
+Each check is skipped, with the reason, where its tool is absent.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import re
+import shlex
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any
+
+import pytest
+import yaml
+import zenoh
+
+from cornerfarm.cli.main import build_parser
+
+DEPLOY = Path(__file__).resolve().parent.parent / "deploy"
+UNITS = DEPLOY / "systemd"
+ANSIBLE = DEPLOY / "ansible"
+INSTALLED = "/opt/cornerfarm/venv/bin/cornerfarm"
+
+
+def tool(name: str) -> str:
+    """The path of `name`, looked for beside this Python too; skip the test without it."""
+    here = Path(sys.executable).parent / name
+    found = str(here) if here.exists() else shutil.which(name)
+    if found is None:
+        pytest.skip(f"{name} is not installed (pip install ansible-core / apt install systemd)")
+    return found
+
+
+def cornerfarm_binary() -> str:
+    return str(Path(sys.executable).parent / "cornerfarm")
+
+
+@pytest.mark.parametrize("unit", ["cornerfarm-worker@.service", "cornerfarm-coordinator.service"])
+def test_systemd_units_verify(tmp_path: Path, unit: str) -> None:
+    analyze = tool("systemd-analyze")
+    if not Path(cornerfarm_binary()).exists():
+        pytest.skip("the cornerfarm command is not installed beside this Python")
+    text = (UNITS / unit).read_text().replace(INSTALLED, cornerfarm_binary())
+    name = unit.replace("@.", "@1.")
+    (tmp_path / name).write_text(text)
+    if "@" in unit:
+        (tmp_path / unit).write_text(text)
+    done = subprocess.run(
+        [analyze, "verify", f"./{name}"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    complaints = [
+        line for line in (done.stdout + done.stderr).splitlines() if name.split("@")[0] in line
+    ]
+    assert done.returncode == 0 and not complaints, done.stdout + done.stderr
+
+
+def unit_exec(unit: str) -> list[str]:
+    """The ExecStart command line of a unit, continuation lines joined."""
+    text = (UNITS / unit).read_text().replace("\\\n", " ")
+    (line,) = [line for line in text.splitlines() if line.startswith("ExecStart=")]
+    return shlex.split(line.removeprefix("ExecStart="))
+
+
+@pytest.mark.parametrize(
+    ("unit", "expected"),
+    [
+        (
+            "cornerfarm-worker@.service",
+            {"command": "worker", "slots": "auto", "lease_ms": 3000, "id": "lab-pc01-1"},
+        ),
+        ("cornerfarm-coordinator.service", {"command": "coordinator", "serve": True}),
+    ],
+)
+def test_unit_command_lines_parse_with_the_example_settings(
+    tmp_path: Path, unit: str, expected: dict[str, Any]
+) -> None:
+    """Every flag the units pass exists, and the settings land where they should."""
+    settings = example_settings()
+    env_name = "worker.env" if "worker" in unit else "coordinator.env"
+    env = parse_env(render(env_name, settings))
+    argv = [
+        re.sub(r"\$\{(\w+)\}", lambda m: env[m[1]], a).replace("%H", "lab-pc01").replace("%i", "1")
+        for a in unit_exec(unit)
+    ]
+    assert argv[0] == INSTALLED
+    args = vars(build_parser().parse_args(argv[1:]))
+    for key, value in expected.items():
+        assert args[key] == value, (key, args)
+
+
+def test_playbook_syntax(tmp_path: Path) -> None:
+    playbook = tool("ansible-playbook")
+    done = subprocess.run(
+        [playbook, "--syntax-check", "-i", "inventory.example.ini", "playbook.yml"],
+        cwd=ANSIBLE,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "ANSIBLE_HOME": str(tmp_path), "ANSIBLE_LOCAL_TEMP": str(tmp_path)},
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+
+
+# -- templates --------------------------------------------------------------------------
+def example_settings() -> dict[str, Any]:
+    values = yaml.safe_load((ANSIBLE / "group_vars" / "all.example.yml").read_text())
+    values["inventory_hostname"] = "lab-pc01"
+    return values
+
+
+def render(template: str, values: dict[str, Any]) -> str:
+    """Render a playbook template as Ansible would (its filters `bool`, `to_json`)."""
+    jinja2 = pytest.importorskip("jinja2", reason="jinja2 comes with ansible-core")
+    env = jinja2.Environment(undefined=jinja2.StrictUndefined, keep_trailing_newline=True)
+    env.filters["bool"] = lambda v: v if isinstance(v, bool) else str(v).lower() in ("yes", "true")
+    env.filters["to_json"] = json.dumps
+    context = dict(values)
+    for _ in range(3):  # settings refer to settings (coordinator_endpoint)
+        context = {
+            k: env.from_string(v).render(context) if isinstance(v, str) else v
+            for k, v in context.items()
+        }
+    return env.from_string((ANSIBLE / "templates" / f"{template}.j2").read_text()).render(context)
+
+
+def parse_env(text: str) -> dict[str, str]:
+    pairs = [line.split("=", 1) for line in text.splitlines() if line and line[0] != "#"]
+    return {key: value for key, value in pairs}
+
+
+@pytest.mark.parametrize("tls", [True, False])
+@pytest.mark.parametrize("template", ["worker.json5", "coordinator.json5"])
+def test_rendered_zenoh_settings_are_valid_zenoh_configs(template: str, tls: bool) -> None:
+    settings = {**example_settings(), "cornerfarm_tls": tls}
+    conf = zenoh.Config.from_json5(render(template, settings))
+    usrpwd = json.loads(conf.get_json("transport/auth/usrpwd"))
+    assert usrpwd["user"] == settings[template.split(".")[0] + "_user"]
+    tls_keys = json.loads(conf.get_json("transport/link/tls"))
+    key = "root_ca_certificate" if template.startswith("worker") else "listen_certificate"
+    assert (tls_keys.get(key) is not None) == tls
+
+
+def test_rendered_worker_settings_name_the_coordinator_and_the_game_paths() -> None:
+    env = parse_env(render("worker.env", example_settings()))
+    assert env["CORNERFARM_CONNECT"] == "tls/lab-server.example.org:7447"
+    assert env["CORNERFARM_RCSSSERVER"] == "/usr/local/bin/rcssserver"
+    assert {"CORNERFARM_HELIOS_DIR", "CORNERFARM_FORMATIONS"} <= set(env)
+
+
+def test_users_file_lists_every_client() -> None:
+    lines = render("users.txt", example_settings()).split()
+    assert [line.split(":")[0] for line in lines] == ["coordinator", "worker", "laptop"]
