@@ -19,6 +19,7 @@ must use the exact interval wherever an endpoint is within that bound of a thres
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -206,7 +207,13 @@ def beta_hdi(a: float, b: float, mass: float = 0.95) -> tuple[float, float]:
 
     Monotone densities (a <= 1 <= b or b <= 1 <= a) have the interval at the edge; a
     U-shaped Beta (a < 1 and b < 1) has no single HDI interval and is refused.
+    Cached: the coordinator asks again for every formation whose counts did not move.
     """
+    return _beta_hdi_cached(float(a), float(b), float(mass))
+
+
+@functools.lru_cache(maxsize=4096)
+def _beta_hdi_cached(a: float, b: float, mass: float) -> tuple[float, float]:
     lo, hi = beta_hdi_many(np.array([a], dtype=float), np.array([b], dtype=float), mass)
     return float(lo[0]), float(hi[0])
 

@@ -8,6 +8,7 @@ DecodeError rather than return half a message.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import types
 import typing
 from dataclasses import dataclass, field
@@ -24,12 +25,17 @@ MAX_MESSAGE_BYTES = 1 << 20
 
 @dataclass(frozen=True)
 class JobRequest:
-    """A worker asks for up to `slots` jobs it can run with one of `backends`."""
+    """A worker asks for up to `slots` jobs it can run with one of `backends`.
+
+    It may carry results too (Result maps): then one round trip delivers the games
+    just played and fetches the next ones; the JobBatch answer holds their Acks.
+    """
 
     TYPE: ClassVar[str] = "job-request"
     worker: str
     slots: int
     backends: list[str]
+    results: list[dict[str, Any]] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -64,6 +70,8 @@ class JobBatch:
     TYPE: ClassVar[str] = "job-batch"
     jobs: list[dict[str, Any]]
     finished: bool = False
+    acks: list[dict[str, Any]] = field(default_factory=list)
+    """One Ack map per result the request carried, sent once their folds are durable."""
 
 
 @dataclass(frozen=True)
@@ -118,7 +126,7 @@ _BY_TYPE: dict[str, type] = {
 
 def encode(message: Message) -> bytes:
     """The msgpack bytes of `message`, with schema and type tag."""
-    body = {"schema": SCHEMA, "type": message.TYPE, **dataclasses.asdict(message)}
+    body = {"schema": SCHEMA, "type": message.TYPE, **to_dict(message)}
     return msgpack.packb(body, use_bin_type=True)
 
 
@@ -141,12 +149,18 @@ def decode(data: bytes, expected: type[M]) -> M:
     return _build(expected, body)
 
 
+@functools.cache
+def _schema_of(cls: type) -> tuple[dict[str, Any], tuple[dataclasses.Field, ...], frozenset[str]]:
+    """Type hints, fields and known keys of a message class (computed once: hot path)."""
+    fields = dataclasses.fields(cls)
+    known = frozenset({"schema", "type", *(f.name for f in fields)})
+    return typing.get_type_hints(cls), fields, known
+
+
 def _build(cls: type[M], body: dict[str, Any]) -> M:
-    hints = typing.get_type_hints(cls)
+    hints, fields, known = _schema_of(cls)
     values: dict[str, Any] = {}
-    known = {"schema", "type"}
-    for f in dataclasses.fields(cls):
-        known.add(f.name)
+    for f in fields:
         if f.name not in body:
             has_default = (
                 f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
@@ -200,4 +214,23 @@ def job_from_dict(body: dict[str, Any]) -> Job:
 
 
 def job_to_dict(job: Job) -> dict[str, Any]:
-    return dataclasses.asdict(job)
+    return to_dict(job)
+
+
+def result_from_dict(body: Any) -> Result:
+    """A Result from one entry of JobRequest.results (checked like any decoded message)."""
+    if not isinstance(body, dict):
+        raise DecodeError(f"result entry should be a map, got {type(body).__name__}")
+    return _build(Result, body)
+
+
+def ack_from_dict(body: Any) -> Ack:
+    if not isinstance(body, dict):
+        raise DecodeError(f"ack entry should be a map, got {type(body).__name__}")
+    return _build(Ack, body)
+
+
+def to_dict(message: Message) -> dict[str, Any]:
+    """Field name -> value. Values are plain msgpack-able data already: no deep copy."""
+    _, fields, _ = _schema_of(type(message))
+    return {f.name: getattr(message, f.name) for f in fields}

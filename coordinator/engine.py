@@ -14,7 +14,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cornerfarm.common.bayes import beta_hdi
 from cornerfarm.common.messages import Ack, Job, Result
 from cornerfarm.coordinator.campaign import Campaign
 from cornerfarm.coordinator.planner import ArmCounts, ClusterPlan, PairVerdict, plan_cluster
@@ -46,11 +45,20 @@ class Engine:
         self.rejected_recent: list[Rejection] = []
         self.rejected = store.rejection_count()
         self.reissued = 0
+        self.dirty: set[str] = set()
+        """Clusters with new folds, replanned once per batch (replan_dirty)."""
 
     # -- planning --------------------------------------------------------------------
     def replan_all(self, now: float) -> None:
         for cluster in self.campaign.clusters:
             self.replan(cluster, now)
+
+    def replan_dirty(self, now: float) -> None:
+        """Replan the clusters that received results since the last call (once each)."""
+        for cluster in self.campaign.clusters:
+            if cluster in self.dirty:
+                self.replan(cluster, now)
+        self.dirty.clear()
 
     def replan(self, cluster: str, now: float) -> ClusterPlan:
         """Ask the planner what the cluster needs now; persist decisions and new jobs."""
@@ -132,7 +140,7 @@ class Engine:
             return []
         lease_s = self.campaign.bus.job_lease_s
         jobs: list[Job] = []
-        for row in self.store.jobs("queued")[:slots]:
+        for row in self.store.queued(slots):
             leased = self.store.lease(row.job_id, worker, now + lease_s, now)
             jobs.append(self.job_message(leased))
         return jobs
@@ -237,7 +245,7 @@ class Engine:
         self.fold_times.append(now)
         self.worker_done[result.worker] = self.worker_done.get(result.worker, 0) + 1
         self.worker_seen[result.worker] = now
-        self.replan(job.cluster, now)
+        self.dirty.add(job.cluster)
         return Ack(result.job_id, result.attempt, "folded")
 
     def _failed(self, job: JobRow, reason: str, now: float) -> Ack:
@@ -252,7 +260,7 @@ class Engine:
                 job.formation,
                 job.opponent,
             )
-            self.replan(job.cluster, now)
+            self.dirty.add(job.cluster)
             return Ack(job.job_id, job.attempt, "failed", reason)
         self.store.requeue(job.job_id, now, error=reason, failed_attempt=True)
         self.reissued += 1
@@ -348,8 +356,3 @@ class Engine:
             if worker in self.worker_seen
             else None,
         }
-
-
-def posterior_summary(alpha: float, beta: float, mass: float) -> tuple[float, tuple[float, float]]:
-    """Posterior mean and HDI of Beta(alpha, beta)."""
-    return alpha / (alpha + beta), beta_hdi(alpha, beta, mass)

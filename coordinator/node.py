@@ -46,6 +46,7 @@ class _Waiting:
     query: zenoh.Query
     request: messages.JobRequest
     deadline: float
+    acks: list[messages.Ack]
 
 
 @dataclass
@@ -150,6 +151,7 @@ class CoordinatorNode:
         last_progress = 0.0
         grace_done = False
         linger_until = 0.0
+        last_expiry = 0.0
         while not self.stop_event.is_set():
             batch = self._next_batch()
             now = self.options.clock()
@@ -157,12 +159,15 @@ class CoordinatorNode:
             with self.store.transaction():
                 for kind, payload in batch:
                     replies.extend(self._apply(kind, payload, now))
+                self.engine.replan_dirty(now)
                 if not grace_done and now - self.started >= STARTUP_GRACE_S:
                     grace_done = True
                     if self.engine.expire_leases(now, alive=set(self.alive)):
                         self.engine.replan_all(now)
-                elif self.engine.expire_leases(now):
-                    self.engine.replan_all(now)
+                elif now - last_expiry >= TICK_S:
+                    last_expiry = now
+                    if self.engine.expire_leases(now):
+                        self.engine.replan_all(now)
                 replies.extend(self._serve_waiting(now))
             for reply in replies:  # the transaction is committed: now it is safe to answer
                 reply()
@@ -175,8 +180,10 @@ class CoordinatorNode:
                 if self.options.on_finished is not None:
                     self.options.on_finished(self.engine)
                 linger_until = now + FINISHED_LINGER_S
-            if self.announced and not self.options.serve and (
-                now >= linger_until or self.alive <= self.told_finished
+            if (
+                self.announced
+                and not self.options.serve
+                and (now >= linger_until or self.alive <= self.told_finished)
             ):
                 return
 
@@ -242,37 +249,48 @@ class CoordinatorNode:
             reason = f"rejected: {exc}"
             self.engine.reject("jobs", str(exc), now)
             return [lambda: _reply_error(query, reason)]
-        if self.engine.finished:
-            self.told_finished.add(request.worker)
-            return [self._batch_reply(query, [], finished=True)]
-        jobs = self.engine.lease_jobs(request.worker, request.slots, request.backends, now)
-        if jobs:
-            return [self._batch_reply(query, jobs)]
-        self.waiting.append(_Waiting(query, request, now + LONG_POLL_S))
+        acks = []
+        for entry in request.results:
+            try:
+                result = messages.result_from_dict(entry)
+            except DecodeError as exc:
+                self.engine.reject("jobs", f"result inside a job request: {exc}", now)
+                continue
+            acks.append(self.engine.accept_result(result, now))
+        # Jobs are leased in _serve_waiting, after this batch's folds are planned.
+        self.waiting.append(_Waiting(query, request, now + LONG_POLL_S, acks))
         return []
 
     def _serve_waiting(self, now: float) -> list[Callable[[], None]]:
         replies = []
         still = []
         for waiting in self.waiting:
-            if self.engine.finished:
-                self.told_finished.add(waiting.request.worker)
-                replies.append(self._batch_reply(waiting.query, [], finished=True))
-                continue
             r = waiting.request
+            if self.engine.finished:
+                self.told_finished.add(r.worker)
+                replies.append(self._batch_reply(waiting.query, [], waiting.acks, finished=True))
+                continue
             jobs = self.engine.lease_jobs(r.worker, r.slots, r.backends, now)
-            if jobs or now >= waiting.deadline:
-                replies.append(self._batch_reply(waiting.query, jobs))
+            if jobs or r.slots <= 0 or now >= waiting.deadline:
+                replies.append(self._batch_reply(waiting.query, jobs, waiting.acks))
             else:
                 still.append(waiting)
         self.waiting = still
         return replies
 
     def _batch_reply(
-        self, query: zenoh.Query, jobs: list[messages.Job], finished: bool = False
+        self,
+        query: zenoh.Query,
+        jobs: list[messages.Job],
+        acks: list[messages.Ack],
+        finished: bool = False,
     ) -> Callable[[], None]:
         body = messages.encode(
-            messages.JobBatch(jobs=[messages.job_to_dict(j) for j in jobs], finished=finished)
+            messages.JobBatch(
+                jobs=[messages.job_to_dict(j) for j in jobs],
+                finished=finished,
+                acks=[messages.to_dict(a) for a in acks],
+            )
         )
         return lambda: _reply(query, self.keys.jobs, body, MSGPACK)
 

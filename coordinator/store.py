@@ -153,7 +153,6 @@ class Store:
             self.set_meta("campaign", campaign.name)
             self.set_meta("fingerprint", campaign.fingerprint)
             self.set_meta("created", str(time.time()))
-            self.set_meta("next_seq", "0")
             self.set_meta("prior", json.dumps(list(campaign.decision.prior)))
             self.set_meta("mass", json.dumps(campaign.decision.mass))
             for i, f in enumerate(campaign.formations):
@@ -207,8 +206,7 @@ class Store:
         fixed_seed: bool,
         now: float,
     ) -> JobRow:
-        seq = int(self.meta("next_seq") or 0)
-        self.set_meta("next_seq", str(seq + 1))
+        seq = self._next_seq()
         job_id = f"j{seq:07d}"
         seed = seed_base if fixed_seed else (seed_base * 1_000_003 + seq) % (2**31 - 1)
         self.conn.execute(
@@ -217,7 +215,12 @@ class Store:
             " VALUES (?, ?, ?, ?, ?, ?, 0, 'queued', NULL, NULL, 0, ?, ?)",
             (job_id, seq, cluster, formation, opponent, seed, now, now),
         )
-        return self.job(job_id)  # type: ignore[return-value]
+        return JobRow(job_id, seq, cluster, formation, opponent, seed, 0, "queued", None, None, 0)
+
+    def _next_seq(self) -> int:
+        # MAX(seq) inside the write transaction: right after a restart, and never reused.
+        row = self.conn.execute("SELECT MAX(seq) FROM jobs").fetchone()
+        return 0 if row[0] is None else int(row[0]) + 1
 
     def job(self, job_id: str) -> JobRow | None:
         row = self.conn.execute(
@@ -236,6 +239,15 @@ class Store:
             self.conn.execute(sql + " WHERE state = ? ORDER BY seq", (state,))
             if state
             else self.conn.execute(sql + " ORDER BY seq")
+        )
+        return [JobRow(*r) for r in rows]
+
+    def queued(self, limit: int) -> list[JobRow]:
+        """The `limit` oldest queued jobs."""
+        rows = self.conn.execute(
+            "SELECT job_id, seq, cluster, formation, opponent, seed, attempt, state, worker,"
+            " lease_expires, failures FROM jobs WHERE state = 'queued' ORDER BY seq LIMIT ?",
+            (limit,),
         )
         return [JobRow(*r) for r in rows]
 

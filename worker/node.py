@@ -35,6 +35,7 @@ from cornerfarm.worker.spool import Spool
 
 log = logging.getLogger(__name__)
 
+MAX_RESULTS_PER_REQUEST = 64
 REQUEST_TIMEOUT_S = 10.0
 """How long a job request or a result delivery waits for the coordinator's answer."""
 IDLE_RETRY_S = 1.0
@@ -208,11 +209,21 @@ class WorkerNode:
             log.warning("worker %s: %s failed: %s", self.id, job.job_id, result.reason)
 
     # -- bus ---------------------------------------------------------------------------
-    def _request_jobs(self, session: zenoh.Session, free: int) -> tuple[list[messages.Job], bool]:
-        request = messages.JobRequest(self.id, free, list(self.options.backends))
+    def _exchange(self, session: zenoh.Session, free: int) -> tuple[list[messages.Job], bool]:
+        """One round trip: deliver the due spooled results and ask for `free` jobs.
+
+        Returns the jobs leased to us and whether the campaign is finished. Results the
+        answer does not acknowledge stay spooled and are retried with back-off.
+        """
+        now = time.time()
+        due = self.spool.due(now)[:MAX_RESULTS_PER_REQUEST]
+        request = messages.JobRequest(
+            self.id, free, list(self.options.backends), results=[messages.to_dict(r) for r in due]
+        )
         jobs: list[messages.Job] = []
         finished = False
         answered = False
+        acked: set[tuple[str, int]] = set()
         for reply in session.get(
             self.keys.jobs, payload=messages.encode(request), timeout=REQUEST_TIMEOUT_S
         ):
@@ -221,45 +232,32 @@ class WorkerNode:
                 continue
             try:
                 batch = messages.decode(body, messages.JobBatch)
-                jobs.extend(messages.job_from_dict(j) for j in batch.jobs)
+                batch_jobs = [messages.job_from_dict(j) for j in batch.jobs]
+                acks = [messages.ack_from_dict(a) for a in batch.acks]
             except DecodeError as exc:
                 log.error("worker %s: bad job batch: %s", self.id, exc)
                 continue
             answered = True
+            jobs.extend(batch_jobs)
             finished = finished or batch.finished
-        if not answered:
-            time.sleep(IDLE_RETRY_S)
-        return jobs, finished
-
-    def _deliver(self, session: zenoh.Session) -> None:
-        now = time.time()
-        for result in self.spool.due(now):
-            acked = False
-            for reply in session.get(
-                self.keys.results, payload=messages.encode(result), timeout=REQUEST_TIMEOUT_S
-            ):
-                body = reply_payload(reply)
-                if body is None:
-                    continue
-                try:
-                    ack = messages.decode(body, messages.Ack)
-                except DecodeError:
-                    continue
-                if (ack.job_id, ack.attempt) == (result.job_id, result.attempt):
-                    acked = True
-                    if ack.status not in ("folded", "duplicate"):
-                        log.warning(
-                            "worker %s: %s attempt %d %s: %s",
-                            self.id,
-                            ack.job_id,
-                            ack.attempt,
-                            ack.status,
-                            ack.reason,
-                        )
-            if acked:
-                self.spool.ack(result.job_id, result.attempt)
-            else:
+            for ack in acks:
+                acked.add((ack.job_id, ack.attempt))
+                self.spool.ack(ack.job_id, ack.attempt)
+                if ack.status not in ("folded", "duplicate"):
+                    log.warning(
+                        "worker %s: %s attempt %d %s: %s",
+                        self.id,
+                        ack.job_id,
+                        ack.attempt,
+                        ack.status,
+                        ack.reason,
+                    )
+        for result in due:
+            if (result.job_id, result.attempt) not in acked:
                 self.spool.backoff(result, now)
+        if not answered and free > 0:
+            self.draining.wait(IDLE_RETRY_S)
+        return jobs, finished
 
     def _report_state(self, session: zenoh.Session, force: bool = False) -> None:
         """Publish this worker's own state (running, draining, stopped) when it changes."""
@@ -315,33 +313,28 @@ class WorkerNode:
                 while not self.stopping.is_set():
                     self._report_state(session)
                     self._drain_answers(block=False)
-                    self._deliver(session)
-                    if self.draining.is_set() or self.state == "done":
-                        if self._may_exit():
-                            break
-                        self._renew(session, lease_s)
-                        self._drain_answers(block=True)
-                        continue
-                    free = self.free_slots()
+                    winding_down = self.draining.is_set() or self.state == "done"
                     taken_all = (
                         self.options.max_jobs is not None
                         and self.jobs_taken >= self.options.max_jobs
                     )
-                    if free and not taken_all:
-                        jobs, finished = self._request_jobs(session, len(free))
-                        for slot, job in zip(free, jobs, strict=False):
+                    want = 0 if winding_down or taken_all else len(self.free_slots())
+                    if want or self.spool.due(time.time()):
+                        jobs, finished = self._exchange(session, want)
+                        for slot, job in zip(self.free_slots(), jobs, strict=False):
                             lease_s = job.lease_s
                             self.jobs_taken += 1
                             self._dispatch(slot, job)
-                        if finished and self.running() == 0:
+                        if finished and self.running() == 0 and not winding_down:
                             if self.options.exit_when_done:
                                 self.state = "done"
                             else:
                                 self._drain_answers(block=True, timeout=FINISHED_RETRY_S)
-                    else:
-                        self._renew(session, lease_s)
-                        self._drain_answers(block=True)
+                    if winding_down and self._may_exit():
+                        break
                     self._renew(session, lease_s)
+                    if not want:
+                        self._drain_answers(block=True)
                 self.state = "stopped"
                 self._report_state(session, force=True)
                 token.undeclare()

@@ -1,14 +1,16 @@
 """The worker's local spool: every result stays on disk until the coordinator acks it.
 
-A result is written (and fsynced) before the first attempt to send it, and deleted only
-on an ack, so a crash of either side, or a cut link, loses nothing: the next worker
-start re-sends whatever is still here.
+A result is written before the first attempt to send it, and deleted only on an ack,
+so a crash of either process, or a cut link, loses nothing: the next worker start
+re-sends whatever is still here. The spool keeps an in-memory copy of what is on disk,
+so asking what is due costs no disk read; only put and ack touch the file.
 """
 
 from __future__ import annotations
 
 import sqlite3
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 from cornerfarm.common import messages
@@ -16,11 +18,17 @@ from cornerfarm.common.errors import CornerfarmError, DecodeError
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS results (
-    job_id TEXT, attempt INTEGER, body BLOB, stored REAL, tries INTEGER DEFAULT 0,
-    next_try REAL DEFAULT 0, PRIMARY KEY (job_id, attempt));
+    job_id TEXT, attempt INTEGER, body BLOB, stored REAL, PRIMARY KEY (job_id, attempt));
 """
 RETRY_FIRST_S = 0.5
 RETRY_MAX_S = 10.0
+
+
+@dataclass
+class _Pending:
+    result: messages.Result
+    tries: int = 0
+    next_try: float = 0.0
 
 
 class Spool:
@@ -31,52 +39,52 @@ class Spool:
         try:
             self.conn = sqlite3.connect(path, isolation_level=None)
             self.conn.execute("PRAGMA journal_mode=WAL")
-            self.conn.execute("PRAGMA synchronous=FULL")
+            # WAL with synchronous=NORMAL survives a crash of the worker process; after a
+            # crash of the whole machine a lost result's job is re-issued by its lease.
+            self.conn.execute("PRAGMA synchronous=NORMAL")
             self.conn.executescript(SCHEMA)
+            rows = self.conn.execute("SELECT body FROM results ORDER BY stored").fetchall()
         except sqlite3.DatabaseError as exc:
             raise CornerfarmError(f"{path}: cannot open the result spool: {exc}") from exc
         self.path = path
+        self.pending: dict[tuple[str, int], _Pending] = {}
+        for (body,) in rows:
+            try:
+                result = messages.decode(body, messages.Result)
+            except DecodeError:  # written by another version: keep it on disk, skip it
+                continue
+            self.pending[(result.job_id, result.attempt)] = _Pending(result)
 
     def put(self, result: messages.Result) -> None:
         self.conn.execute(
             "INSERT OR REPLACE INTO results (job_id, attempt, body, stored) VALUES (?, ?, ?, ?)",
             (result.job_id, result.attempt, messages.encode(result), time.time()),
         )
+        self.pending[(result.job_id, result.attempt)] = _Pending(result)
 
     def due(self, now: float) -> list[messages.Result]:
         """Results whose next delivery attempt is due, oldest first."""
-        rows = self.conn.execute(
-            "SELECT body FROM results WHERE next_try <= ? ORDER BY stored", (now,)
-        ).fetchall()
-        out = []
-        for (body,) in rows:
-            try:
-                out.append(messages.decode(body, messages.Result))
-            except DecodeError:  # written by another version: keep it, do not crash
-                continue
-        return out
+        return [p.result for p in self.pending.values() if p.next_try <= now]
 
     def backoff(self, result: messages.Result, now: float) -> None:
-        row = self.conn.execute(
-            "SELECT tries FROM results WHERE job_id = ? AND attempt = ?",
-            (result.job_id, result.attempt),
-        ).fetchone()
-        tries = (row[0] if row else 0) + 1
-        delay = min(RETRY_MAX_S, RETRY_FIRST_S * 2 ** (tries - 1))
-        self.conn.execute(
-            "UPDATE results SET tries = ?, next_try = ? WHERE job_id = ? AND attempt = ?",
-            (tries, now + delay, result.job_id, result.attempt),
-        )
+        entry = self.pending.get((result.job_id, result.attempt))
+        if entry is not None:
+            entry.tries += 1
+            entry.next_try = now + min(RETRY_MAX_S, RETRY_FIRST_S * 2 ** (entry.tries - 1))
 
     def retry_all_now(self) -> None:
         """After a reconnect, everything is worth sending again at once."""
-        self.conn.execute("UPDATE results SET next_try = 0")
+        for entry in self.pending.values():
+            entry.next_try = 0.0
 
     def ack(self, job_id: str, attempt: int) -> None:
-        self.conn.execute("DELETE FROM results WHERE job_id = ? AND attempt = ?", (job_id, attempt))
+        if self.pending.pop((job_id, attempt), None) is not None:
+            self.conn.execute(
+                "DELETE FROM results WHERE job_id = ? AND attempt = ?", (job_id, attempt)
+            )
 
     def __len__(self) -> int:
-        return int(self.conn.execute("SELECT COUNT(*) FROM results").fetchone()[0])
+        return len(self.pending)
 
     def close(self) -> None:
         self.conn.close()
