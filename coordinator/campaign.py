@@ -24,6 +24,7 @@ DEFAULT_RETRY_LIMIT = 3
 """Failed attempts of one job before its pairing is flagged and the job given up."""
 DEFAULT_JOB_LEASE_S = 120.0
 """A leased job not renewed for this long is handed to another worker."""
+DEFAULT_PER_TEAM_MIN_GAMES = 10
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_PREFIX = "cornerfarm"
 SEED_POLICIES = ("per-job", "fixed")
@@ -46,6 +47,7 @@ TOP_KEYS = {
     "description",
 }
 DECISION_KEYS = {
+    "check_order",
     "prior",
     "mass",
     "rope",
@@ -125,6 +127,13 @@ class Campaign:
     bus: BusSettings
     store_path: Path
     per_team: bool = False
+    per_team_min_games: int = 0
+    """With per_team: each (team, formation) pair of a decided cluster is topped up to
+    this many games, so every team's own best formation can be checked (Table 2)."""
+    members: tuple[Opponent, ...] = ()
+    """Teams of the clusters file that are not played, kept for the Selector."""
+    partition: dict[str, Any] | None = None
+    threshold: float | None = None
     source: Path | None = None
     fingerprint: str = ""
     """Hash of what decides the campaign's results; a database of another is refused."""
@@ -199,6 +208,7 @@ class _Reader:
 
     def campaign(self, data: Any) -> Campaign:
         top = self.mapping(data, ())
+        self.top = top
         if data is None:
             self.problem((), "the file is empty")
         self.unknown_keys(top, TOP_KEYS, ())
@@ -218,7 +228,11 @@ class _Reader:
         store_path = Path(self.typed(store, "path", str, f"{name or 'campaign'}.db", ("store",)))
         if not store_path.is_absolute():
             store_path = self.source.parent / store_path
-        per_team = self.typed(top, "per_team", bool, False, ())
+        per_team, per_team_min = self.per_team(top.get("per_team"))
+        clusters = self.clusters_from(top.get("clusters_from"))
+        opponents, members = self.apply_clusters(opponents, clusters)
+        if backend == "rcss":
+            self.rcss_specs(params, formations, opponents)
         if self.problems:
             raise ConfigError(self.problems)
         assert decision is not None
@@ -234,6 +248,10 @@ class _Reader:
             bus=bus,
             store_path=store_path,
             per_team=per_team,
+            per_team_min_games=per_team_min,
+            members=tuple(members),
+            partition=None if clusters is None else clusters.partition.to_dict(),
+            threshold=None if clusters is None else clusters.threshold,
             source=self.source,
         )
         return _with_fingerprint(campaign)
@@ -266,20 +284,107 @@ class _Reader:
             at: KeyPath = (*key, i)
             entry = self.mapping(entry, at)
             oname = self.typed(entry, "name", str, "", at)
-            cluster = self.typed(entry, "cluster", (str, int), "", at)
+            cluster = self.typed(entry, "cluster", (str, int), "", at) or ""
             if not oname:
                 self.problem((*at, "name"), "every opponent needs a name")
                 continue
             if oname in {o.name for o in out}:
                 self.problem((*at, "name"), f"opponent {oname!r} is listed twice")
                 continue
-            if cluster in ("", None):
+            if cluster in ("", None) and "clusters_from" not in self.top:
                 self.problem((*at, "cluster"), f"opponent {oname!r} needs a cluster")
                 continue
             rates = self.true_rates(entry, at, formations, backend)
             spec = {k: v for k, v in entry.items() if k != "true_rates"}
             out.append(Opponent(name=oname, cluster=str(cluster), spec=spec, true_rates=rates))
         return out
+
+    def per_team(self, data: Any) -> tuple[bool, int]:
+        key: KeyPath = ("per_team",)
+        if data is None or data is False:
+            return False, 0
+        if data is True:
+            return True, DEFAULT_PER_TEAM_MIN_GAMES
+        entry = self.mapping(data, key)
+        self.unknown_keys(entry, {"min_games"}, key)
+        games = self.typed(entry, "min_games", int, DEFAULT_PER_TEAM_MIN_GAMES, key)
+        if games < 1:
+            self.problem((*key, "min_games"), f"must be at least 1, got {games}")
+        return True, games
+
+    def clusters_from(self, data: Any) -> Any:
+        if data is None:
+            return None
+        if not isinstance(data, str):
+            self.problem(("clusters_from",), f"expected the path of a clusters file, got {data!r}")
+            return None
+        from cornerfarm.coordinator.clustering import load_clusters
+
+        path = Path(data) if Path(data).is_absolute() else self.source.parent / data
+        try:
+            return load_clusters(path)
+        except ConfigError as exc:
+            self.problems.extend(exc.problems)
+            return None
+
+    def apply_clusters(
+        self, opponents: list[Opponent], clusters: Any
+    ) -> tuple[list[Opponent], list[Opponent]]:
+        """Opponents take cluster and distribution from the clusters file; its other teams
+        are kept as members for the Selector."""
+        if clusters is None:
+            return opponents, []
+        out = []
+        played = {o.name for o in opponents}
+        for i, opponent in enumerate(opponents):
+            found = clusters.cluster_of(opponent.name)
+            if found is None:
+                if not opponent.cluster:
+                    self.problem(
+                        ("opponents", i, "name"),
+                        f"opponent {opponent.name!r} has no cluster here and is not in the "
+                        "clusters file",
+                    )
+                out.append(opponent)
+                continue
+            team = next(t for t in found.teams if t.name == opponent.name)
+            if opponent.cluster and opponent.cluster != found.name:
+                self.problem(
+                    ("opponents", i, "cluster"),
+                    f"opponent {opponent.name!r} is in cluster {opponent.cluster!r} here but "
+                    f"in {found.name!r} in the clusters file",
+                )
+            out.append(
+                Opponent(
+                    opponent.name,
+                    opponent.cluster or found.name,
+                    opponent.spec,
+                    opponent.true_rates,
+                    tuple(team.distribution),
+                    team.corners,
+                )
+            )
+        members = [
+            Opponent(t.name, c.name, {}, {}, tuple(t.distribution), t.corners)
+            for c in clusters.clusters
+            for t in c.teams
+            if t.name not in played
+        ]
+        return out, members
+
+    def rcss_specs(
+        self, params: dict[str, Any], formations: list[Formation], opponents: list[Opponent]
+    ) -> None:
+        from cornerfarm.worker.rcss.settings import check_spec
+
+        for problem in check_spec("params", params):
+            self.problem(("backend", "params"), problem)
+        for i, f in enumerate(formations):
+            for problem in check_spec("formation", f.spec):
+                self.problem(("formations", i), problem)
+        for i, o in enumerate(opponents):
+            for problem in check_spec("opponent", o.spec):
+                self.problem(("opponents", i), problem)
 
     def true_rates(
         self, entry: dict[str, Any], at: KeyPath, formations: list[str], backend: str

@@ -14,6 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from cornerfarm.common.bayes import beta_hdi
 from cornerfarm.common.messages import Ack, Job, Result
 from cornerfarm.coordinator.campaign import Campaign
 from cornerfarm.coordinator.planner import ArmCounts, ClusterPlan, PairVerdict, plan_cluster
@@ -21,6 +22,8 @@ from cornerfarm.coordinator.store import AssociationRow, JobRow, Store
 
 log = logging.getLogger(__name__)
 
+MAX_RENEWAL_ENTRIES = 1024
+"""No worker plays more games at once than this; a longer renewal is refused."""
 RATE_WINDOW_S = 300.0
 """Throughput (games/hour) is measured over the folds of the last five minutes."""
 
@@ -45,6 +48,9 @@ class Engine:
         self.rejected_recent: list[Rejection] = []
         self.rejected = store.rejection_count()
         self.reissued = 0
+        self.associations: dict[str, AssociationRow] = {r.cluster: r for r in store.association()}
+        """Decided clusters: sticky, whatever later games do to the posteriors."""
+        self.validation_pending: dict[str, int] = {}
         self.dirty: set[str] = set()
         """Clusters with new folds, replanned once per batch (replan_dirty)."""
 
@@ -89,32 +95,92 @@ class Engine:
             ],
             now,
         )
-        if plan.finished and plan.association is not None:
+        stored = self.associations.get(cluster)
+        if stored is None and plan.finished and plan.association is not None:
             a = plan.association
-            self.store.set_association(
-                AssociationRow(
-                    a.cluster,
-                    a.formation,
-                    a.mean,
-                    a.hdi,
-                    a.ratio,
-                    a.games,
-                    "best",
-                    a.reason,
-                    a.ranking,
-                )
+            stored = AssociationRow(
+                a.cluster,
+                a.formation,
+                a.mean,
+                a.hdi,
+                a.ratio,
+                a.games,
+                "best",
+                a.reason,
+                a.ranking,
             )
+            self.associations[cluster] = stored
+            self.store.set_association(stored)
             self.store.drop_queued(cluster, now)
+            log.info(
+                "coordinator: cluster %s -> %s (%s, %d games)",
+                cluster,
+                a.formation,
+                a.reason,
+                a.games,
+            )
+        elif stored is not None:
+            self._refresh_association(stored, arms)
         else:
             self._schedule(cluster, plan.schedule, now)
+        if stored is not None and self.campaign.per_team:
+            self.validation_pending[cluster] = self._validation_games(cluster, now)
         self.plans[cluster] = plan
         return plan
 
+    def _refresh_association(self, row: AssociationRow, arms: dict[str, ArmCounts]) -> None:
+        """Games folded after the decision (late or validation games) sharpen its numbers;
+        the decision itself stays."""
+        a, b = self.campaign.decision.prior
+        means = {f: (a + c.k) / (a + b + c.n) for f, c in arms.items()}
+        chosen = arms[row.formation]
+        others = [m for f, m in means.items() if f != row.formation]
+        second = max(others) if others else 0.0
+        games = sum(c.games for c in arms.values())
+        if games == row.games:
+            return
+        refreshed = AssociationRow(
+            row.cluster,
+            row.formation,
+            means[row.formation],
+            beta_hdi(a + chosen.k, b + chosen.n - chosen.k, self.campaign.decision.mass),
+            means[row.formation] / second if second > 0 else None,
+            games,
+            row.status,
+            row.reason,
+            row.ranking,
+        )
+        self.associations[row.cluster] = refreshed
+        self.store.set_association(refreshed)
+
+    def _validation_games(self, cluster: str, now: float) -> int:
+        """Cluster validation: top every (team, formation) pair of a finished cluster up to
+        per_team_min_games, so each team's own posteriors can be compared with the
+        cluster's choice. Returns the validation games still to fold."""
+        wanted = self.campaign.per_team_min_games
+        folded = self.store.per_team_sums()
+        flying = self.store.in_flight_by_team(cluster)
+        given_up = self.store.given_up_by_team(cluster)
+        fixed = self.campaign.games.seed_policy == "fixed"
+        pending = 0
+        for opponent in self.campaign.opponents_of(cluster):
+            for formation in (f.name for f in self.campaign.formations):
+                games = folded.get((cluster, opponent.name, formation), (0, 0, 0))[0]
+                flight = flying.get((formation, opponent.name), 0)
+                for _ in range(max(0, wanted - games - flight)):
+                    self.store.add_job(
+                        cluster, formation, opponent.name, self.campaign.seed, fixed, now
+                    )
+                pending += max(0, wanted - games - given_up.get((formation, opponent.name), 0))
+        return pending
+
+    def cluster_finished(self, cluster: str) -> bool:
+        """Its association is stored and its validation games (if any) are folded."""
+        return cluster in self.associations and self.validation_pending.get(cluster, 0) == 0
+
     def _capacity(self, cluster: str, in_flight: dict[str, int]) -> int:
         """How many more games to queue for a cluster (top-two keeps the queue short)."""
-        open_clusters = [
-            c for c in self.campaign.clusters if not (c in self.plans and self.plans[c].finished)
-        ]
+        open_clusters = [c for c in self.campaign.clusters if c not in self.associations]
         slots = max(sum(self.worker_slots.values()), 1)
         target = math.ceil(1.5 * slots / max(len(open_clusters), 1)) + 1
         return max(0, target - sum(in_flight.values()))
@@ -129,7 +195,7 @@ class Engine:
 
     @property
     def finished(self) -> bool:
-        return all(c in self.plans and self.plans[c].finished for c in self.campaign.clusters)
+        return all(self.cluster_finished(c) for c in self.campaign.clusters)
 
     # -- handing out jobs ------------------------------------------------------------
     def lease_jobs(self, worker: str, slots: int, backends: list[str], now: float) -> list[Job]:
@@ -169,18 +235,36 @@ class Engine:
         )
 
     def renew(self, worker: str, jobs: list[list[object]], now: float) -> int:
+        """Extend the leases a worker says it is still playing; only its own count.
+
+        Costs at most the worker's own leases, whatever the message holds: a renewal
+        naming more jobs than MAX_RENEWAL_ENTRIES is refused whole (and counted).
+        """
+        if len(jobs) > MAX_RENEWAL_ENTRIES:
+            self.reject(
+                "renew",
+                f"renewal from {worker!r} names {len(jobs)} jobs (at most {MAX_RENEWAL_ENTRIES})",
+                now,
+            )
+            return 0
         self.worker_seen[worker] = now
-        renewed = 0
-        for entry in jobs:
-            if len(entry) == 2 and isinstance(entry[0], str) and isinstance(entry[1], int):
-                renewed += self.store.renew(
-                    entry[0], entry[1], worker, now + self.campaign.bus.job_lease_s
-                )
-        return renewed
+        mine = {(j.job_id, j.attempt) for j in self.store.leased_to(worker)}
+        claimed = {
+            (e[0], e[1])
+            for e in jobs
+            if len(e) == 2
+            and isinstance(e[0], str)
+            and isinstance(e[1], int)
+            and not isinstance(e[1], bool)
+        }
+        expires = now + self.campaign.bus.job_lease_s
+        return sum(
+            self.store.renew(job_id, attempt, worker, expires) for job_id, attempt in mine & claimed
+        )
 
     def worker_lost(self, worker: str, now: float) -> list[str]:
         """Re-issue every job leased to a worker whose liveliness token went away."""
-        lost = [j.job_id for j in self.store.jobs("leased") if j.worker == worker]
+        lost = [j.job_id for j in self.store.leased_to(worker)]
         for job_id in lost:
             self.store.requeue(job_id, now, error=f"worker {worker} went away")
         self.reissued += len(lost)
@@ -286,7 +370,7 @@ class Engine:
                 0, self.campaign.decision.max_games - sum(f.games for f in self.plans[c].formations)
             )
             for c in self.campaign.clusters
-            if c in self.plans and not self.plans[c].finished
+            if c in self.plans and c not in self.associations
         )
         pending = states.get("queued", 0) + states.get("leased", 0)
         return {
@@ -302,7 +386,7 @@ class Engine:
             "games_per_hour": round(rate, 1),
             "eta_s": round(3600.0 * pending / rate, 1) if rate > 0 else None,
             "eta_budget_s": round(3600.0 * budget_left / rate, 1) if rate > 0 else None,
-            "clusters_finished": sum(1 for p in self.plans.values() if p.finished),
+            "clusters_finished": sum(1 for c in self.campaign.clusters if self.cluster_finished(c)),
             "clusters": len(self.campaign.clusters),
             "finished": self.finished,
             "at": now,
@@ -311,9 +395,11 @@ class Engine:
     def cluster_progress(self, cluster: str) -> dict[str, object]:
         plan = self.plans[cluster]
         a, b = self.campaign.decision.prior
+        stored = self.associations.get(cluster)
         return {
             "cluster": cluster,
-            "finished": plan.finished,
+            "finished": self.cluster_finished(cluster),
+            "validation_pending": self.validation_pending.get(cluster, 0),
             "formations": [
                 {
                     "formation": f.formation,
@@ -333,19 +419,19 @@ class Engine:
                 for d in plan.decided
             ],
             "association": None
-            if plan.association is None
+            if stored is None
             else {
-                "formation": plan.association.formation,
-                "mean": plan.association.mean,
-                "hdi": list(plan.association.hdi),
-                "ratio": plan.association.ratio,
-                "games": plan.association.games,
-                "reason": plan.association.reason,
+                "formation": stored.formation,
+                "mean": stored.mean,
+                "hdi": list(stored.hdi),
+                "ratio": stored.ratio,
+                "games": stored.games,
+                "reason": stored.reason,
             },
         }
 
     def worker_progress(self, worker: str, alive: bool, now: float) -> dict[str, object]:
-        running = [j.job_id for j in self.store.jobs("leased") if j.worker == worker]
+        running = [j.job_id for j in self.store.leased_to(worker)]
         return {
             "worker": worker,
             "alive": alive,

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
-import json
 import logging
 import signal
 import threading
@@ -53,6 +51,6 @@ def _selector(store: Store) -> Any:
     path = store.path
 
     def answer(team: str) -> dict[str, Any]:
-        return json.loads(json.dumps(dataclasses.asdict(select(path, team=team)), default=str))
+        return select(path, team=team).to_dict()
 
     return answer

@@ -28,13 +28,14 @@ CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT);
 CREATE TABLE IF NOT EXISTS formations (name TEXT PRIMARY KEY, position INTEGER, spec TEXT);
 CREATE TABLE IF NOT EXISTS opponents (
     name TEXT PRIMARY KEY, cluster TEXT, position INTEGER, spec TEXT,
-    distribution TEXT, corners INTEGER);
+    distribution TEXT, corners INTEGER, played INTEGER DEFAULT 1);
 CREATE TABLE IF NOT EXISTS jobs (
     job_id TEXT PRIMARY KEY, seq INTEGER UNIQUE, cluster TEXT, formation TEXT,
     opponent TEXT, seed INTEGER, attempt INTEGER, state TEXT, worker TEXT,
     lease_expires REAL, failures INTEGER DEFAULT 0, last_error TEXT,
     created REAL, updated REAL);
 CREATE INDEX IF NOT EXISTS jobs_state ON jobs (state, seq);
+CREATE INDEX IF NOT EXISTS jobs_worker ON jobs (worker, state);
 CREATE TABLE IF NOT EXISTS ledger (
     job_id TEXT PRIMARY KEY, attempt INTEGER, cluster TEXT, formation TEXT,
     opponent TEXT, n INTEGER, k INTEGER, outcomes TEXT, worker TEXT, provenance TEXT,
@@ -159,9 +160,9 @@ class Store:
                 self.conn.execute(
                     "INSERT INTO formations VALUES (?, ?, ?)", (f.name, i, json.dumps(f.spec))
                 )
-            for i, o in enumerate(campaign.opponents):
+            for i, o in enumerate((*campaign.opponents, *campaign.members)):
                 self.conn.execute(
-                    "INSERT INTO opponents VALUES (?, ?, ?, ?, ?, ?)",
+                    "INSERT INTO opponents VALUES (?, ?, ?, ?, ?, ?, ?)",
                     (
                         o.name,
                         o.cluster,
@@ -169,8 +170,13 @@ class Store:
                         json.dumps(o.spec),
                         json.dumps(list(o.distribution)) if o.distribution else None,
                         o.corners,
+                        1 if i < len(campaign.opponents) else 0,
                     ),
                 )
+            if campaign.partition is not None:
+                self.set_meta("partition", json.dumps(campaign.partition))
+            if campaign.threshold is not None:
+                self.set_meta("threshold", json.dumps(campaign.threshold))
             for cluster in campaign.clusters:
                 for f in campaign.formations:
                     self.conn.execute(
@@ -260,6 +266,14 @@ class Store:
         )
         return self.job(job_id)  # type: ignore[return-value]
 
+    def leased_to(self, worker: str) -> list[JobRow]:
+        rows = self.conn.execute(
+            "SELECT job_id, seq, cluster, formation, opponent, seed, attempt, state, worker,"
+            " lease_expires, failures FROM jobs WHERE worker = ? AND state = 'leased'",
+            (worker,),
+        )
+        return [JobRow(*r) for r in rows]
+
     def renew(self, job_id: str, attempt: int, worker: str, expires: float) -> bool:
         cur = self.conn.execute(
             "UPDATE jobs SET lease_expires = ? WHERE job_id = ? AND attempt = ? AND worker = ?"
@@ -348,6 +362,23 @@ class Store:
             (cluster,),
         )
         return {f: c for f, c in rows}
+
+    def in_flight_by_team(self, cluster: str) -> dict[tuple[str, str], int]:
+        rows = self.conn.execute(
+            "SELECT formation, opponent, COUNT(*) FROM jobs WHERE cluster = ?"
+            " AND state IN ('queued', 'leased') GROUP BY formation, opponent",
+            (cluster,),
+        )
+        return {(f, o): c for f, o, c in rows}
+
+    def given_up_by_team(self, cluster: str) -> dict[tuple[str, str], int]:
+        """Jobs that failed too often (not those dropped when their cluster finished)."""
+        rows = self.conn.execute(
+            "SELECT formation, opponent, COUNT(*) FROM jobs WHERE cluster = ? AND state = 'failed'"
+            " AND COALESCE(last_error, '') != 'cluster finished' GROUP BY formation, opponent",
+            (cluster,),
+        )
+        return {(f, o): c for f, o, c in rows}
 
     def next_opponent_index(self, cluster: str, formation: str) -> int:
         row = self.conn.execute(
@@ -472,10 +503,15 @@ class Store:
         return {name: json.loads(spec) for name, spec in rows}
 
     def opponents(self) -> list[tuple[str, str]]:
-        return list(self.conn.execute("SELECT name, cluster FROM opponents ORDER BY position"))
+        return list(
+            self.conn.execute(
+                "SELECT name, cluster FROM opponents WHERE played = 1 ORDER BY position"
+            )
+        )
 
     def clusters(self) -> list[str]:
         rows = self.conn.execute(
-            "SELECT cluster, MIN(position) p FROM opponents GROUP BY cluster ORDER BY p"
+            "SELECT cluster, MIN(position) p FROM opponents WHERE played = 1"
+            " GROUP BY cluster ORDER BY p"
         )
         return [r[0] for r in rows]

@@ -83,3 +83,52 @@ def test_all_problems_reported_at_once(tmp_path: Path) -> None:
 def test_missing_file_is_named(tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match=r"nope\.yaml: cannot read"):
         load_campaign(tmp_path / "nope.yaml")
+
+
+def clusters_file(tmp_path: Path) -> Path:
+    from cornerfarm.common.partition import default_partition
+
+    body = {
+        "threshold": 3.0,
+        "method": "complete",
+        "partition": default_partition().to_dict(),
+        "clusters": [
+            {
+                "name": "c1",
+                "teams": [
+                    {"name": "A", "corners": 10, "distribution": [1.0] * 11 + [0.0] * 8},
+                    {"name": "Z", "corners": 4, "distribution": [0.0] * 8 + [1.0] * 11},
+                ],
+            },
+        ],
+    }
+    import yaml
+
+    path = tmp_path / "clusters.yaml"
+    path.write_text(yaml.safe_dump(body))
+    return path
+
+
+def test_clusters_from_gives_clusters_and_keeps_other_teams(tmp_path: Path) -> None:
+    clusters_file(tmp_path)
+    text = MINIMAL.replace("cluster: c1, ", "") + "clusters_from: clusters.yaml\n"
+    c = load_campaign(write(tmp_path, text))
+    (a,) = c.opponents
+    assert a.cluster == "c1" and a.corners == 10 and sum(a.distribution) == 11
+    assert [m.name for m in c.members] == ["Z"]
+    assert c.threshold == 3.0 and c.partition is not None
+
+
+def test_clusters_from_disagreeing_cluster_is_a_problem(tmp_path: Path) -> None:
+    clusters_file(tmp_path)
+    text = MINIMAL.replace("cluster: c1", "cluster: c9") + "clusters_from: clusters.yaml\n"
+    with pytest.raises(ConfigError, match="in cluster 'c9' here but in 'c1'"):
+        load_campaign(write(tmp_path, text))
+
+
+def test_per_team_settings(tmp_path: Path) -> None:
+    assert load_campaign(write(tmp_path, MINIMAL + "per_team: true\n")).per_team_min_games == 10
+    c = load_campaign(write(tmp_path, MINIMAL + "per_team: {min_games: 4}\n"))
+    assert c.per_team and c.per_team_min_games == 4
+    with pytest.raises(ConfigError, match=r"per_team\.min_games"):
+        load_campaign(write(tmp_path, MINIMAL + "per_team: {min_games: 0}\n"))

@@ -1,0 +1,140 @@
+"""The coordinator's bookkeeping without the bus: leases, folds, retries, validation games.
+
+The tests play the workers' part themselves against a real SQLite store, with time as
+an argument, so leases can expire without waiting.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from cornerfarm.common import messages as m
+from cornerfarm.coordinator.campaign import load_campaign
+from cornerfarm.coordinator.engine import Engine
+from cornerfarm.coordinator.store import Store
+
+from .farmkit import write_campaign
+
+
+def engine_for(tmp_path: Path, **campaign_options: object) -> Engine:
+    campaign = load_campaign(write_campaign(tmp_path, 7447, **campaign_options))
+    store = Store.create_or_resume(tmp_path / "e.db", campaign)
+    engine = Engine(campaign, store)
+    with store.transaction():
+        engine.replan_all(0.0)
+    return engine
+
+
+def play(job: m.Job, worker: str = "w", ok: bool = True, reason: str = "") -> m.Result:
+    """The synthetic game's result for a job (successes from its seed)."""
+    n = job.corner_kicks
+    k = int(np.random.default_rng(job.seed).binomial(n, job.params["true_rate"])) if ok else 0
+    return m.Result(
+        job.job_id,
+        job.attempt,
+        job.campaign,
+        job.cluster,
+        job.formation,
+        job.opponent,
+        ok,
+        n if ok else 0,
+        k,
+        {"goal": k},
+        worker,
+        reason,
+    )
+
+
+def run_to_end(engine: Engine, now: float = 1.0, limit: int = 10_000) -> float:
+    """Lease and fold until the campaign is finished; returns the clock."""
+    for _ in range(limit):
+        if engine.finished:
+            return now
+        with engine.store.transaction():
+            jobs = engine.lease_jobs("w", 8, ["synthetic"], now)
+            for job in jobs:
+                assert engine.accept_result(play(job), now).status == "folded"
+            engine.replan_dirty(now)
+        now += 1.0
+    raise AssertionError("campaign did not finish")
+
+
+def test_campaign_finishes_with_clear_winners(tmp_path: Path) -> None:
+    engine = engine_for(tmp_path)
+    run_to_end(engine)
+    assert {r.cluster: r.formation for r in engine.store.association()} == {"A": "F2", "B": "F1"}
+    assert engine.store.ledger_sums() == {
+        k: v for k, v in engine.store.posteriors().items() if v[0] > 0
+    }
+
+
+def test_failed_games_are_retried_then_flagged(tmp_path: Path) -> None:
+    engine = engine_for(tmp_path, extra={"games": {"corner_kicks": 37, "retry_limit": 2}})
+    with engine.store.transaction():
+        (job,) = engine.lease_jobs("w", 1, ["synthetic"], 1.0)
+        ack = engine.accept_result(play(job, ok=False, reason="a player left"), 1.0)
+    assert ack.status == "retry-scheduled"
+    with engine.store.transaction():
+        (again,) = engine.lease_jobs("w", 1, ["synthetic"], 2.0)
+        assert (again.job_id, again.attempt) == (job.job_id, 2)
+        ack = engine.accept_result(play(again, ok=False, reason="a player left"), 2.0)
+    assert ack.status == "failed"
+    assert engine.store.flagged() == [(job.cluster, job.formation, job.opponent, "a player left")]
+    assert engine.store.job(job.job_id).state == "failed"
+
+
+def test_expired_lease_is_reissued_and_the_late_result_refused(tmp_path: Path) -> None:
+    engine = engine_for(tmp_path, lease_s=10.0)
+    with engine.store.transaction():
+        (job,) = engine.lease_jobs("slow", 1, ["synthetic"], 0.0)
+        assert engine.expire_leases(5.0) == []
+        assert engine.expire_leases(11.0) == [job.job_id]
+        (again,) = engine.lease_jobs("fast", 1, ["synthetic"], 11.0)
+        assert again.job_id == job.job_id and again.attempt == 2
+        late = engine.accept_result(play(job, worker="slow"), 12.0)
+        assert late.status == "rejected" and "stale attempt" in late.reason
+        assert engine.accept_result(play(again, worker="fast"), 12.0).status == "folded"
+    assert engine.store.ledger()[0].worker == "fast"
+
+
+def test_renewal_keeps_a_long_game_and_ignores_other_workers_jobs(tmp_path: Path) -> None:
+    engine = engine_for(tmp_path, lease_s=10.0)
+    with engine.store.transaction():
+        (mine,) = engine.lease_jobs("w1", 1, ["synthetic"], 0.0)
+        (theirs,) = engine.lease_jobs("w2", 1, ["synthetic"], 0.0)
+        claims = [[mine.job_id, mine.attempt], [theirs.job_id, theirs.attempt], ["x", 1]]
+        assert engine.renew("w1", claims, 8.0) == 1
+        assert engine.expire_leases(12.0) == [theirs.job_id]
+        assert engine.renew("w1", [["j", 1]] * 5000, 9.0) == 0
+    assert engine.rejected == 1
+
+
+def test_worker_lost_requeues_only_its_jobs(tmp_path: Path) -> None:
+    engine = engine_for(tmp_path)
+    with engine.store.transaction():
+        gone = engine.lease_jobs("gone", 2, ["synthetic"], 0.0)
+        kept = engine.lease_jobs("kept", 1, ["synthetic"], 0.0)
+        assert sorted(engine.worker_lost("gone", 1.0)) == sorted(j.job_id for j in gone)
+    assert engine.store.job(kept[0].job_id).state == "leased"
+
+
+@pytest.mark.parametrize("min_games", [3])
+def test_per_team_validation_games_top_up_every_pair(tmp_path: Path, min_games: int) -> None:
+    engine = engine_for(tmp_path, extra={"per_team": {"min_games": min_games}})
+    run_to_end(engine)
+    per_team = engine.store.per_team_sums()
+    for opponent in engine.campaign.opponents:
+        for formation in ("F1", "F2"):
+            assert per_team[(opponent.cluster, opponent.name, formation)][0] >= min_games
+    assert {r.cluster: r.formation for r in engine.store.association()} == {"A": "F2", "B": "F1"}
+    games = {r.cluster: r.games for r in engine.store.association()}
+    assert games["A"] == sum(v[0] for (c, _), v in engine.store.posteriors().items() if c == "A")
+
+
+def test_a_job_for_another_backend_is_not_handed_out(tmp_path: Path) -> None:
+    engine = engine_for(tmp_path)
+    with engine.store.transaction():
+        assert engine.lease_jobs("w", 4, ["rcss"], 0.0) == []
