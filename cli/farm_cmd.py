@@ -136,6 +136,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="exit once the coordinator says its campaign is finished",
     )
+    p.add_argument(
+        "--campaign",
+        type=Path,
+        default=None,
+        help="check at start-up that this machine can run every game of this campaign "
+        "(its programs and formation files)",
+    )
     p.add_argument("--max-jobs", type=int, default=None, help=argparse.SUPPRESS)
     p.set_defaults(func=cmd_worker)
 
@@ -242,7 +249,12 @@ def cmd_worker(args: argparse.Namespace) -> int:
     from cornerfarm.worker.preflight import preflight
 
     backends = args.backend or ["synthetic"]
-    preflight(backends)
+    campaign = None
+    if args.campaign is not None:
+        from cornerfarm.coordinator.campaign import load_campaign
+
+        campaign = load_campaign(args.campaign)
+    preflight(backends, campaign)
     options = WorkerOptions(
         slots=resolve_slots(args.slots, backends),
         backends=tuple(backends),

@@ -4,7 +4,8 @@
 # player.conf, coach.conf). Point it at them with environment variables, e.g.
 #   export CORNERFARM_RCSSSERVER=/opt/rcss/bin/rcssserver
 #   export CORNERFARM_HELIOS_DIR=/opt/helios-base/build/bin
-#   export CORNERFARM_FORMATIONS=/data/corner-formations   # F1..F3, ZoneA, ... below
+#   export CORNERFARM_FORMATIONS=/data/corner-formations   # F1, F2, F3 below
+#   export CORNERFARM_OPPONENTS=/data/corner-defences      # ZoneA, ManA, ... below
 # then: cornerfarm coordinator examples/helios.yaml
 #       cornerfarm worker --connect tcp/COORDINATOR:7447 --backend rcss --slots auto
 campaign: helios-corners
@@ -52,9 +53,9 @@ formations:
 # Opponents: the same helios-base players with a defending set-up of their own
 # (setplay-opp-formation.conf is what helios-base uses to defend a corner).
 opponents:
-  - {name: ZoneA, cluster: zonal, formation_dir: "${CORNERFARM_FORMATIONS}/ZoneA"}
-  - {name: ZoneB, cluster: zonal, formation_dir: "${CORNERFARM_FORMATIONS}/ZoneB"}
-  - {name: ManA, cluster: man-marking, formation_dir: "${CORNERFARM_FORMATIONS}/ManA"}
-  - {name: ManB, cluster: man-marking, formation_dir: "${CORNERFARM_FORMATIONS}/ManB"}
-  - {name: HighA, cluster: high-line, formation_dir: "${CORNERFARM_FORMATIONS}/HighA"}
-  - {name: HighB, cluster: high-line, formation_dir: "${CORNERFARM_FORMATIONS}/HighB"}
+  - {name: ZoneA, cluster: zonal, formation_dir: "${CORNERFARM_OPPONENTS}/ZoneA"}
+  - {name: ZoneB, cluster: zonal, formation_dir: "${CORNERFARM_OPPONENTS}/ZoneB"}
+  - {name: ManA, cluster: man-marking, formation_dir: "${CORNERFARM_OPPONENTS}/ManA"}
+  - {name: ManB, cluster: man-marking, formation_dir: "${CORNERFARM_OPPONENTS}/ManB"}
+  - {name: HighA, cluster: high-line, formation_dir: "${CORNERFARM_OPPONENTS}/HighA"}
+  - {name: HighB, cluster: high-line, formation_dir: "${CORNERFARM_OPPONENTS}/HighB"}

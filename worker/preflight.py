@@ -2,15 +2,31 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 from cornerfarm.common.errors import BackendError
 from cornerfarm.worker.backends import load_backend
 
 
-def preflight(backends: list[str], params: dict | None = None) -> None:
-    """Raise BackendError listing everything this machine lacks for these backends."""
+def preflight(backends: list[str], campaign: Any | None = None) -> None:
+    """Raise BackendError listing everything this machine lacks for these backends.
+
+    With the campaign (`cornerfarm worker --campaign FILE`), also every formation and
+    opponent launch it names: programs, formation files, placeholders.
+    """
     problems: list[str] = []
     for name in backends:
         backend = load_backend(name)
-        problems += [f"backend {name}: {item}" for item in backend.missing(params or {})]
+        params = campaign.backend_params if campaign and campaign.backend == name else {}
+        problems += [f"backend {name}: {item}" for item in backend.missing(params)]
+        check_job = getattr(backend, "check_job", None)
+        if campaign is not None and campaign.backend == name and check_job is not None:
+            from cornerfarm.coordinator.engine import probe_jobs
+
+            for job in probe_jobs(campaign):
+                for item in check_job(job):
+                    line = f"backend {name}: {item}"
+                    if line not in problems:
+                        problems.append(line)
     if problems:
         raise BackendError("this machine cannot run games:\n  " + "\n  ".join(problems))

@@ -116,6 +116,16 @@ class RcssBackend:
             problems += _formation_problems(where, team, p.move_players_home)
         return problems
 
+    def check_job(self, job: Job) -> list[str]:
+        """Everything this job would lack here (the worker's start-up check)."""
+        try:
+            p = cfg.resolve_params(job.params)
+            ours = cfg.resolve_team("formation", job.formation_spec, p)
+            theirs = cfg.resolve_team("opponent", job.opponent_spec, p)
+        except ConfigError as exc:
+            return exc.problems
+        return self.job_problems(job, p, ours, theirs)
+
     def play(self, job: Job, workdir: Path) -> GameOutcome:
         p = cfg.resolve_params(job.params)
         ours = cfg.resolve_team("formation", job.formation_spec, p)
