@@ -45,12 +45,15 @@ class Books:
         return asdict(self)
 
 
-def played_games(logs: Iterable[Path]) -> set[tuple[str, str, int, int]]:
-    """(worker, job, k, n) of every game the logs say was finished with a result."""
-    out: set[tuple[str, str, int, int]] = set()
+def played_games(logs: Iterable[Path]) -> list[tuple[str, str, int, int]]:
+    """(worker, job, k, n) of every game the logs say was finished with a result.
+
+    A worker may play two attempts of one job (it was re-issued, and came back to it).
+    """
+    out: list[tuple[str, str, int, int]] = []
     for log in logs:
         for match in PLAYED.finditer(log.read_text(errors="replace")):
-            out.add((match[1], match[2], int(match[3]), int(match[4])))
+            out.append((match[1], match[2], int(match[3]), int(match[4])))
     return out
 
 

@@ -307,14 +307,18 @@ LOAD_S = 20.0
 
 def test_load_64_workers_nothing_lost_nothing_doubled(lab, tmp_path: Path) -> None:
     rates = {"a1": {"F1": 0.3, "F2": 0.3}, "b1": {"F1": 0.3, "F2": 0.3}}
+    # Equal formations, a 99.9% HDI and a tiny ROPE: hardly ever a verdict within the
+    # load, although the formations are compared after every game (--serve keeps the
+    # coordinator up should one come).
     decision = {
         "allocation": "top-two",
+        "mass": 0.999,
         "rope": [-0.0005, 0.0005],
         "max_games": 1_000_000,
     }
     campaign = lab_campaign(tmp_path, lab, duration_s=0.0, rates=rates, decision=decision)
     db = tmp_path / "farm.db"
-    coordinator = start_coordinator(lab, campaign, tmp_path)
+    coordinator = start_coordinator(lab, campaign, tmp_path, "--serve")
     hosts = lab.workers
     workers = [
         start_worker(lab, hosts[i % len(hosts)], tmp_path, f"load{i:02d}", "--slots", "1")
