@@ -369,8 +369,8 @@ assert len(MAX_RENEWAL) < LIMIT
             "a renewal of 70,000 jobs, just under the limit",
             marks=pytest.mark.xfail(
                 strict=True,
-                reason="a renewal is applied entry by entry, whoever sent it: "
-                "~0.23 s of the state thread per maximal renewal",
+                reason="a maximal renewal costs the state thread ~0.15 s (decoded and "
+                "checked there) even when it is refused",
             ),
         ),
     ],
@@ -393,8 +393,9 @@ def test_oversized_and_malformed_messages_neither_crash_nor_stall_the_coordinato
                         reply_payload(r)
                         for r in s.get(f"cornerfarm/{key}", payload=payload, timeout=10)
                     ] == [None]
-            expected = 0 if payload is MAX_RENEWAL else repeats
-            wait_for(lambda: summary(s)["rejected"] == expected, 10, f"{what}: rejections")
+            # A maximal renewal may be applied (it names nobody's jobs) or refused whole.
+            counts = {0, repeats} if payload is MAX_RENEWAL else {repeats}
+            wait_for(lambda: summary(s)["rejected"] in counts, 10, f"{what}: rejections")
             summary(s)
             answered_after = time.monotonic() - started
             assert answered_after < STALL_S, f"{what}: the coordinator took {answered_after:.1f} s"
