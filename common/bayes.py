@@ -178,24 +178,30 @@ def _solve_hdi(
     return lo_, u, done
 
 
+_RTOL = 4 * float(np.finfo(float).eps)
+"""The smallest relative tolerance brentq accepts."""
+
+
 def _bracket_hdi(cdf: Any, logpdf: Any, lo: float, hi: float, mass: float) -> tuple[float, float]:
     """The HDI of a unimodal density by nested bracketing: slow, but always converges."""
 
     def upper_for(l_: float) -> float:
         target = cdf(l_) + mass
-        return optimize.brentq(lambda x: cdf(x) - target, l_, hi, xtol=1e-15, rtol=4e-16)
+        if cdf(hi) <= target:  # the interval reaches the end of the support
+            return hi
+        return optimize.brentq(lambda x: cdf(x) - target, l_, hi, xtol=1e-15, rtol=_RTOL)
 
     def finite(v: float) -> float:
         return max(v, -1e300)
 
-    l_max = optimize.brentq(lambda x: cdf(x) - (1.0 - mass), lo, hi, xtol=1e-15, rtol=4e-16)
+    l_max = optimize.brentq(lambda x: cdf(x) - (1.0 - mass), lo, hi, xtol=1e-15, rtol=_RTOL)
     l_min = lo
     if l_max <= l_min:
         return l_min, upper_for(l_min)
     h = lambda x: finite(logpdf(x)) - finite(logpdf(upper_for(x)))  # noqa: E731
     if h(l_min) >= 0.0:
         return l_min, upper_for(l_min)
-    root = optimize.brentq(h, l_min, l_max, xtol=1e-15, rtol=4e-16)
+    root = optimize.brentq(h, l_min, l_max, xtol=1e-15, rtol=_RTOL)
     return root, upper_for(root)
 
 

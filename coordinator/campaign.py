@@ -15,7 +15,7 @@ from typing import Any
 
 from cornerfarm.common.errors import ConfigError, InvalidInputError
 from cornerfarm.coordinator.policy import DecisionPolicy
-from cornerfarm.coordinator.yamlsource import KeyPath, LineMap, load_with_lines
+from cornerfarm.coordinator.yamlsource import KeyPath, ProblemReader, load_with_lines
 
 DEFAULT_CORNER_KICKS = 37
 """Corner kicks staged per game (the paper's scripts ran about 37)."""
@@ -165,20 +165,7 @@ def load_campaign(path: str | Path) -> Campaign:
     return _Reader(source, lines).campaign(data)
 
 
-class _Reader:
-    def __init__(self, source: Path, lines: LineMap) -> None:
-        self.source = source
-        self.lines = lines
-        self.problems: list[str] = []
-
-    def problem(self, key: KeyPath, text: str) -> None:
-        self.problems.append(f"{self.lines.where(key)}: {text}")
-
-    def unknown_keys(self, data: dict[str, Any], allowed: set[str], key: KeyPath) -> None:
-        for name in data:
-            if name not in allowed:
-                self.problem((*key, name), f"unknown key; accepted: {', '.join(sorted(allowed))}")
-
+class _Reader(ProblemReader):
     def mapping(self, data: Any, key: KeyPath) -> dict[str, Any]:
         if data is None:
             return {}

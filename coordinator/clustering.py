@@ -33,7 +33,7 @@ from cornerfarm.common.emd import GroundDistance
 from cornerfarm.common.errors import ConfigError, InvalidInputError
 from cornerfarm.common.partition import Partition, default_partition
 from cornerfarm.coordinator.distributions import PLAYERS, TeamDistribution, Unplaced
-from cornerfarm.coordinator.yamlsource import KeyPath, LineMap, load_with_lines
+from cornerfarm.coordinator.yamlsource import KeyPath, ProblemReader, load_with_lines
 
 METHODS = ("complete", "average", "single", "weighted")
 """Linkages that need no Euclidean embedding (centroid, median and ward do)."""
@@ -244,15 +244,7 @@ def load_clusters(path: str | Path) -> ClusterSet:
     return _Reader(source, lines).cluster_set(data)
 
 
-class _Reader:
-    def __init__(self, source: Path, lines: LineMap) -> None:
-        self.source = source
-        self.lines = lines
-        self.problems: list[str] = []
-
-    def problem(self, key: KeyPath, text: str) -> None:
-        self.problems.append(f"{self.lines.where(key)}: {text}")
-
+class _Reader(ProblemReader):
     def cluster_set(self, data: Any) -> ClusterSet:
         if not isinstance(data, dict):
             raise ConfigError(f"{self.source}: expected a mapping with 'clusters'")

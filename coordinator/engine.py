@@ -22,6 +22,10 @@ from cornerfarm.coordinator.store import AssociationRow, JobRow, Store
 
 log = logging.getLogger(__name__)
 
+REPLAN_EVERY_S = 0.05
+"""top-two: a cluster with new results is replanned at most this often (unless starved)."""
+STATUS_REFRESH_S = 1.0
+"""blocks: a cluster with games in flight is replanned this often, for its statuses."""
 MAX_RENEWAL_ENTRIES = 1024
 """No worker plays more games at once than this; a longer renewal is refused."""
 RATE_WINDOW_S = 300.0
@@ -52,6 +56,7 @@ class Engine:
         """Decided clusters: sticky, whatever later games do to the posteriors."""
         self.validation_pending: dict[str, int] = {}
         self.dirty: set[str] = set()
+        self.last_replan: dict[str, float] = {}
         """Clusters with new folds, replanned once per batch (replan_dirty)."""
 
     # -- planning --------------------------------------------------------------------
@@ -60,14 +65,28 @@ class Engine:
             self.replan(cluster, now)
 
     def replan_dirty(self, now: float) -> None:
-        """Replan the clusters that received results since the last call (once each)."""
+        """Replan the clusters that received results, when planning can change something.
+
+        blocks: the planner decides only once a round is back, so a cluster with games in
+        flight waits (its statuses are refreshed once a second for the dashboard).
+        top-two: at most every REPLAN_EVERY_S, or at once when its queue runs short; the
+        GLR rule is valid at any stopping time, so looking a little less often is safe.
+        """
         for cluster in self.campaign.clusters:
-            if cluster in self.dirty:
+            if cluster in self.dirty and self._worth_replanning(cluster, now):
                 self.replan(cluster, now)
-        self.dirty.clear()
+                self.dirty.discard(cluster)
+
+    def _worth_replanning(self, cluster: str, now: float) -> bool:
+        since = now - self.last_replan.get(cluster, -math.inf)
+        in_flight = sum(self.store.in_flight(cluster).values())
+        if cluster in self.associations or self.campaign.decision.allocation == "blocks":
+            return in_flight == 0 or since >= STATUS_REFRESH_S
+        return since >= REPLAN_EVERY_S or in_flight <= max(sum(self.worker_slots.values()), 1)
 
     def replan(self, cluster: str, now: float) -> ClusterPlan:
         """Ask the planner what the cluster needs now; persist decisions and new jobs."""
+        self.last_replan[cluster] = now
         formations = [f.name for f in self.campaign.formations]
         counts = self.store.posteriors(cluster)
         arms = {f: ArmCounts(*counts[(cluster, f)]) for f in formations}
@@ -373,27 +392,33 @@ class Engine:
         }
 
     def cluster_progress(self, cluster: str) -> dict[str, object]:
+        """The cluster's formations as folded now (the plan may be a little older)."""
         plan = self.plans[cluster]
         a, b = self.campaign.decision.prior
+        mass = self.campaign.decision.mass
         stored = self.associations.get(cluster)
+        counts = self.store.posteriors(cluster)
+        formations = []
+        for f in plan.formations:
+            games, n, k = counts[(cluster, f.formation)]
+            formations.append(
+                {
+                    "formation": f.formation,
+                    "status": f.status,
+                    "games": games,
+                    "n": n,
+                    "k": k,
+                    "mean": (a + k) / (a + b + n),
+                    "hdi": list(beta_hdi(a + k, b + n - k, mass)),
+                    "alpha": a + k,
+                    "beta": b + n - k,
+                }
+            )
         return {
             "cluster": cluster,
             "finished": self.cluster_finished(cluster),
             "validation_pending": self.validation_pending.get(cluster, 0),
-            "formations": [
-                {
-                    "formation": f.formation,
-                    "status": f.status,
-                    "games": f.games,
-                    "n": f.n,
-                    "k": f.k,
-                    "mean": f.mean,
-                    "hdi": list(f.hdi),
-                    "alpha": a + f.k,
-                    "beta": b + f.n - f.k,
-                }
-                for f in plan.formations
-            ],
+            "formations": formations,
             "decided": [
                 {"better": d.better, "worse": d.worse, "verdict": d.verdict, "detail": d.detail}
                 for d in plan.decided

@@ -39,6 +39,8 @@ FINISH_GRACE_S = 30.0
 FINISHED_LINGER_S = 2 * LONG_POLL_S + 3.0
 """After the end, keep answering "finished" this long so workers waiting for it hear it."""
 MAX_BATCH = 512
+MAX_RENEWAL_BYTES = 64 * 1024
+"""A renewal of MAX_RENEWAL_ENTRIES jobs takes about 16 KiB; anything much larger is junk."""
 
 
 @dataclass
@@ -217,6 +219,11 @@ class CoordinatorNode:
         if kind == "result":
             return self._result(payload, now)
         if kind == "renew":
+            if len(payload) > MAX_RENEWAL_BYTES:  # refused before decoding: it costs nothing
+                self.engine.reject(
+                    "renew", f"renewal of {len(payload)} bytes (at most {MAX_RENEWAL_BYTES})", now
+                )
+                return []
             try:
                 renewal = messages.decode(payload, messages.LeaseRenewal)
             except DecodeError as exc:

@@ -73,3 +73,20 @@ def _convert(node: yaml.Node, key: KeyPath, lines: dict[KeyPath, int]) -> Any:
     if isinstance(node, yaml.SequenceNode):
         return [_convert(item, (*key, i), lines) for i, item in enumerate(node.value)]
     return yaml.SafeLoader("").construct_object(node)
+
+
+class ProblemReader:
+    """Base of the file readers: collects every problem, each with file, line and key."""
+
+    def __init__(self, source: Path, lines: LineMap) -> None:
+        self.source = source
+        self.lines = lines
+        self.problems: list[str] = []
+
+    def problem(self, key: KeyPath, text: str) -> None:
+        self.problems.append(f"{self.lines.where(key)}: {text}")
+
+    def unknown_keys(self, data: dict[str, Any], allowed: set[str], key: KeyPath) -> None:
+        for name in data:
+            if name not in allowed:
+                self.problem((*key, name), f"unknown key; accepted: {', '.join(sorted(allowed))}")

@@ -142,3 +142,18 @@ def test_posterior_updates_are_exact_and_order_independent() -> None:
 def test_bad_input_is_refused_with_a_clear_error(call, message: str) -> None:
     with pytest.raises(InvalidInputError, match=message):
         call()
+
+
+@pytest.mark.parametrize(
+    ("a1", "b1", "a2", "b2", "mass"),
+    [(100, 100, 2, 2, 0.999), (10, 10, 10, 10, 0.9999), (3, 40, 5, 60, 0.999999)],
+)
+def test_diff_hdi_at_high_mass_matches_reference(
+    a1: float, b1: float, a2: float, b2: float, mass: float
+) -> None:
+    """High masses take the bracketing fallback: still exact, never an exception."""
+    lo, hi = diff_hdi(a1, b1, a2, b2, mass)
+    rlo, rhi, got_mass, log_ratio = ref.refine_diff(a1, b1, a2, b2, lo, hi, mass)
+    assert abs(got_mass - mass) < 1e-6
+    assert abs(log_ratio) < 1e-6
+    assert abs(lo - rlo) < 1e-6 and abs(hi - rhi) < 1e-6

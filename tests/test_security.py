@@ -363,16 +363,7 @@ assert len(MAX_RENEWAL) < LIMIT
         ("results", b"\x91" * 200_000 + b"\xc0", "a nesting bomb"),
         ("results", b"\xdb\xff\xff\xff\xf0abc", "a string claiming 4 GiB"),
         ("renew", b"\x00" * (LIMIT + 1), "a renewal over the size limit"),
-        pytest.param(
-            "renew",
-            MAX_RENEWAL,
-            "a renewal of 70,000 jobs, just under the limit",
-            marks=pytest.mark.xfail(
-                strict=True,
-                reason="a maximal renewal costs the state thread ~0.15 s (decoded and "
-                "checked there) even when it is refused",
-            ),
-        ),
+        ("renew", MAX_RENEWAL, "a renewal of 70,000 jobs, just under the size limit"),
     ],
 )
 def test_oversized_and_malformed_messages_neither_crash_nor_stall_the_coordinator(
