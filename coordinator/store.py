@@ -9,6 +9,7 @@ ledger's sums. Commits use synchronous=FULL, so a fold is on disk before it is a
 
 from __future__ import annotations
 
+import hashlib
 import json
 import sqlite3
 import time
@@ -36,6 +37,7 @@ CREATE TABLE IF NOT EXISTS jobs (
     created REAL, updated REAL);
 CREATE INDEX IF NOT EXISTS jobs_state ON jobs (state, seq);
 CREATE INDEX IF NOT EXISTS jobs_worker ON jobs (worker, state);
+CREATE INDEX IF NOT EXISTS jobs_pairing ON jobs (cluster, formation, opponent);
 CREATE TABLE IF NOT EXISTS ledger (
     job_id TEXT PRIMARY KEY, attempt INTEGER, cluster TEXT, formation TEXT,
     opponent TEXT, n INTEGER, k INTEGER, outcomes TEXT, worker TEXT, provenance TEXT,
@@ -214,7 +216,9 @@ class Store:
     ) -> JobRow:
         seq = self._next_seq()
         job_id = f"j{seq:07d}"
-        seed = seed_base if fixed_seed else (seed_base * 1_000_003 + seq) % (2**31 - 1)
+        seed = (
+            seed_base if fixed_seed else self._pairing_seed(seed_base, cluster, formation, opponent)
+        )
         self.conn.execute(
             "INSERT INTO jobs (job_id, seq, cluster, formation, opponent, seed, attempt, state,"
             " worker, lease_expires, failures, created, updated)"
@@ -222,6 +226,19 @@ class Store:
             (job_id, seq, cluster, formation, opponent, seed, now, now),
         )
         return JobRow(job_id, seq, cluster, formation, opponent, seed, 0, "queued", None, None, 0)
+
+    def _pairing_seed(self, seed_base: int, cluster: str, formation: str, opponent: str) -> int:
+        """The seed of the n-th game of one (cluster, formation, opponent) pairing.
+
+        It depends on the pairing and n alone, not on the order in which clusters asked
+        for games, so a campaign's results do not depend on timing, retries or faults.
+        """
+        row = self.conn.execute(
+            "SELECT COUNT(*) FROM jobs WHERE cluster = ? AND formation = ? AND opponent = ?",
+            (cluster, formation, opponent),
+        ).fetchone()
+        key = json.dumps([seed_base, cluster, formation, opponent, int(row[0])])
+        return int.from_bytes(hashlib.sha256(key.encode()).digest()[:4], "big") % (2**31 - 1)
 
     def _next_seq(self) -> int:
         # MAX(seq) inside the write transaction: right after a restart, and never reused.

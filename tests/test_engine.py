@@ -48,13 +48,13 @@ def play(job: m.Job, worker: str = "w", ok: bool = True, reason: str = "") -> m.
     )
 
 
-def run_to_end(engine: Engine, now: float = 1.0, limit: int = 10_000) -> float:
+def run_to_end(engine: Engine, now: float = 1.0, limit: int = 10_000, slots: int = 8) -> float:
     """Lease and fold until the campaign is finished; returns the clock."""
     for _ in range(limit):
         if engine.finished:
             return now
         with engine.store.transaction():
-            jobs = engine.lease_jobs("w", 8, ["synthetic"], now)
+            jobs = engine.lease_jobs("w", slots, ["synthetic"], now)
             for job in jobs:
                 assert engine.accept_result(play(job), now).status == "folded"
             engine.replan_dirty(now)
@@ -138,3 +138,18 @@ def test_a_job_for_another_backend_is_not_handed_out(tmp_path: Path) -> None:
     engine = engine_for(tmp_path)
     with engine.store.transaction():
         assert engine.lease_jobs("w", 4, ["rcss"], 0.0) == []
+
+
+def test_results_do_not_depend_on_timing(tmp_path: Path) -> None:
+    """Seeds follow the pairing, not the order clusters asked for games in."""
+    rates = {"a1": {"F1": 0.30, "F2": 0.40}, "b1": {"F1": 0.42, "F2": 0.30}}
+    tables = []
+    for slots in (1, 3, 8):
+        directory = tmp_path / f"s{slots}"
+        directory.mkdir()
+        engine = engine_for(directory, rates=rates)
+        run_to_end(engine, slots=slots)
+        tables.append(
+            [(r.cluster, r.formation, r.mean, r.games) for r in engine.store.association()]
+        )
+    assert tables[0] == tables[1] == tables[2]

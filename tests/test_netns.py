@@ -37,6 +37,7 @@ NO_SHM = "transport/shared_memory/enabled:false"
 EXPECTED = {"A": "F2", "B": "F1"}
 CLOSE_RATES = {"a1": {"F1": 0.30, "F2": 0.42}, "b1": {"F1": 0.45, "F2": 0.30}}
 """Formations closer together: a campaign of some 60 games rather than 10."""
+EQUAL_RATES = {"a1": {"F1": 0.30, "F2": 0.30}, "b1": {"F1": 0.40, "F2": 0.40}}
 
 
 @pytest.fixture
@@ -247,7 +248,16 @@ def test_hostile_messages_leave_the_table_as_an_undisturbed_run(lab, tmp_path: P
     for run in ("undisturbed", "hostile"):
         tmp = tmp_path / run
         tmp.mkdir()
-        campaign = lab_campaign(tmp, lab, duration_s=0.2, job_lease_s=3.0, rates=CLOSE_RATES)
+        # Equal formations, a strict HDI and a budget: the campaign lasts a known number of
+        # games (longer than the attack), whatever the seeds.
+        campaign = lab_campaign(
+            tmp,
+            lab,
+            duration_s=1.0,
+            job_lease_s=3.0,
+            rates=EQUAL_RATES,
+            decision={"mass": 0.999, "max_games": 24},
+        )
         coordinator = start_coordinator(lab, campaign, tmp)
         workers = [
             start_worker(lab, host, tmp, f"w{i}", "--slots", "2", "--exit-when-done")
