@@ -207,13 +207,21 @@ def farm_rate(workers: int, seconds: float) -> tuple[float, float, float]:
 
 
 def campaign_wall(slots: int, duration: float, games: int) -> tuple[float, float]:
+    """Workers start first and join the router within 50 ms of its start, so the
+    campaign's wall time is not their staggered start-up."""
     with tempfile.TemporaryDirectory() as tmp:
         directory = Path(tmp)
         port = free_port()
         campaign = campaign_file(directory, port, duration, games)
-        coordinator = cornerfarm("coordinator", str(campaign))
-        wait_listening(port)
-        procs = [coordinator] + [
+        fast_join = [
+            "--cfg",
+            "connect/timeout_ms:-1",
+            "--cfg",
+            "connect/retry/period_init_ms:50",
+            "--cfg",
+            "connect/retry/period_max_ms:50",
+        ]
+        procs = [
             cornerfarm(
                 "worker",
                 "--connect",
@@ -225,9 +233,13 @@ def campaign_wall(slots: int, duration: float, games: int) -> tuple[float, float
                 str(directory / f"s{i}.db"),
                 "--workdir",
                 str(directory / f"g{i}"),
+                *fast_join,
             )
             for i in range(slots)
         ]
+        time.sleep(3.0)  # every worker process is up and waiting for the router
+        coordinator = cornerfarm("coordinator", str(campaign))
+        procs.append(coordinator)
         try:
             coordinator.wait(timeout=games * duration * 4 + 120)
             store = Store.read_only(directory / "bench.db")

@@ -15,7 +15,7 @@ from typing import Any
 
 import zenoh
 
-from cornerfarm.common.errors import BusError
+from cornerfarm.common.errors import BusError, ConfigError
 
 log = logging.getLogger(__name__)
 
@@ -39,27 +39,32 @@ class BusConfig:
 
 
 def zenoh_config(bus: BusConfig) -> zenoh.Config:
-    """A zenoh.Config from settings; BusError names a bad key or value."""
+    """A zenoh.Config from settings; ConfigError names a bad key or value."""
     try:
         conf = zenoh.Config.from_file(str(bus.config_file)) if bus.config_file else zenoh.Config()
-        conf.insert_json5("mode", json.dumps(bus.mode))
-        conf.insert_json5("scouting/multicast/enabled", "false")
-        if bus.mode == "router":
-            conf.insert_json5("scouting/delay", "0")
-        if bus.listen:
-            conf.insert_json5("listen/endpoints", json.dumps(list(bus.listen)))
-        if bus.connect:
-            conf.insert_json5("connect/endpoints", json.dumps(list(bus.connect)))
-        if bus.lease_ms is not None:
-            conf.insert_json5("transport/link/tx/lease", json.dumps(bus.lease_ms))
-        if bus.shared_memory is not None:
-            conf.insert_json5("transport/shared_memory/enabled", json.dumps(bus.shared_memory))
-        for key, value in bus.overrides.items():
+    except (zenoh.ZError, OSError) as exc:
+        raise ConfigError(f"cannot use Zenoh config file {bus.config_file}: {exc}") from exc
+    settings: list[tuple[str, Any]] = [("mode", bus.mode), ("scouting/multicast/enabled", False)]
+    if bus.mode == "router":
+        settings.append(("scouting/delay", 0))
+    if bus.listen:
+        settings.append(("listen/endpoints", list(bus.listen)))
+    if bus.connect:
+        settings.append(("connect/endpoints", list(bus.connect)))
+    if bus.lease_ms is not None:
+        settings.append(("transport/link/tx/lease", bus.lease_ms))
+    if bus.shared_memory is not None:
+        settings.append(("transport/shared_memory/enabled", bus.shared_memory))
+    settings.extend(bus.overrides.items())
+    for key, value in settings:
+        try:
             conf.insert_json5(key, json.dumps(value))
-    except zenoh.ZError as exc:
-        raise BusError(f"bad Zenoh configuration: {exc}") from exc
-    except OSError as exc:
-        raise BusError(f"cannot read Zenoh config file {bus.config_file}: {exc}") from exc
+        except zenoh.ZError as exc:  # a wrong key or value: retrying cannot help
+            raise ConfigError(
+                f"bad Zenoh setting {key} = {json.dumps(value)}: {str(exc).split(' at ')[0]} "
+                "(a key under a section Zenoh leaves empty must be set as a whole, e.g. "
+                "'connect/retry:{\"period_init_ms\": 50}')"
+            ) from exc
     return conf
 
 

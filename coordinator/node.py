@@ -31,6 +31,7 @@ log = logging.getLogger(__name__)
 LONG_POLL_S = 1.0
 """A job request with nothing to hand out is held this long before an empty answer."""
 TICK_S = 0.25
+DIRTY_TICK_S = 0.01
 PROGRESS_EVERY_S = 1.0
 STARTUP_GRACE_S = 3.0
 """After a restart, jobs leased to workers that have not reappeared by then are re-issued."""
@@ -190,8 +191,10 @@ class CoordinatorNode:
                 return
 
     def _next_batch(self) -> list[tuple[str, Any]]:
+        # Clusters waiting for a deferred replan (engine.dirty) are looked at again soon.
+        timeout = DIRTY_TICK_S if self.engine.dirty else TICK_S
         try:
-            first = self.events.get(timeout=TICK_S)
+            first = self.events.get(timeout=timeout)
         except queue.Empty:
             return []
         batch = [first]
