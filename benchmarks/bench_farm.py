@@ -206,7 +206,7 @@ def farm_rate(workers: int, seconds: float) -> tuple[float, float, float]:
         return rate, latency, cpu_per_fold
 
 
-def campaign_wall(slots: int, duration: float, games: int) -> tuple[float, float]:
+def campaign_wall(slots: int, duration: float, games: int) -> tuple[float, float, float]:
     """Workers start first and join the router within 50 ms of its start, so the
     campaign's wall time is not their staggered start-up."""
     with tempfile.TemporaryDirectory() as tmp:
@@ -217,9 +217,7 @@ def campaign_wall(slots: int, duration: float, games: int) -> tuple[float, float
             "--cfg",
             "connect/timeout_ms:-1",
             "--cfg",
-            "connect/retry/period_init_ms:50",
-            "--cfg",
-            "connect/retry/period_max_ms:50",
+            'connect/retry:{"period_init_ms": 50, "period_max_ms": 50}',
         ]
         procs = [
             cornerfarm(
@@ -247,12 +245,15 @@ def campaign_wall(slots: int, duration: float, games: int) -> tuple[float, float
                 "SELECT MIN(folded_at), MAX(folded_at) FROM ledger"
             ).fetchone()
             count = store.conn.execute("SELECT COUNT(*) FROM ledger").fetchone()[0]
+            busiest = store.conn.execute(
+                "SELECT MAX(c) FROM (SELECT COUNT(*) c FROM ledger GROUP BY worker)"
+            ).fetchone()[0]
             store.close()
         finally:
             stop_all(procs)
         ideal = count * duration / slots
         # From the start of the first game (its fold less one game) to the last fold.
-        return last_fold - (first_fold - duration), ideal
+        return last_fold - (first_fold - duration), ideal, busiest * duration
 
 
 def main() -> None:
@@ -292,15 +293,21 @@ def main() -> None:
             f" {1000 * cpu_per_fold:>14.3f} {capacity:>11.0f} {capacity / raw:>10.2f}",
             flush=True,
         )
-    wall, ideal = campaign_wall(slots=8, duration=0.5, games=160)
+    slots, duration, games = 8, 1.0, 160
+    wall, ideal, busiest = campaign_wall(slots=slots, duration=duration, games=games)
     print(
-        f"\ncampaign of 160 games of 0.5 s on 8 slots: wall {wall:.2f} s, "
-        f"ideal (game time / slots) {ideal:.2f} s, ratio {wall / ideal:.3f}"
+        f"\ncampaign of {games} games of {duration:g} s on {slots} single-slot workers: "
+        f"wall {wall:.2f} s; ideal (game time / slots) {ideal:.2f} s, ratio {wall / ideal:.3f}; "
+        f"busiest worker's game time {busiest:.2f} s, ratio {wall / busiest:.3f}"
     )
     if args.json:
         args.json.write_text(
             json.dumps(
-                {"throughput": rows, "campaign": {"wall_s": wall, "ideal_s": ideal}}, indent=2
+                {
+                    "throughput": rows,
+                    "campaign": {"wall_s": wall, "ideal_s": ideal, "busiest_s": busiest},
+                },
+                indent=2,
             )
         )
 

@@ -228,6 +228,8 @@ class Engine:
         for row in self.store.queued(slots):
             leased = self.store.lease(row.job_id, worker, now + lease_s, now)
             jobs.append(self.job_message(leased))
+        if len(jobs) < slots:  # the queue ran short: the planner may want more games queued
+            self.dirty.update(c for c in self.campaign.clusters if c not in self.associations)
         return jobs
 
     def job_message(self, row: JobRow) -> Job:
