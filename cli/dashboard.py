@@ -49,13 +49,14 @@ def render(
         parts.append(_cluster_table(clusters[name]))
     if workers:
         table = Table(title="workers", title_justify="left", expand=False)
-        for column in ("worker", "alive", "slots", "running", "done", "seen"):
+        for column in ("worker", "alive", "state", "slots", "running", "done", "seen"):
             table.add_column(column)
         for name in sorted(workers):
             w = workers[name]
             table.add_row(
                 name,
                 "yes" if w.get("alive") else "no",
+                str(w.get("state") or "-"),
                 str(w.get("slots")),
                 ", ".join(w.get("running", [])) or "-",
                 str(w.get("done")),

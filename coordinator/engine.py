@@ -7,6 +7,7 @@ before any reply leaves (group commit). Time comes in as an argument.
 
 from __future__ import annotations
 
+import json
 import logging
 import math
 from collections import deque
@@ -22,6 +23,7 @@ from cornerfarm.coordinator.store import AssociationRow, JobRow, Store
 
 log = logging.getLogger(__name__)
 
+WORKER_STATES = ("starting", "running", "draining", "done", "stopped")
 REPLAN_EVERY_S = 0.05
 """top-two: a cluster with new results is replanned at most this often (unless starved)."""
 STATUS_REFRESH_S = 1.0
@@ -55,6 +57,7 @@ class Engine:
         self.associations: dict[str, AssociationRow] = {r.cluster: r for r in store.association()}
         """Decided clusters: sticky, whatever later games do to the posteriors."""
         self.validation_pending: dict[str, int] = {}
+        self.worker_states: dict[str, str] = {}
         self.dirty: set[str] = set()
         self.last_replan: dict[str, float] = {}
         """Clusters with new folds, replanned once per batch (replan_dirty)."""
@@ -437,11 +440,21 @@ class Engine:
             },
         }
 
+    def note_worker_state(self, worker: str, body: bytes) -> None:
+        """What a worker says of itself (running, draining, stopped); junk is ignored."""
+        try:
+            state = json.loads(body[:4096]).get("state")
+        except (ValueError, AttributeError):
+            return
+        if state in WORKER_STATES:
+            self.worker_states[worker] = state
+
     def worker_progress(self, worker: str, alive: bool, now: float) -> dict[str, object]:
         running = [j.job_id for j in self.store.leased_to(worker)]
         return {
             "worker": worker,
             "alive": alive,
+            "state": self.worker_states.get(worker),
             "slots": self.worker_slots.get(worker, 0),
             "running": running,
             "done": self.worker_done.get(worker, 0),

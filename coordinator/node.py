@@ -102,6 +102,9 @@ class CoordinatorNode:
         kind = "up" if sample.kind == zenoh.SampleKind.PUT else "down"
         self.events.put((f"worker-{kind}", worker_of_token(str(sample.key_expr))))
 
+    def _on_worker_state(self, sample: zenoh.Sample) -> None:
+        self.events.put(("worker-state", (str(sample.key_expr), sample.payload.to_bytes())))
+
     def _on_table(self, query: zenoh.Query) -> None:
         self.events.put(("table", query))
 
@@ -127,6 +130,7 @@ class CoordinatorNode:
                 session.declare_queryable(self.keys.jobs, self._on_jobs),
                 session.declare_queryable(self.keys.results, self._on_result),
                 session.declare_subscriber(self.keys.renew, self._on_renew),
+                session.declare_subscriber(self.keys.worker_state("*"), self._on_worker_state),
                 session.declare_queryable(self.keys.table, self._on_table),
                 session.declare_queryable(self.keys.progress_all, self._on_progress_query),
                 session.liveliness().declare_subscriber(
@@ -233,6 +237,10 @@ class CoordinatorNode:
                 self.engine.reject("renew", str(exc), now)
                 return []
             self.engine.renew(renewal.worker, renewal.jobs, now)
+            return []
+        if kind == "worker-state":
+            key, body = payload
+            self.engine.note_worker_state(key.rsplit("/", 1)[-1], body)
             return []
         if kind == "worker-up":
             self.alive.add(payload)

@@ -216,7 +216,7 @@ def test_table_and_monitor_over_the_bus(tmp_path: Path) -> None:
         state = json.loads(cornerfarm_output("monitor", "--connect", endpoint, "--once", "--json"))
         assert state["summary"]["finished"] is True
         assert set(state["clusters"]) == {"A", "B"}
-        assert "w0" in state["workers"]
+        assert state["workers"]["w0"]["state"] == "running"
         csv_text = cornerfarm_output("table", "--db", str(tmp_path / "farm.db"), "--format", "csv")
         assert csv_text.splitlines()[0].startswith("cluster,formation,mean,hdi_lo")
     finally:
