@@ -217,6 +217,13 @@ def test_table_and_monitor_over_the_bus(tmp_path: Path) -> None:
         assert state["summary"]["finished"] is True
         assert set(state["clusters"]) == {"A", "B"}
         assert state["workers"]["w0"]["state"] == "running"
+        bus = BusConfig(mode="client", connect=(endpoint,))
+        with open_session(bus) as session:
+            (known,) = list(session.get("cornerfarm/select?team=a1", timeout=10))
+            assert json.loads(reply_payload(known))["formation"] == "F2"
+            (unknown,) = list(session.get("cornerfarm/select?team=nobody", timeout=10))
+            assert unknown.err is not None
+            assert "SelectionError" in unknown.err.payload.to_bytes().decode()
         csv_text = cornerfarm_output("table", "--db", str(tmp_path / "farm.db"), "--format", "csv")
         assert csv_text.splitlines()[0].startswith("cluster,formation,mean,hdi_lo")
     finally:
