@@ -252,3 +252,12 @@ def test_demo_finishes_with_the_papers_association(tmp_path: Path, workers: int)
     )
     rows = {line.split()[0]: line.split()[1] for line in out.splitlines()[1:4]}
     assert rows == {"1": "F2", "2": "F3", "3": "F1"}, out
+    # The paper's cluster validation (its Table 2): the two teams whose own best
+    # formation differs from their cluster's.
+    per_team = json.loads(
+        cornerfarm_output(
+            "table", "--db", str(tmp_path / "demo.db"), "--per-team", "--format", "json"
+        )
+    )
+    found = {(r["team"], r["selected"], r["best"]) for r in per_team["rows"]}
+    assert found == {("Ri-one_A_2015", "F2", "F1"), ("A_TSU_BI-2014", "F3", "F2")}
