@@ -138,3 +138,21 @@ def ledger_matches_posteriors(db: Path) -> bool:
         return posteriors == store.ledger_sums()
     finally:
         store.close()
+
+
+def listening(port: int) -> bool:
+    with socket.socket() as s:
+        return s.connect_ex(("127.0.0.1", port)) == 0
+
+
+def start_coordinator(campaign: Path, tmp: Path, port: int, *extra: str) -> subprocess.Popen[bytes]:
+    """A coordinator process on loopback, returned once its router listens."""
+    process = cornerfarm("coordinator", str(campaign), *extra, log=tmp / "coordinator.log")
+    wait_for(lambda: listening(port) or process.poll() is not None, 20, "the coordinator")
+    assert process.poll() is None, (tmp / "coordinator.log").read_text()
+    return process
+
+
+def logs(tmp: Path) -> str:
+    """The tails of every log of a test, for an assertion's message."""
+    return "\n".join(f"--- {p.name}\n{p.read_text()[-3000:]}" for p in sorted(tmp.glob("*.log")))

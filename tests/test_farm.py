@@ -9,7 +9,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 from pathlib import Path
 
 import pytest
@@ -21,10 +20,11 @@ from cornerfarm.common.keys import Keys
 from cornerfarm.coordinator.store import Store
 
 from .farmkit import (
-    cornerfarm,
     db_value,
     free_port,
     ledger_matches_posteriors,
+    logs,
+    start_coordinator,
     start_worker,
     stop,
     wait_for,
@@ -34,28 +34,12 @@ from .farmkit import (
 EXPECTED = {"A": "F2", "B": "F1"}
 
 
-def listening(port: int) -> bool:
-    with socket.socket() as s:
-        return s.connect_ex(("127.0.0.1", port)) == 0
-
-
-def start_coordinator(campaign: Path, tmp: Path, port: int, *extra: str):
-    process = cornerfarm("coordinator", str(campaign), *extra, log=tmp / "coordinator.log")
-    wait_for(lambda: listening(port) or process.poll() is not None, 20, "the coordinator")
-    assert process.poll() is None, (tmp / "coordinator.log").read_text()
-    return process
-
-
 def association(db: Path) -> dict[str, str]:
     store = Store.read_only(db)
     try:
         return {row.cluster: row.formation for row in store.association()}
     finally:
         store.close()
-
-
-def logs(tmp: Path) -> str:
-    return "\n".join(f"--- {p.name}\n{p.read_text()[-3000:]}" for p in sorted(tmp.glob("*.log")))
 
 
 def test_campaign_runs_to_the_end(tmp_path: Path) -> None:

@@ -10,7 +10,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import shutil
-import socket
 import subprocess
 import sys
 import time
@@ -24,26 +23,20 @@ from cornerfarm.common.bus import BusConfig, open_session, reply_payload
 from cornerfarm.common.errors import BusError
 from cornerfarm.common.keys import Keys
 
-from .farmkit import cornerfarm, db_value, free_port, start_worker, stop, wait_for, write_campaign
+from .farmkit import (
+    cornerfarm,
+    db_value,
+    free_port,
+    logs,
+    start_coordinator,
+    start_worker,
+    stop,
+    wait_for,
+    write_campaign,
+)
 
 KEYS = Keys()
 USERS = {"coordinator": "c0ord-secret", "worker": "w0rker-secret", "laptop": "l4ptop-secret"}
-
-
-def listening(port: int) -> bool:
-    with socket.socket() as s:
-        return s.connect_ex(("127.0.0.1", port)) == 0
-
-
-def start_coordinator(campaign: Path, tmp: Path, port: int, *extra: str):
-    process = cornerfarm("coordinator", str(campaign), *extra, log=tmp / "coordinator.log")
-    wait_for(lambda: listening(port) or process.poll() is not None, 20, "the coordinator")
-    assert process.poll() is None, (tmp / "coordinator.log").read_text()
-    return process
-
-
-def logs(tmp: Path) -> str:
-    return "\n".join(f"--- {p.name}\n{p.read_text()[-3000:]}" for p in sorted(tmp.glob("*.log")))
 
 
 def summary(session: zenoh.Session) -> dict:
