@@ -82,10 +82,19 @@ class Engine:
 
     def _worth_replanning(self, cluster: str, now: float) -> bool:
         since = now - self.last_replan.get(cluster, -math.inf)
+        by_round = cluster in self.associations or self.campaign.decision.allocation == "blocks"
+        if since >= (STATUS_REFRESH_S if by_round else REPLAN_EVERY_S):
+            return True
         in_flight = sum(self.store.in_flight(cluster).values())
-        if cluster in self.associations or self.campaign.decision.allocation == "blocks":
-            return in_flight == 0 or since >= STATUS_REFRESH_S
-        return since >= REPLAN_EVERY_S or in_flight <= max(sum(self.worker_slots.values()), 1)
+        if by_round:
+            return in_flight == 0
+        return in_flight <= max(sum(self.worker_slots.values()), 1)
+
+    @property
+    def replan_soon(self) -> bool:
+        """A top-two cluster waits for a deferred replan: look again within milliseconds.
+        (A blocks cluster waits for its round, which a fold ends.)"""
+        return bool(self.dirty) and self.campaign.decision.allocation == "top-two"
 
     def replan(self, cluster: str, now: float) -> ClusterPlan:
         """Ask the planner what the cluster needs now; persist decisions and new jobs."""
@@ -229,7 +238,7 @@ class Engine:
         lease_s = self.campaign.bus.job_lease_s
         jobs: list[Job] = []
         for row in self.store.queued(slots):
-            leased = self.store.lease(row.job_id, worker, now + lease_s, now)
+            leased = self.store.lease(row, worker, now + lease_s, now)
             jobs.append(self.job_message(leased))
         if len(jobs) < slots:  # the queue ran short: the planner may want more games queued
             self.dirty.update(c for c in self.campaign.clusters if c not in self.associations)

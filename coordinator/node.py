@@ -50,6 +50,7 @@ class _Waiting:
     request: messages.JobRequest
     deadline: float
     acks: list[messages.Ack]
+    tried: bool = False
 
 
 @dataclass
@@ -196,7 +197,7 @@ class CoordinatorNode:
 
     def _next_batch(self) -> list[tuple[str, Any]]:
         # Clusters waiting for a deferred replan (engine.dirty) are looked at again soon.
-        timeout = DIRTY_TICK_S if self.engine.dirty else TICK_S
+        timeout = DIRTY_TICK_S if self.engine.replan_soon else TICK_S
         try:
             first = self.events.get(timeout=timeout)
         except queue.Empty:
@@ -282,13 +283,19 @@ class CoordinatorNode:
     def _serve_waiting(self, now: float) -> list[Callable[[], None]]:
         replies = []
         still = []
+        queued = self.store.queued_count() if self.waiting else 0
         for waiting in self.waiting:
             r = waiting.request
             if self.engine.finished:
                 self.told_finished.add(r.worker)
                 replies.append(self._batch_reply(waiting.query, [], waiting.acks, finished=True))
                 continue
-            jobs = self.engine.lease_jobs(r.worker, r.slots, r.backends, now)
+            # A request that found the queue empty is tried again only once it is not.
+            jobs = []
+            if not waiting.tried or queued > 0:
+                waiting.tried = True
+                jobs = self.engine.lease_jobs(r.worker, r.slots, r.backends, now)
+                queued = max(0, queued - len(jobs))
             if jobs or r.slots <= 0 or now >= waiting.deadline:
                 replies.append(self._batch_reply(waiting.query, jobs, waiting.acks))
             else:

@@ -9,6 +9,7 @@ ledger's sums. Commits use synchronous=FULL, so a fold is on disk before it is a
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import sqlite3
@@ -274,14 +275,25 @@ class Store:
         )
         return [JobRow(*r) for r in rows]
 
-    def lease(self, job_id: str, worker: str, expires: float, now: float) -> JobRow:
+    def lease(self, job: JobRow | str, worker: str, expires: float, now: float) -> JobRow:
         """Hand a queued job to `worker` as a new attempt."""
-        self.conn.execute(
+        row = job if isinstance(job, JobRow) else self.job(job)
+        if row is None:
+            raise StoreError(f"no job {job!r} to lease")
+        cur = self.conn.execute(
             "UPDATE jobs SET state = 'leased', attempt = attempt + 1, worker = ?,"
             " lease_expires = ?, updated = ? WHERE job_id = ? AND state = 'queued'",
-            (worker, expires, now, job_id),
+            (worker, expires, now, row.job_id),
         )
-        return self.job(job_id)  # type: ignore[return-value]
+        if cur.rowcount != 1:
+            raise StoreError(f"job {row.job_id} is not queued and cannot be leased")
+        return dataclasses.replace(
+            row, attempt=row.attempt + 1, state="leased", worker=worker, lease_expires=expires
+        )
+
+    def queued_count(self) -> int:
+        row = self.conn.execute("SELECT COUNT(*) FROM jobs WHERE state = 'queued'").fetchone()
+        return int(row[0])
 
     def leased_to(self, worker: str) -> list[JobRow]:
         rows = self.conn.execute(
