@@ -18,9 +18,22 @@ SUBCOMMAND_MODULES = (
     "cornerfarm.cli.cluster_cmd",
 )
 """Each module has `register(subparsers)`; it adds its subcommands with a `func` default."""
+MODULE_OF = {
+    "validate": "cornerfarm.cli.validate_cmd",
+    **dict.fromkeys(
+        ("coordinator", "worker", "monitor", "table", "plot", "demo"), "cornerfarm.cli.farm_cmd"
+    ),
+    **dict.fromkeys(("cluster", "select"), "cornerfarm.cli.cluster_cmd"),
+}
+"""Which module a subcommand lives in: a worker starting up imports only its own (no scipy)."""
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _modules_for(argv: Sequence[str]) -> tuple[str, ...]:
+    command = next((a for a in argv if not a.startswith("-")), None)
+    return (MODULE_OF[command],) if command in MODULE_OF else SUBCOMMAND_MODULES
+
+
+def build_parser(modules: Sequence[str] = SUBCOMMAND_MODULES) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="cornerfarm",
         description="Find by simulation which corner-kick formation works best "
@@ -31,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
         "-v", "--verbose", action="count", default=0, help="more log output (-vv: debug)"
     )
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
-    for name in SUBCOMMAND_MODULES:
+    for name in modules:
         try:
             module = importlib.import_module(name)
         except ModuleNotFoundError as exc:
@@ -43,7 +56,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    parser = build_parser(_modules_for(argv))
     args = parser.parse_args(argv)
     level = logging.WARNING - 10 * min(args.verbose, 2)
     logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")

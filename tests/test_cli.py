@@ -1,0 +1,52 @@
+"""The `cornerfarm` command: subcommands, exit codes, and a light start for workers."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+from cornerfarm.cli.main import MODULE_OF, build_parser
+
+
+def run(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "cornerfarm.cli.main", *args],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+
+
+def test_every_subcommand_is_registered_where_it_is_looked_up() -> None:
+    parser = build_parser()
+    choices = next(a for a in parser._actions if a.dest == "command").choices
+    assert set(choices) == set(MODULE_OF)
+
+
+def test_a_worker_starts_without_the_statistics_stack() -> None:
+    code = (
+        "import sys\n"
+        "from cornerfarm.cli.main import main\n"
+        "try:\n    main(['worker', '--help'])\nexcept SystemExit:\n    pass\n"
+        "print('scipy' in sys.modules)\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60)
+    assert done.stdout.strip().splitlines()[-1] == "False"
+
+
+@pytest.mark.parametrize(
+    ("args", "code", "text"),
+    [
+        (("bogus",), 2, "invalid choice"),
+        (("worker", "--connect", "tcp/127.0.0.1:1", "--cfg", "bogus/key:1"), 3, "bogus/key"),
+        (("worker", "--connect", "tcp/127.0.0.1:1", "--slots", "0"), 1, "at least 1"),
+        (("table", "--db", "/nonexistent/farm.db"), 1, "no such campaign database"),
+        (("coordinator", "/nonexistent/c.yaml"), 3, "cannot read the file"),
+    ],
+)
+def test_bad_input_gets_a_named_error_and_exit_code(args: tuple, code: int, text: str) -> None:
+    done = run(*args)
+    assert done.returncode == code, done.stderr
+    assert text in done.stderr
