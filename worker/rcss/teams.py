@@ -35,6 +35,8 @@ PLACEHOLDERS = (
 )
 """Placeholders every launch template may use; campaign `vars` add more."""
 KILL_GRACE_S = 2.0
+GROUP_GONE_S = 2.0
+"""After SIGKILL, how long to wait for the group's last processes (grandchildren) to die."""
 """Seconds between SIGTERM and SIGKILL to the game's process group."""
 
 
@@ -136,11 +138,48 @@ class ProcessGroup:
             if proc.poll() is None:
                 proc.kill()
             proc.wait()
+        if self.pgid is not None:
+            self._wait_group_gone(GROUP_GONE_S)
         for out in self._logs:
             out.close()
         self._logs.clear()
+
+    def _wait_group_gone(self, timeout_s: float) -> None:
+        """SIGKILL is delivered asynchronously: wait (bounded) until no process of the group
+        is left running, grandchildren included (a zombie awaiting its reaper may remain)."""
+        assert self.pgid is not None
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            try:
+                os.killpg(self.pgid, 0)
+            except (ProcessLookupError, PermissionError):
+                return
+            if all(_is_zombie(pid) for pid in _group_members(self.pgid)):
+                return
+            time.sleep(0.01)
 
     def _signal(self, sig: signal.Signals) -> None:
         assert self.pgid is not None
         with contextlib.suppress(ProcessLookupError, PermissionError):
             os.killpg(self.pgid, sig)
+
+
+def _group_members(pgid: int) -> list[int]:
+    """Pids whose process group is `pgid` (Linux /proc; empty elsewhere)."""
+    members = []
+    for entry in Path("/proc").iterdir() if Path("/proc").is_dir() else []:
+        if entry.name.isdigit():
+            try:
+                fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[2]) == pgid:
+                members.append(int(entry.name))
+    return members
+
+
+def _is_zombie(pid: int) -> bool:
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0] == "Z"
+    except OSError:
+        return True
