@@ -11,7 +11,6 @@ import json
 import logging
 import math
 from collections import deque
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -34,12 +33,6 @@ RATE_WINDOW_S = 300.0
 """Throughput (games/hour) is measured over the folds of the last five minutes."""
 
 
-@dataclass(frozen=True)
-class Rejection:
-    key: str
-    reason: str
-
-
 class Engine:
     """The farm's state machine for one campaign, over its store."""
 
@@ -51,7 +44,6 @@ class Engine:
         self.worker_done: dict[str, int] = {}
         self.worker_seen: dict[str, float] = {}
         self.fold_times: deque[float] = deque()
-        self.rejected_recent: list[Rejection] = []
         self.rejected = store.rejection_count()
         self.reissued = 0
         self.associations: dict[str, AssociationRow] = {r.cluster: r for r in store.association()}
@@ -302,7 +294,6 @@ class Engine:
     # -- folding results -------------------------------------------------------------
     def reject(self, key: str, reason: str, now: float) -> None:
         self.rejected += 1
-        self.rejected_recent.append(Rejection(key, reason))
         self.store.add_rejections([(now, key, reason[:500])])
         log.info("coordinator: rejected a message on %s: %s", key, reason)
 

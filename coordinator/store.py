@@ -524,13 +524,6 @@ class Store:
         return int(self.conn.execute("SELECT COUNT(*) FROM rejections").fetchone()[0])
 
     # -- the campaign as stored ------------------------------------------------------
-    def formation_names(self) -> list[str]:
-        return [r[0] for r in self.conn.execute("SELECT name FROM formations ORDER BY position")]
-
-    def formation_specs(self) -> dict[str, dict[str, Any]]:
-        rows = self.conn.execute("SELECT name, spec FROM formations ORDER BY position")
-        return {name: json.loads(spec) for name, spec in rows}
-
     def opponents(self) -> list[tuple[str, str]]:
         return list(
             self.conn.execute(

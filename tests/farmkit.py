@@ -14,6 +14,7 @@ from pathlib import Path
 
 import yaml
 
+from cornerfarm.common import messages as m
 from cornerfarm.coordinator.store import Store
 
 
@@ -156,3 +157,20 @@ def start_coordinator(campaign: Path, tmp: Path, port: int, *extra: str) -> subp
 def logs(tmp: Path) -> str:
     """The tails of every log of a test, for an assertion's message."""
     return "\n".join(f"--- {p.name}\n{p.read_text()[-3000:]}" for p in sorted(tmp.glob("*.log")))
+
+
+def result_for(job: m.Job, worker: str, k: int = 9) -> m.Result:
+    """A successful result for a job, as its worker would report it: k of its corners."""
+    return m.Result(
+        job.job_id,
+        job.attempt,
+        job.campaign,
+        job.cluster,
+        job.formation,
+        job.opponent,
+        True,
+        job.corner_kicks,
+        k,
+        {"goal": k},
+        worker,
+    )

@@ -24,6 +24,7 @@ from .farmkit import (
     free_port,
     ledger_matches_posteriors,
     logs,
+    result_for,
     start_coordinator,
     start_worker,
     stop,
@@ -137,19 +138,7 @@ def test_malformed_and_duplicate_messages_are_rejected_never_folded(tmp_path: Pa
             request = m.encode(m.JobRequest("tester", 1, ["synthetic"]))
             (body,) = _ask(session, keys.jobs, request)
             job = m.job_from_dict(m.decode(body, m.JobBatch).jobs[0])
-            good = m.Result(
-                job.job_id,
-                job.attempt,
-                job.campaign,
-                job.cluster,
-                job.formation,
-                job.opponent,
-                True,
-                37,
-                9,
-                {"goal": 9},
-                "tester",
-            )
+            good = result_for(job, "tester")
 
             def ack(result: m.Result) -> m.Ack:
                 (reply,) = _ask(session, keys.results, m.encode(result))

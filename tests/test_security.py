@@ -28,6 +28,7 @@ from .farmkit import (
     db_value,
     free_port,
     logs,
+    result_for,
     start_coordinator,
     start_worker,
     stop,
@@ -253,22 +254,6 @@ def test_secured_farm_runs_a_campaign_over_tls_with_passwords(tmp_path: Path, pk
 
 
 # -- results that must not count --------------------------------------------------------
-def result_for(job: m.Job, worker: str, k: int = 9) -> m.Result:
-    return m.Result(
-        job.job_id,
-        job.attempt,
-        job.campaign,
-        job.cluster,
-        job.formation,
-        job.opponent,
-        True,
-        job.corner_kicks,
-        k,
-        {"goal": k},
-        worker,
-    )
-
-
 def deliver(session: zenoh.Session, result: m.Result) -> m.Ack:
     (reply,) = list(session.get(KEYS.results, payload=m.encode(result), timeout=10))
     return m.decode(reply_payload(reply), m.Ack)

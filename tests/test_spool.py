@@ -30,8 +30,6 @@ def test_backoff_delays_and_grows(tmp_path: Path) -> None:
     assert spool.due(100.4) == [] and len(spool.due(100.6)) == 1
     spool.backoff(result("j1"), now=100.6)
     assert spool.due(101.5) == [] and len(spool.due(101.7)) == 1
-    spool.retry_all_now()
-    assert len(spool.due(0.0)) == 1
 
 
 def test_ack_of_an_unknown_result_is_harmless(tmp_path: Path) -> None:

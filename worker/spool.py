@@ -72,11 +72,6 @@ class Spool:
             entry.tries += 1
             entry.next_try = now + min(RETRY_MAX_S, RETRY_FIRST_S * 2 ** (entry.tries - 1))
 
-    def retry_all_now(self) -> None:
-        """After a reconnect, everything is worth sending again at once."""
-        for entry in self.pending.values():
-            entry.next_try = 0.0
-
     def ack(self, job_id: str, attempt: int) -> None:
         if self.pending.pop((job_id, attempt), None) is not None:
             self.conn.execute(
