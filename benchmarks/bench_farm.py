@@ -1,10 +1,17 @@
 """Farm throughput, side by side with raw Zenoh, and campaign wall time against its ideal.
 
-Part 1 (for 1, 4, 16, 64 worker processes): results folded per second by the
-coordinator with zero-length synthetic games, and the dispatch latency a worker sees
-(a probe's job request round trip under that load), next to the raw Zenoh query
-round-trip rate of as many client processes against a router whose queryable answers
-at once. Ratio = folded/s / raw round trips/s (goal: >= 0.5).
+Part 1 (for 1, 4, 16, 64 client processes), measured in one run:
+- raw: Zenoh query round trips per second of N client processes (a loop of `get`)
+  against a router whose queryable answers at once;
+- coordinator: results folded per second when N client processes speak the worker
+  protocol in the same kind of loop, with no games: each job request carries the
+  results of the jobs the previous answer leased (as many as a worker asks for when
+  its games are short: one slot plus its full prefetch). Ratio = folded/s / raw
+  round trips/s: what the coordinator sustains (goal: >= 0.5). The same with one
+  result per round trip (no prefetch) is shown beside it;
+- farm: N real worker processes, each with a game-slot process, zero-length synthetic
+  games: end to end, on one machine, so workers, slots and coordinator share its
+  cores; and the dispatch latency a worker sees (a probe's job request under load).
 
 Part 2: a campaign of real-length games (sleeping synthetic games) to its budget;
 ratio = wall time / (total game time / slots) (goal: <= 1.02).
@@ -35,6 +42,7 @@ from cornerfarm.common import messages as m
 from cornerfarm.common.bus import BusConfig, open_session
 from cornerfarm.common.keys import Keys
 from cornerfarm.coordinator.store import Store
+from cornerfarm.worker.pace import MAX_PREFETCH_PER_SLOT
 
 
 def free_port() -> int:
@@ -102,6 +110,78 @@ def raw_rate(clients: int, seconds: float) -> float:
     stop.set()
     router.join(10)
     return total / seconds
+
+
+# -- the coordinator alone, driven by protocol clients --------------------------------
+def protocol_client(port: int, name: str, batch: int, seconds: float, counts: Any) -> None:
+    """A worker without games: each request returns the results of the last answer's jobs."""
+    bus = BusConfig(mode="client", connect=(f"tcp/127.0.0.1:{port}",))
+    keys = Keys()
+    with open_session(bus) as session:
+        held: list[m.Job] = []
+        rounds = 0
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            results = [
+                m.to_dict(
+                    m.Result(
+                        j.job_id,
+                        j.attempt,
+                        j.campaign,
+                        j.cluster,
+                        j.formation,
+                        j.opponent,
+                        True,
+                        37,
+                        11,
+                        {"goal": 11},
+                        name,
+                    )
+                )
+                for j in held
+            ]
+            request = m.JobRequest(name, batch, ["synthetic"], results=results, hold=False)
+            held = []
+            for reply in session.get(keys.jobs, payload=m.encode(request), timeout=10):
+                if reply.ok is not None:
+                    answer = m.decode(reply.ok.payload.to_bytes(), m.JobBatch)
+                    held = [m.job_from_dict(j) for j in answer.jobs]
+            rounds += 1
+    counts.put(rounds)
+
+
+def coordinator_rate(clients: int, batch: int, seconds: float) -> tuple[float, float]:
+    """Folded/s and coordinator CPU ms per fold with `clients` protocol clients."""
+    ctx = mp.get_context("spawn")
+    with tempfile.TemporaryDirectory() as tmp:
+        directory = Path(tmp)
+        port = free_port()
+        coordinator = cornerfarm("coordinator", str(campaign_file(directory, port, 0.0, 10**7)))
+        try:
+            wait_listening(port)
+            counts = ctx.Queue()
+            procs = [
+                ctx.Process(
+                    target=protocol_client, args=(port, f"p{i}", batch, seconds + 3, counts)
+                )
+                for i in range(clients)
+            ]
+            for p in procs:
+                p.start()
+            time.sleep(3.0)  # the clients are connected and folding
+            db = directory / "bench.db"
+            start_count, t0, cpu0 = folded(db), time.monotonic(), cpu_seconds(coordinator.pid)
+            time.sleep(seconds)
+            count = folded(db) - start_count
+            rate = count / (time.monotonic() - t0)
+            cpu_per_fold = (cpu_seconds(coordinator.pid) - cpu0) / max(count, 1)
+            for _ in procs:
+                counts.get(timeout=60)
+            for p in procs:
+                p.join()
+        finally:
+            stop_all([coordinator])
+        return rate, 1000 * cpu_per_fold
 
 
 # -- the farm ---------------------------------------------------------------------------
@@ -263,34 +343,42 @@ def main() -> None:
     parser.add_argument("--json", type=Path, default=None)
     args = parser.parse_args()
     rows = []
+    batch = 1 + MAX_PREFETCH_PER_SLOT
     print(
-        "folded/s: end to end on this machine (workers, game processes and coordinator\n"
-        "share its cores); capacity: folds per CPU-second of the coordinator process."
+        f"coordinator: folded/s with protocol clients, {batch} results per round trip (and 1);\n"
+        "farm: real workers and game slots, end to end on this machine's cores.\n"
+        "ratio = folded/s / raw round trips/s with as many clients (goal: coordinator >= 0.5)."
     )
     print(
-        f"{'workers':>7} {'raw rt/s':>10} {'folded/s':>10} {'ratio':>6} {'dispatch ms':>12}"
-        f" {'coord ms/fold':>14} {'capacity/s':>11} {'cap ratio':>10}",
+        f"{'clients':>7} {'raw rt/s':>9} | {'coordinator':>11} {'ratio':>6} {'ms/fold':>8}"
+        f" {'(1/rt)':>7} {'ratio':>6} | {'farm':>6} {'ratio':>6} {'dispatch ms':>11}"
+        f" {'ms/fold':>8}",
         flush=True,
     )
     for n in (int(x) for x in args.workers.split(",")):
         raw = raw_rate(n, args.seconds)
+        alone, alone_cpu = coordinator_rate(n, batch, args.seconds)
+        single, _ = coordinator_rate(n, 1, args.seconds)
         rate, latency, cpu_per_fold = farm_rate(n, args.seconds)
-        capacity = 1.0 / cpu_per_fold if cpu_per_fold > 0 else float("inf")
         rows.append(
             {
-                "workers": n,
+                "clients": n,
                 "raw_round_trips_per_s": raw,
-                "folded_per_s": rate,
-                "ratio": rate / raw,
+                "coordinator_folded_per_s": alone,
+                "coordinator_ratio": alone / raw,
+                "coordinator_cpu_ms_per_fold": alone_cpu,
+                "coordinator_results_per_round_trip": batch,
+                "coordinator_folded_per_s_one_per_round_trip": single,
+                "farm_folded_per_s": rate,
+                "farm_ratio": rate / raw,
                 "dispatch_latency_ms": latency,
-                "coordinator_cpu_ms_per_fold": 1000 * cpu_per_fold,
-                "coordinator_capacity_per_s": capacity,
-                "capacity_ratio": capacity / raw,
+                "farm_coordinator_cpu_ms_per_fold": 1000 * cpu_per_fold,
             }
         )
         print(
-            f"{n:>7} {raw:>10.0f} {rate:>10.0f} {rate / raw:>6.2f} {latency:>12.2f}"
-            f" {1000 * cpu_per_fold:>14.3f} {capacity:>11.0f} {capacity / raw:>10.2f}",
+            f"{n:>7} {raw:>9.0f} | {alone:>11.0f} {alone / raw:>6.2f} {alone_cpu:>8.3f}"
+            f" {single:>7.0f} {single / raw:>6.2f} | {rate:>6.0f} {rate / raw:>6.2f}"
+            f" {latency:>11.2f} {1000 * cpu_per_fold:>8.3f}",
             flush=True,
         )
     slots, duration, games = 8, 1.0, 160

@@ -51,6 +51,10 @@ Array = NDArray[np.float64]
 
 def _check_shape(**params: Any) -> None:
     for name, value in params.items():
+        if type(value) in (int, float):  # the common scalar case, without numpy's overhead
+            if not (math.isfinite(value) and value > 0):
+                raise InvalidInputError(f"{name} must be a positive finite number, got {value!r}")
+            continue
         arr = np.asarray(value, dtype=float)
         if not (np.all(np.isfinite(arr)) and np.all(arr > 0)):
             raise InvalidInputError(f"{name} must be a positive finite number, got {value!r}")

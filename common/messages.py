@@ -11,6 +11,7 @@ import dataclasses
 import functools
 import types
 import typing
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, TypeVar
 
@@ -36,6 +37,9 @@ class JobRequest:
     slots: int
     backends: list[str]
     results: list[dict[str, Any]] = field(default_factory=list)
+    hold: bool = True
+    """The coordinator may hold the request until a job is queued (long poll). A worker
+    whose games are still running says False: it must not wait to deliver their results."""
 
 
 @dataclass(frozen=True)
@@ -149,57 +153,93 @@ def decode(data: bytes, expected: type[M]) -> M:
     return _build(expected, body)
 
 
+Check = Callable[[Any], bool]
+
+
+@dataclass(frozen=True)
+class _FieldSpec:
+    name: str
+    hint: Any
+    check: Check
+    optional: bool
+
+
 @functools.cache
-def _schema_of(cls: type) -> tuple[dict[str, Any], tuple[dataclasses.Field, ...], frozenset[str]]:
-    """Type hints, fields and known keys of a message class (computed once: hot path)."""
+def _schema_of(
+    cls: type,
+) -> tuple[tuple[_FieldSpec, ...], tuple[dataclasses.Field, ...], frozenset[str]]:
+    """Field checks, fields and known keys of a message class (computed once: hot path)."""
     fields = dataclasses.fields(cls)
+    hints = typing.get_type_hints(cls)
+    specs = tuple(
+        _FieldSpec(
+            f.name,
+            hints[f.name],
+            _checker(hints[f.name]),
+            f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING,
+        )
+        for f in fields
+    )
     known = frozenset({"schema", "type", *(f.name for f in fields)})
-    return typing.get_type_hints(cls), fields, known
+    return specs, fields, known
 
 
 def _build(cls: type[M], body: dict[str, Any]) -> M:
-    hints, fields, known = _schema_of(cls)
+    specs, _, known = _schema_of(cls)
     values: dict[str, Any] = {}
-    for f in fields:
-        if f.name not in body:
-            has_default = (
-                f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING
-            )
-            if has_default:
+    for spec in specs:
+        if spec.name not in body:
+            if spec.optional:
                 continue
-            raise DecodeError(f"{cls.TYPE} message lacks field {f.name!r}")
-        value = body[f.name]
-        if not _conforms(value, hints[f.name]):
+            raise DecodeError(f"{cls.TYPE} message lacks field {spec.name!r}")
+        value = body[spec.name]
+        if not spec.check(value):
             raise DecodeError(
-                f"{cls.TYPE} field {f.name!r} should be {_describe(hints[f.name])}, "
+                f"{cls.TYPE} field {spec.name!r} should be {_describe(spec.hint)}, "
                 f"got {type(value).__name__}"
             )
-        values[f.name] = value
-    unknown = set(body) - known
+        values[spec.name] = value
+    unknown = body.keys() - known
     if unknown:
         raise DecodeError(f"{cls.TYPE} message has unknown fields {sorted(unknown)}")
     return cls(**values)
 
 
-def _conforms(value: Any, hint: Any) -> bool:
+@functools.cache
+def _checker(hint: Any) -> Check:
+    """A predicate for values of one type hint, built once per hint (the hot path checks
+    every field of every message without asking `typing` again)."""
     origin = typing.get_origin(hint)
     if hint is Any:
-        return True
+        return lambda value: True
     if origin in (typing.Union, types.UnionType):
-        return any(_conforms(value, arg) for arg in typing.get_args(hint))
+        options = tuple(_checker(arg) for arg in typing.get_args(hint))
+        return lambda value: any(check(value) for check in options)
     if hint is float:
-        return isinstance(value, int | float) and not isinstance(value, bool)
+        return lambda value: (
+            type(value) is float or (isinstance(value, int | float) and not isinstance(value, bool))
+        )
     if hint is int:
-        return isinstance(value, int) and not isinstance(value, bool)
+        return lambda value: (
+            type(value) is int or (isinstance(value, int) and not isinstance(value, bool))
+        )
+    if hint is str:
+        return lambda value: isinstance(value, str)
     if origin is list:
         (item,) = typing.get_args(hint)
-        return isinstance(value, list) and all(_conforms(v, item) for v in value)
+        check_item = _checker(item)
+        if item is Any:
+            return lambda value: isinstance(value, list)
+        return lambda value: isinstance(value, list) and all(check_item(v) for v in value)
     if origin is dict:
         key_t, val_t = typing.get_args(hint)
-        return isinstance(value, dict) and all(
-            _conforms(k, key_t) and _conforms(v, val_t) for k, v in value.items()
+        check_key, check_val = _checker(key_t), _checker(val_t)
+        if val_t is Any:
+            return lambda value: isinstance(value, dict) and all(check_key(k) for k in value)
+        return lambda value: (
+            isinstance(value, dict) and all(check_key(k) and check_val(v) for k, v in value.items())
         )
-    return isinstance(value, hint)
+    return lambda value: isinstance(value, hint)
 
 
 def _describe(hint: Any) -> str:

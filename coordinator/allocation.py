@@ -55,26 +55,16 @@ def top_two_draws(
         raise InvalidInputError("top-two needs at least one active formation, got none")
     if choices.size == 1 or count == 0:
         return np.full(count, choices[0], dtype=np.intp)
-    out = np.empty(count, dtype=np.intp)
-    ca, cb = a[choices], b[choices]
-    for i in range(count):
-        leader = int(np.argmax(rng.beta(ca, cb)))
-        if rng.random() < beta:
-            out[i] = choices[leader]
-            continue
-        out[i] = choices[_challenger(ca, cb, leader, rng)]
-    return out
-
-
-def _challenger(a: NDArray, b: NDArray, leader: int, rng: np.random.Generator) -> int:
-    draw = rng.beta(a, b)
-    for _ in range(CHALLENGER_REDRAWS):
-        best = int(np.argmax(draw))
-        if best != leader:
-            return best
-        draw = rng.beta(a, b)
-    draw[leader] = -np.inf
-    return int(np.argmax(draw))
+    # The `count` draws are independent: take them all at once, as rows.
+    shape = (count, choices.size)
+    picks = top_two_many(
+        np.broadcast_to(a[choices], shape),
+        np.broadcast_to(b[choices], shape),
+        np.ones(shape, dtype=bool),
+        beta,
+        rng,
+    )
+    return choices[picks].astype(np.intp)
 
 
 def top_two_many(

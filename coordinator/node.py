@@ -296,7 +296,7 @@ class CoordinatorNode:
                 waiting.tried = True
                 jobs = self.engine.lease_jobs(r.worker, r.slots, r.backends, now)
                 queued = max(0, queued - len(jobs))
-            if jobs or r.slots <= 0 or now >= waiting.deadline:
+            if jobs or r.slots <= 0 or not r.hold or now >= waiting.deadline:
                 replies.append(self._batch_reply(waiting.query, jobs, waiting.acks))
             else:
                 still.append(waiting)

@@ -16,13 +16,14 @@ through others), then order by posterior mean, smaller variance breaking ties, t
 
 from __future__ import annotations
 
+import functools
 import itertools
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
-from cornerfarm.common.bayes import BetaPosterior
+from cornerfarm.common.bayes import BetaPosterior, beta_hdi
 from cornerfarm.common.errors import InvalidInputError
 from cornerfarm.coordinator.allocation import blocks_schedule, top_two_draws
 from cornerfarm.coordinator.decision import Comparison, compare_glr, compare_paper
@@ -63,7 +64,15 @@ class FormationStatus:
     k: int
     mean: float
     """Posterior mean."""
-    hdi: tuple[float, float]
+    alpha: float
+    beta: float
+    """The posterior is Beta(alpha, beta)."""
+    mass: float
+
+    @functools.cached_property
+    def hdi(self) -> tuple[float, float]:
+        """The exact `mass` HDI, solved only when someone reads it (the planner does not)."""
+        return beta_hdi(self.alpha, self.beta, self.mass)
 
 
 @dataclass(frozen=True)
@@ -148,7 +157,9 @@ def plan_cluster(
             n=arms[f].n,
             k=arms[f].k,
             mean=posts[f].mean,
-            hdi=posts[f].hdi(policy.mass),
+            alpha=posts[f].a,
+            beta=posts[f].b,
+            mass=policy.mass,
         )
         for f in names
     )

@@ -14,9 +14,10 @@ import hashlib
 import json
 import sqlite3
 import time
+from collections import Counter
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -59,6 +60,8 @@ CREATE TABLE IF NOT EXISTS rejections (at REAL, key TEXT, reason TEXT);
 """
 
 JOB_STATES = ("queued", "leased", "done", "failed")
+LIVE_STATES = ("queued", "leased")
+"""A job in these states is in flight: it will be played and folded."""
 
 
 @dataclass(frozen=True)
@@ -103,12 +106,61 @@ class LedgerEntry:
     provenance: dict[str, Any]
 
 
+@dataclass
+class JobCounts:
+    """The job table's counts that the hot path asks for, kept in memory.
+
+    COUNT queries over the jobs table grow with the campaign; these counters cost O(1)
+    per step. The state thread is the store's only writer, so it keeps them in step
+    with every write; they are rebuilt from the table on open and after a rollback
+    (`Store.recount`), and a test holds them equal to the SQL counts.
+    """
+
+    by_state: Counter[str] = field(default_factory=Counter)
+    live: Counter[tuple[str, str]] = field(default_factory=Counter)
+    """(cluster, formation) -> jobs queued or leased."""
+    live_by_team: Counter[tuple[str, str, str]] = field(default_factory=Counter)
+    """(cluster, formation, opponent) -> jobs queued or leased."""
+    created: Counter[tuple[str, str, str]] = field(default_factory=Counter)
+    """(cluster, formation, opponent) -> jobs ever created, in any state."""
+    created_by_formation: Counter[tuple[str, str]] = field(default_factory=Counter)
+    next_seq: int = 0
+
+    def move(self, job: JobRow, to: str) -> None:
+        self.by_state[job.state] -= 1
+        self.by_state[to] += 1
+        was_live, is_live = job.state in LIVE_STATES, to in LIVE_STATES
+        if was_live != is_live:
+            step = 1 if is_live else -1
+            self.live[(job.cluster, job.formation)] += step
+            self.live_by_team[(job.cluster, job.formation, job.opponent)] += step
+
+
 class Store:
     """The campaign database. Open with `Store.create_or_resume` or `Store.read_only`."""
 
     def __init__(self, conn: sqlite3.Connection, path: Path) -> None:
         self.conn = conn
         self.path = path
+        self.counts = JobCounts()
+        self.recount()
+
+    def recount(self) -> None:
+        """Rebuild the in-memory job counts from the table."""
+        counts = JobCounts()
+        rows = self.conn.execute(
+            "SELECT cluster, formation, opponent, state, COUNT(*), MAX(seq) FROM jobs"
+            " GROUP BY cluster, formation, opponent, state"
+        )
+        for cluster, formation, opponent, state, count, top in rows:
+            counts.by_state[state] += count
+            counts.created[(cluster, formation, opponent)] += count
+            counts.created_by_formation[(cluster, formation)] += count
+            if state in LIVE_STATES:
+                counts.live[(cluster, formation)] += count
+                counts.live_by_team[(cluster, formation, opponent)] += count
+            counts.next_seq = max(counts.next_seq, int(top) + 1)
+        self.counts = counts
 
     # -- opening ---------------------------------------------------------------------
     @classmethod
@@ -194,6 +246,7 @@ class Store:
             yield
         except BaseException:
             self.conn.execute("ROLLBACK")
+            self.recount()
             raise
         self.conn.execute("COMMIT")
 
@@ -215,7 +268,7 @@ class Store:
         fixed_seed: bool,
         now: float,
     ) -> JobRow:
-        seq = self._next_seq()
+        seq = self.counts.next_seq
         job_id = f"j{seq:07d}"
         seed = (
             seed_base if fixed_seed else self._pairing_seed(seed_base, cluster, formation, opponent)
@@ -226,6 +279,13 @@ class Store:
             " VALUES (?, ?, ?, ?, ?, ?, 0, 'queued', NULL, NULL, 0, ?, ?)",
             (job_id, seq, cluster, formation, opponent, seed, now, now),
         )
+        c = self.counts
+        c.next_seq = seq + 1
+        c.by_state["queued"] += 1
+        c.live[(cluster, formation)] += 1
+        c.live_by_team[(cluster, formation, opponent)] += 1
+        c.created[(cluster, formation, opponent)] += 1
+        c.created_by_formation[(cluster, formation)] += 1
         return JobRow(job_id, seq, cluster, formation, opponent, seed, 0, "queued", None, None, 0)
 
     def _pairing_seed(self, seed_base: int, cluster: str, formation: str, opponent: str) -> int:
@@ -234,17 +294,9 @@ class Store:
         It depends on the pairing and n alone, not on the order in which clusters asked
         for games, so a campaign's results do not depend on timing, retries or faults.
         """
-        row = self.conn.execute(
-            "SELECT COUNT(*) FROM jobs WHERE cluster = ? AND formation = ? AND opponent = ?",
-            (cluster, formation, opponent),
-        ).fetchone()
-        key = json.dumps([seed_base, cluster, formation, opponent, int(row[0])])
+        nth = self.counts.created[(cluster, formation, opponent)]
+        key = json.dumps([seed_base, cluster, formation, opponent, nth])
         return int.from_bytes(hashlib.sha256(key.encode()).digest()[:4], "big") % (2**31 - 1)
-
-    def _next_seq(self) -> int:
-        # MAX(seq) inside the write transaction: right after a restart, and never reused.
-        row = self.conn.execute("SELECT MAX(seq) FROM jobs").fetchone()
-        return 0 if row[0] is None else int(row[0]) + 1
 
     def job(self, job_id: str) -> JobRow | None:
         row = self.conn.execute(
@@ -287,13 +339,25 @@ class Store:
         )
         if cur.rowcount != 1:
             raise StoreError(f"job {row.job_id} is not queued and cannot be leased")
-        return dataclasses.replace(
-            row, attempt=row.attempt + 1, state="leased", worker=worker, lease_expires=expires
+        self.counts.move(
+            row if row.state == "queued" else dataclasses.replace(row, state="queued"), "leased"
+        )
+        return JobRow(  # not dataclasses.replace: this is the hot path
+            row.job_id,
+            row.seq,
+            row.cluster,
+            row.formation,
+            row.opponent,
+            row.seed,
+            row.attempt + 1,
+            "leased",
+            worker,
+            expires,
+            row.failures,
         )
 
     def queued_count(self) -> int:
-        row = self.conn.execute("SELECT COUNT(*) FROM jobs WHERE state = 'queued'").fetchone()
-        return int(row[0])
+        return self.counts.by_state["queued"]
 
     def leased_to(self, worker: str) -> list[JobRow]:
         rows = self.conn.execute(
@@ -315,20 +379,26 @@ class Store:
         self, job_id: str, now: float, error: str | None = None, failed_attempt: bool = False
     ) -> None:
         """Put a leased job back in the queue (lease lost, worker gone, or a failed game)."""
-        self.conn.execute(
+        row = self.job(job_id)
+        cur = self.conn.execute(
             "UPDATE jobs SET state = 'queued', worker = NULL, lease_expires = NULL,"
             " failures = failures + ?, last_error = COALESCE(?, last_error), updated = ?"
             " WHERE job_id = ? AND state = 'leased'",
             (1 if failed_attempt else 0, error, now, job_id),
         )
+        if cur.rowcount == 1 and row is not None:
+            self.counts.move(row, "queued")
 
     def give_up(self, job: JobRow, reason: str, now: float) -> None:
         """A job that failed too often: mark it failed and flag its pairing."""
-        self.conn.execute(
+        row = self.job(job.job_id)
+        cur = self.conn.execute(
             "UPDATE jobs SET state = 'failed', failures = failures + 1, last_error = ?,"
             " worker = NULL, lease_expires = NULL, updated = ? WHERE job_id = ?",
             (reason, now, job.job_id),
         )
+        if cur.rowcount == 1 and row is not None:
+            self.counts.move(row, "failed")
         self.conn.execute(
             "INSERT OR REPLACE INTO flagged VALUES (?, ?, ?, ?, ?)",
             (job.cluster, job.formation, job.opponent, reason, now),
@@ -370,6 +440,7 @@ class Store:
             "UPDATE jobs SET state = 'done', lease_expires = NULL, updated = ? WHERE job_id = ?",
             (now, job.job_id),
         )
+        self.counts.move(job, "done")
 
     def drop_queued(self, cluster: str, now: float) -> int:
         """Queued jobs of a finished cluster are no longer needed."""
@@ -378,27 +449,23 @@ class Store:
             " WHERE cluster = ? AND state = 'queued'",
             (now, cluster),
         )
+        if cur.rowcount:  # rare (a cluster's end): recounting is simpler than tracking
+            self.recount()
         return cur.rowcount
 
     def counts_by_state(self) -> dict[str, int]:
-        rows = self.conn.execute("SELECT state, COUNT(*) FROM jobs GROUP BY state")
-        return {state: count for state, count in rows}
+        return {state: c for state, c in sorted(self.counts.by_state.items()) if c > 0}
 
     def in_flight(self, cluster: str) -> dict[str, int]:
-        rows = self.conn.execute(
-            "SELECT formation, COUNT(*) FROM jobs WHERE cluster = ?"
-            " AND state IN ('queued', 'leased') GROUP BY formation",
-            (cluster,),
-        )
-        return {f: c for f, c in rows}
+        """formation -> jobs of the cluster queued or leased."""
+        return {f: c for (cl, f), c in sorted(self.counts.live.items()) if cl == cluster and c > 0}
 
     def in_flight_by_team(self, cluster: str) -> dict[tuple[str, str], int]:
-        rows = self.conn.execute(
-            "SELECT formation, opponent, COUNT(*) FROM jobs WHERE cluster = ?"
-            " AND state IN ('queued', 'leased') GROUP BY formation, opponent",
-            (cluster,),
-        )
-        return {(f, o): c for f, o, c in rows}
+        return {
+            (f, o): c
+            for (cl, f, o), c in sorted(self.counts.live_by_team.items())
+            if cl == cluster and c > 0
+        }
 
     def given_up_by_team(self, cluster: str) -> dict[tuple[str, str], int]:
         """Jobs that failed too often (not those dropped when their cluster finished)."""
@@ -410,10 +477,7 @@ class Store:
         return {(f, o): c for f, o, c in rows}
 
     def next_opponent_index(self, cluster: str, formation: str) -> int:
-        row = self.conn.execute(
-            "SELECT COUNT(*) FROM jobs WHERE cluster = ? AND formation = ?", (cluster, formation)
-        ).fetchone()
-        return int(row[0])
+        return self.counts.created_by_formation[(cluster, formation)]
 
     # -- posteriors and decisions ----------------------------------------------------
     def posteriors(self, cluster: str | None = None) -> dict[tuple[str, str], tuple[int, int, int]]:

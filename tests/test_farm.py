@@ -9,6 +9,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import sqlite3
 from pathlib import Path
 
 import pytest
@@ -234,3 +235,41 @@ def test_demo_finishes_with_the_papers_association(tmp_path: Path, workers: int)
     )
     found = {(r["team"], r["selected"], r["best"]) for r in per_team["rows"]}
     assert found == {("Ri-one_A_2015", "F2", "F1"), ("A_TSU_BI-2014", "F3", "F2")}
+
+
+def test_short_games_are_prefetched_and_nothing_in_hand_is_lost(tmp_path: Path) -> None:
+    """Zero-length games: a one-slot worker keeps more jobs leased than it has slots.
+    SIGKILLed, its whole hand goes back to the queue; SIGTERMed, it plays its hand out
+    and delivers every result before it exits."""
+    port = free_port()
+    even = {"a1": {"F1": 0.3, "F2": 0.3}, "b1": {"F1": 0.3, "F2": 0.3}}
+    decision = {"rule": "glr", "allocation": "top-two", "max_games": 100_000}
+    campaign = write_campaign(tmp_path, port, rates=even, decision=decision)
+    db = tmp_path / "farm.db"
+    coordinator = start_coordinator(campaign, tmp_path, port)
+    leased_to = "SELECT COUNT(*) FROM jobs WHERE state = 'leased' AND worker = ?"
+    try:
+        victim = start_worker(port, tmp_path, "victim", "--slots", "1")
+        wait_for(lambda: (db_value(db, leased_to, ("victim",)) or 0) > 1, 30, "a prefetch")
+        os.killpg(victim.pid, signal.SIGKILL)
+        victim.wait()
+        wait_for(lambda: db_value(db, leased_to, ("victim",)) == 0, 15, "the hand re-queued")
+
+        drained = start_worker(port, tmp_path, "drained", "--slots", "1")
+        wait_for(lambda: (db_value(db, leased_to, ("drained",)) or 0) > 1, 30, "a prefetch")
+        assert stop(drained, signal.SIGTERM, timeout=30) == 0, logs(tmp_path)
+        assert db_value(db, leased_to, ("drained",)) == 0, "a leased job was not delivered"
+        assert _spooled(tmp_path / "spool-drained.db") == 0
+        assert ledger_matches_posteriors(db)
+        played = db_value(db, "SELECT COUNT(*) FROM ledger WHERE worker = 'drained'")
+        assert played and played > 9
+    finally:
+        stop(coordinator)
+
+
+def _spooled(path: Path) -> int:
+    conn = sqlite3.connect(path)
+    try:
+        return int(conn.execute("SELECT COUNT(*) FROM results").fetchone()[0])
+    finally:
+        conn.close()

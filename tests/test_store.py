@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import random
 import sqlite3
 from pathlib import Path
 
@@ -9,7 +10,7 @@ import pytest
 
 from cornerfarm.common.errors import StoreError
 from cornerfarm.coordinator.campaign import example_path, load_campaign
-from cornerfarm.coordinator.store import Store
+from cornerfarm.coordinator.store import JobCounts, Store
 
 from .farmkit import write_campaign
 
@@ -68,3 +69,72 @@ def test_read_only_of_missing_or_foreign_file(tmp_path: Path) -> None:
     junk.write_bytes(b"this is not sqlite" * 100)
     with pytest.raises(StoreError, match="not a campaign database"):
         Store.read_only(junk)
+
+
+def _sql_counts(store: Store) -> JobCounts:
+    """The counts straight from the table, the way the counters must see them."""
+    fresh = JobCounts()
+    for cluster, formation, opponent, state, seq in store.conn.execute(
+        "SELECT cluster, formation, opponent, state, seq FROM jobs"
+    ):
+        fresh.by_state[state] += 1
+        fresh.created[(cluster, formation, opponent)] += 1
+        fresh.created_by_formation[(cluster, formation)] += 1
+        if state in ("queued", "leased"):
+            fresh.live[(cluster, formation)] += 1
+            fresh.live_by_team[(cluster, formation, opponent)] += 1
+        fresh.next_seq = max(fresh.next_seq, seq + 1)
+    return fresh
+
+
+def _nonzero(c: JobCounts) -> tuple[object, ...]:
+    return (
+        +c.by_state,
+        +c.live,
+        +c.live_by_team,
+        +c.created,
+        +c.created_by_formation,
+        c.next_seq,
+    )
+
+
+def test_in_memory_job_counts_follow_every_write(tmp_path: Path, campaign) -> None:
+    """Random adds, leases, folds, requeues, give-ups, drops and a rollback: the
+    counters the hot path reads always equal COUNT(*) over the table."""
+    rng = random.Random(11)
+    store = Store.create_or_resume(tmp_path / "s.db", campaign)
+    pairings = [("A", f, o) for f in ("F1", "F2") for o in ("a1", "a2")]
+    pairings += [("B", f, "b1") for f in ("F1", "F2")]
+    for step in range(400):
+        with store.transaction():
+            for _ in range(rng.randint(1, 4)):
+                op = rng.random()
+                queued = store.jobs("queued")
+                leased = store.jobs("leased")
+                if op < 0.35 or not (queued or leased):
+                    store.add_job(*rng.choice(pairings), 7, False, float(step))
+                elif op < 0.6 and queued:
+                    store.lease(rng.choice(queued), "w1", step + 60.0, float(step))
+                elif op < 0.8 and leased:
+                    store.fold(rng.choice(leased), 37, 4, {}, "w1", {}, float(step))
+                elif op < 0.9 and leased:
+                    store.requeue(rng.choice(leased).job_id, float(step), "lost")
+                elif op < 0.95 and leased:
+                    store.give_up(rng.choice(leased), "broken", float(step))
+                else:
+                    store.drop_queued("B", float(step))
+        assert _nonzero(store.counts) == _nonzero(_sql_counts(store)), step
+    with pytest.raises(RuntimeError), store.transaction():
+        store.add_job("A", "F1", "a1", 7, False, 999.0)
+        raise RuntimeError("crash before commit")
+    assert _nonzero(store.counts) == _nonzero(_sql_counts(store))
+    store.close()
+    again = Store.create_or_resume(tmp_path / "s.db", campaign)
+    assert _nonzero(again.counts) == _nonzero(_sql_counts(again))
+    in_flight = dict(
+        again.conn.execute(
+            "SELECT formation, COUNT(*) FROM jobs WHERE cluster = 'A'"
+            " AND state IN ('queued', 'leased') GROUP BY formation"
+        ).fetchall()
+    )
+    assert again.in_flight("A") == in_flight

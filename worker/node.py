@@ -1,10 +1,12 @@
 """The worker on the bus: pulls jobs for its free slots, runs them, delivers results.
 
-One thread talks to Zenoh; each slot is a process of its own (worker/slot.py) read by
-a small thread that only hands its answers on. A result is spooled to disk before it
-is sent and forgotten only when the coordinator acks it. SIGTERM drains (no new jobs,
-running games finish and are delivered, then exit); a second SIGTERM or Ctrl-C stops
-at once, and the leases of the unfinished games run out on the coordinator.
+One thread runs the worker, on one queue of events; each slot is a process of its own
+(worker/slot.py) read by a small thread that only hands its answers on, and Zenoh's
+replies arrive on that queue too, so games go on while a round trip is in flight. A
+result is spooled to disk before it is sent and forgotten only when the coordinator
+acks it. SIGTERM drains (no new jobs, leased games finish and are delivered, then
+exit); a second SIGTERM or Ctrl-C stops at once, and the leases of the unfinished
+games run out on the coordinator.
 """
 
 from __future__ import annotations
@@ -21,6 +23,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -31,6 +34,7 @@ from cornerfarm.common import messages
 from cornerfarm.common.bus import MSGPACK, BusConfig, open_session, reply_payload
 from cornerfarm.common.errors import BusError, DecodeError
 from cornerfarm.common.keys import Keys
+from cornerfarm.worker.pace import Pace
 from cornerfarm.worker.spool import Spool
 
 log = logging.getLogger(__name__)
@@ -43,6 +47,8 @@ IDLE_RETRY_S = 1.0
 FINISHED_RETRY_S = 5.0
 CONNECT_RETRY_FIRST_S = 1.0
 CONNECT_RETRY_MAX_S = 10.0
+STATE_COUNTS_EVERY_S = 1.0
+STATE_HEARTBEAT_S = 5.0
 DRAIN_DELIVERY_S = 30.0
 """While draining, keep trying to deliver spooled results this long; the rest stay spooled."""
 
@@ -68,6 +74,20 @@ class _Slot:
     started: float = 0.0
 
 
+@dataclass
+class _Exchange:
+    """The one job request in flight."""
+
+    token: int
+    sent: float
+    results: list[messages.Result]
+    wanted: int
+    answered: bool = False
+    finished: bool = False
+    jobs: int = 0
+    acked: set[tuple[str, int]] = field(default_factory=set)
+
+
 class WorkerNode:
     """One worker process with `slots` game slots."""
 
@@ -79,8 +99,18 @@ class WorkerNode:
         root = Path(tempfile.gettempdir())
         self.spool = Spool(options.spool_path or root / f"cornerfarm-spool-{self.id}.db")
         self.workdir = options.workdir or root / f"cornerfarm-games-{self.id}"
-        self.answers: queue.Queue[tuple[int, dict[str, Any]]] = queue.Queue()
+        self.events: queue.Queue[tuple[str, Any]] = queue.Queue()
+        """("slot", (index, answer)), ("reply", (token, body)), ("done", token), ("wake", None)."""
         self.slots: list[_Slot] = []
+        self.backlog: deque[messages.Job] = deque()
+        """Jobs leased to this worker and not started yet (the prefetch)."""
+        self.exchange: _Exchange | None = None
+        self.exchanges = 0
+        self.next_exchange_at = 0.0
+        self.starved = False
+        """The last request for jobs came back empty: ask again only when a game ends."""
+        self.pace = Pace()
+        self.lease_s = 60.0
         self.draining = threading.Event()
         self.stopping = threading.Event()
         self.jobs_taken = 0
@@ -102,7 +132,7 @@ class WorkerNode:
                     "worker %s: draining (finishing %d running games)", self.id, self.running()
                 )
                 self.draining.set()
-            self.answers.put((-1, {}))
+            self.events.put(("wake", None))
 
         signal.signal(signal.SIGTERM, on_term)
         signal.signal(signal.SIGINT, on_term)
@@ -127,22 +157,20 @@ class WorkerNode:
         assert slot.process.stdout is not None
         for line in slot.process.stdout:
             try:
-                self.answers.put((slot.index, json.loads(line)))
+                answer = json.loads(line)
             except json.JSONDecodeError:
-                self.answers.put((slot.index, {"ok": False, "reason": "garbled slot answer"}))
+                answer = {"ok": False, "reason": "garbled slot answer"}
+            self.events.put(("slot", (slot.index, answer)))
         code = slot.process.wait()
-        self.answers.put(
-            (
-                slot.index,
-                {"ok": False, "died": True, "reason": f"game process exited with code {code}"},
-            )
-        )
+        died = {"ok": False, "died": True, "reason": f"game process exited with code {code}"}
+        self.events.put(("slot", (slot.index, died)))
 
     def running(self) -> int:
         return sum(1 for s in self.slots if s.job is not None)
 
-    def free_slots(self) -> list[_Slot]:
-        return [s for s in self.slots if s.job is None]
+    def in_hand(self) -> int:
+        """Jobs leased to this worker: playing, or waiting for a slot."""
+        return self.running() + len(self.backlog)
 
     def _dispatch(self, slot: _Slot, job: messages.Job) -> None:
         slot.job = job
@@ -154,9 +182,8 @@ class WorkerNode:
             slot.process.stdin.write(line + "\n")
             slot.process.stdin.flush()
         except (BrokenPipeError, OSError):
-            self.answers.put(
-                (slot.index, {"ok": False, "died": True, "reason": "game process was gone"})
-            )
+            gone = {"ok": False, "died": True, "reason": "game process was gone"}
+            self.events.put(("slot", (slot.index, gone)))
         log.info(
             "worker %s: slot %d plays %s attempt %d (%s vs %s)",
             self.id,
@@ -167,16 +194,17 @@ class WorkerNode:
             job.opponent,
         )
 
-    def _take_answer(self, index: int, answer: dict[str, Any]) -> None:
-        if index < 0:
-            return
+    def _take_answer(self, index: int, answer: dict[str, Any]) -> messages.Result | None:
+        """The result of the game a slot answered for (the caller spools it)."""
         slot = self.slots[index]
         job = slot.job
         if answer.get("died"):
             self.slots[index] = self._start_slot(index)
         if job is None:
-            return
+            return None
         self.slots[index].job = None
+        if answer.get("ok"):
+            self.pace.game(time.monotonic() - slot.started)
         provenance = {
             **answer.get("provenance", {}),
             "worker": self.id,
@@ -202,70 +230,130 @@ class WorkerNode:
             reason=str(answer.get("reason", "")),
             provenance=provenance,
         )
-        self.spool.put(result)
         if ok:
             log.info("worker %s: %s done, k=%d of n=%d", self.id, job.job_id, result.k, result.n)
         else:
             log.warning("worker %s: %s failed: %s", self.id, job.job_id, result.reason)
+        return result
 
     # -- bus ---------------------------------------------------------------------------
-    def _exchange(self, session: zenoh.Session, free: int) -> tuple[list[messages.Job], bool]:
-        """One round trip: deliver the due spooled results and ask for `free` jobs.
+    def _send_exchange(self, session: zenoh.Session, want: int, hold: bool) -> None:
+        """Start one round trip: deliver the due spooled results and ask for `want` jobs.
 
-        Returns the jobs leased to us and whether the campaign is finished. Results the
-        answer does not acknowledge stay spooled and are retried with back-off.
+        The answer comes back as events (see `_on_reply`): the loop keeps feeding the
+        slots from the backlog meanwhile, so games and round trips overlap.
         """
-        now = time.time()
-        due = self.spool.due(now)[:MAX_RESULTS_PER_REQUEST]
+        due = self.spool.due(time.time())[:MAX_RESULTS_PER_REQUEST]
         request = messages.JobRequest(
-            self.id, free, list(self.options.backends), results=[messages.to_dict(r) for r in due]
+            self.id,
+            want,
+            list(self.options.backends),
+            results=[messages.to_dict(r) for r in due],
+            hold=hold,
         )
-        jobs: list[messages.Job] = []
-        finished = False
-        answered = False
-        acked: set[tuple[str, int]] = set()
-        for reply in session.get(
-            self.keys.jobs, payload=messages.encode(request), timeout=REQUEST_TIMEOUT_S
-        ):
-            body = reply_payload(reply)
-            if body is None:
-                continue
-            try:
-                batch = messages.decode(body, messages.JobBatch)
-                batch_jobs = [messages.job_from_dict(j) for j in batch.jobs]
-                acks = [messages.ack_from_dict(a) for a in batch.acks]
-            except DecodeError as exc:
-                log.error("worker %s: bad job batch: %s", self.id, exc)
-                continue
-            answered = True
-            jobs.extend(batch_jobs)
-            finished = finished or batch.finished
-            for ack in acks:
-                acked.add((ack.job_id, ack.attempt))
-                self.spool.ack(ack.job_id, ack.attempt)
-                if ack.status not in ("folded", "duplicate"):
-                    log.warning(
-                        "worker %s: %s attempt %d %s: %s",
-                        self.id,
-                        ack.job_id,
-                        ack.attempt,
-                        ack.status,
-                        ack.reason,
-                    )
-        for result in due:
-            if (result.job_id, result.attempt) not in acked:
-                self.spool.backoff(result, now)
-        if not answered and free > 0:
-            self.draining.wait(IDLE_RETRY_S)
-        return jobs, finished
+        self.exchanges += 1
+        exchange = _Exchange(self.exchanges, time.monotonic(), due, want)
+        self.exchange = exchange
+        events = self.events
+
+        def on_reply(reply: zenoh.Reply) -> None:  # on Zenoh's thread: hand on, nothing else
+            events.put(("reply", (exchange.token, reply_payload(reply))))
+
+        def on_done() -> None:
+            events.put(("done", exchange.token))
+
+        session.get(
+            self.keys.jobs,
+            payload=messages.encode(request),
+            timeout=REQUEST_TIMEOUT_S,
+            handler=zenoh.handlers.Callback(on_reply, on_done, indirect=False),
+        )
+
+    def _on_reply(self, token: int, body: bytes | None) -> None:
+        exchange = self.exchange
+        if exchange is None or token != exchange.token or body is None:
+            return
+        try:
+            batch = messages.decode(body, messages.JobBatch)
+            jobs = [messages.job_from_dict(j) for j in batch.jobs]
+            acks = [messages.ack_from_dict(a) for a in batch.acks]
+        except DecodeError as exc:
+            log.error("worker %s: bad job batch: %s", self.id, exc)
+            return
+        exchange.answered = True
+        exchange.finished = exchange.finished or batch.finished
+        exchange.jobs += len(jobs)
+        for job in jobs:
+            self.lease_s = job.lease_s
+            self.jobs_taken += 1
+            self.backlog.append(job)
+        self.spool.ack_many([(a.job_id, a.attempt) for a in acks])
+        for ack in acks:
+            exchange.acked.add((ack.job_id, ack.attempt))
+            if ack.status not in ("folded", "duplicate"):
+                log.warning(
+                    "worker %s: %s attempt %d %s: %s",
+                    self.id,
+                    ack.job_id,
+                    ack.attempt,
+                    ack.status,
+                    ack.reason,
+                )
+
+    def _on_exchange_done(self, token: int) -> None:
+        """The round trip is over: back off what was not acked, learn from its timing."""
+        exchange = self.exchange
+        if exchange is None or token != exchange.token:
+            return
+        self.exchange = None
+        now_wall, now = time.time(), time.monotonic()
+        for result in exchange.results:
+            if (result.job_id, result.attempt) not in exchange.acked:
+                self.spool.backoff(result, now_wall)
+        if not exchange.answered:
+            if exchange.wanted > 0:
+                self.next_exchange_at = now + IDLE_RETRY_S
+            return
+        self.pace.round_trip(now - exchange.sent)
+        self.starved = exchange.wanted > 0 and exchange.jobs == 0
+        if exchange.finished and self.running() == 0 and not self.backlog:
+            if self.options.exit_when_done:
+                self.state = "done"
+            else:
+                self.next_exchange_at = now + FINISHED_RETRY_S
+
+    def _want(self) -> tuple[int, bool]:
+        """How many jobs to ask for, and whether the coordinator may hold the request.
+
+        Free slots, plus a prefetch when games are short next to a round trip (Pace);
+        with real-length games the prefetch is zero and a worker leases only what it
+        plays. The request may be held (long poll) while nothing plays, or while games
+        are long; with short games playing it is answered at once, so that their
+        results do not wait behind a long poll.
+        """
+        if self.draining.is_set() or self.state == "done":
+            return 0, False
+        target = self.options.slots * (1 + self.pace.prefetch())
+        if self.options.max_jobs is not None:
+            target = min(target, self.options.max_jobs - self.jobs_taken + self.in_hand())
+        want = max(0, target - self.in_hand())
+        hold = (self.running() == 0 and not self.backlog) or self.pace.prefetch() == 0
+        if self.starved and not hold:  # asked for nothing in vain: again when a game ends
+            return 0, False
+        return want, hold
 
     def _report_state(self, session: zenoh.Session, force: bool = False) -> None:
-        """Publish this worker's own state (running, draining, stopped) when it changes."""
+        """Publish this worker's own state (running, draining, stopped) when it changes,
+        its counts at most once a second, and a heartbeat every STATE_HEARTBEAT_S."""
         state = "draining" if self.draining.is_set() and self.state != "stopped" else self.state
         snapshot = (state, self.running(), len(self.spool))
         now = time.monotonic()
-        if not force and snapshot == self.last_state and now - self.last_state_at < 5.0:
-            return
+        since = now - self.last_state_at
+        if not force and (self.last_state or ("",))[0] == state:
+            if snapshot == self.last_state and since < STATE_HEARTBEAT_S:
+                return
+            if snapshot != self.last_state and since < STATE_COUNTS_EVERY_S:
+                return
         self.last_state, self.last_state_at = snapshot, now
         body = {
             "worker": self.id,
@@ -278,13 +366,14 @@ class WorkerNode:
         }
         session.put(self.keys.worker_state(self.id), json.dumps(body), encoding="application/json")
 
-    def _renew(self, session: zenoh.Session, lease_s: float) -> None:
+    def _renew(self, session: zenoh.Session) -> None:
         now = time.monotonic()
-        if now - self.last_renewal < max(0.5, lease_s / 3):
+        if now - self.last_renewal < max(0.5, self.lease_s / 3):
             return
         self.last_renewal = now
-        jobs = [[s.job.job_id, s.job.attempt] for s in self.slots if s.job is not None]
-        if jobs:
+        held = [s.job for s in self.slots if s.job is not None] + list(self.backlog)
+        if held:
+            jobs = [[job.job_id, job.attempt] for job in held]
             session.put(
                 self.keys.renew,
                 messages.encode(messages.LeaseRenewal(self.id, jobs)),
@@ -294,7 +383,6 @@ class WorkerNode:
     # -- main loop ---------------------------------------------------------------------
     def run(self) -> int:
         self.slots = [self._start_slot(i) for i in range(self.options.slots)]
-        lease_s = 60.0
         try:
             session = self._connect()
             if session is None:
@@ -310,31 +398,7 @@ class WorkerNode:
                     len(self.spool),
                 )
                 self.state = "running"
-                while not self.stopping.is_set():
-                    self._report_state(session)
-                    self._drain_answers(block=False)
-                    winding_down = self.draining.is_set() or self.state == "done"
-                    taken_all = (
-                        self.options.max_jobs is not None
-                        and self.jobs_taken >= self.options.max_jobs
-                    )
-                    want = 0 if winding_down or taken_all else len(self.free_slots())
-                    if want or self.spool.due(time.time()):
-                        jobs, finished = self._exchange(session, want)
-                        for slot, job in zip(self.free_slots(), jobs, strict=False):
-                            lease_s = job.lease_s
-                            self.jobs_taken += 1
-                            self._dispatch(slot, job)
-                        if finished and self.running() == 0 and not winding_down:
-                            if self.options.exit_when_done:
-                                self.state = "done"
-                            else:
-                                self._drain_answers(block=True, timeout=FINISHED_RETRY_S)
-                    if winding_down and self._may_exit():
-                        break
-                    self._renew(session, lease_s)
-                    if not want:
-                        self._drain_answers(block=True)
+                self._loop(session)
                 self.state = "stopped"
                 self._report_state(session, force=True)
                 token.undeclare()
@@ -343,6 +407,62 @@ class WorkerNode:
             self.spool.close()
         log.info("worker %s: stopped (%d jobs played)", self.id, self.jobs_taken)
         return 0
+
+    def _loop(self, session: zenoh.Session) -> None:
+        """One thread, one queue of events: slot answers, replies, the end of a round
+        trip, signals. At most one round trip is in flight at a time."""
+        while not self.stopping.is_set():
+            self._report_state(session)
+            self._feed_slots()
+            now = time.monotonic()
+            if self.exchange is None:
+                # Results go out at once; asking for jobs waits out a pause (no answer,
+                # or the campaign finished).
+                want, hold = self._want() if now >= self.next_exchange_at else (0, False)
+                if want or self.spool.due(time.time()):
+                    self._send_exchange(session, want, hold)
+            winding_down = self.draining.is_set() or self.state == "done"
+            if winding_down and self.exchange is None and self._may_exit():
+                return
+            self._renew(session)
+            self._wait(self._timeout(now))
+
+    def _timeout(self, now: float) -> float:
+        if self.exchange is None and self.next_exchange_at > now:
+            return min(0.5, self.next_exchange_at - now)
+        return 0.5
+
+    def _feed_slots(self) -> None:
+        for slot in self.slots:
+            if slot.job is None and self.backlog:
+                self._dispatch(slot, self.backlog.popleft())
+
+    def _wait(self, timeout: float) -> None:
+        """Handle the next event (waiting up to `timeout`) and every one already queued."""
+        try:
+            event = self.events.get(timeout=timeout)
+        except queue.Empty:
+            return
+        answers: list[messages.Result] = []
+        while True:
+            self._handle(*event, answers)
+            try:
+                event = self.events.get_nowait()
+            except queue.Empty:
+                break
+        if answers:
+            self.spool.put_many(answers)
+            self.starved = False  # a slot is free: ask again
+
+    def _handle(self, kind: str, payload: Any, answers: list[messages.Result]) -> None:
+        if kind == "slot":
+            result = self._take_answer(*payload)
+            if result is not None:
+                answers.append(result)
+        elif kind == "reply":
+            self._on_reply(*payload)
+        elif kind == "done":
+            self._on_exchange_done(payload)
 
     def _connect(self) -> zenoh.Session | None:
         """Open the session, waiting for the coordinator's router if it is not up yet."""
@@ -358,7 +478,7 @@ class WorkerNode:
                 delay = min(delay * 2, CONNECT_RETRY_MAX_S)
 
     def _may_exit(self) -> bool:
-        if self.running() > 0:
+        if self.in_hand() > 0:
             return False
         if self.drain_started is None:
             self.drain_started = time.monotonic()
@@ -374,18 +494,6 @@ class WorkerNode:
             )
             return True
         return False
-
-    def _drain_answers(self, block: bool, timeout: float = 0.5) -> None:
-        try:
-            item = self.answers.get(timeout=timeout) if block else self.answers.get_nowait()
-        except queue.Empty:
-            return
-        self._take_answer(*item)
-        while True:
-            try:
-                self._take_answer(*self.answers.get_nowait())
-            except queue.Empty:
-                return
 
     def _stop_slots(self) -> None:
         for slot in self.slots:

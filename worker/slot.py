@@ -29,8 +29,7 @@ def play_one(line: str, backends: dict[str, GameBackend]) -> dict[str, Any]:
     try:
         request = json.loads(line)
         job = messages.job_from_dict(request["job"])
-        workdir = Path(request["workdir"])
-        workdir.mkdir(parents=True, exist_ok=True)
+        workdir = Path(request["workdir"])  # a backend that writes files creates it
         backend = backends.get(job.backend)
         if backend is None:
             backend = backends[job.backend] = load_backend(job.backend)

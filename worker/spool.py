@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import sqlite3
 import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -56,11 +58,20 @@ class Spool:
             self.pending[(result.job_id, result.attempt)] = _Pending(result)
 
     def put(self, result: messages.Result) -> None:
-        self.conn.execute(
-            "INSERT OR REPLACE INTO results (job_id, attempt, body, stored) VALUES (?, ?, ?, ?)",
-            (result.job_id, result.attempt, messages.encode(result), time.time()),
-        )
-        self.pending[(result.job_id, result.attempt)] = _Pending(result)
+        self.put_many([result])
+
+    def put_many(self, results: list[messages.Result]) -> None:
+        """Write results in one transaction; they are on disk when this returns."""
+        now = time.time()
+        rows = [(r.job_id, r.attempt, messages.encode(r), now) for r in results]
+        with self._transaction():
+            self.conn.executemany(
+                "INSERT OR REPLACE INTO results (job_id, attempt, body, stored)"
+                " VALUES (?, ?, ?, ?)",
+                rows,
+            )
+        for r in results:
+            self.pending[(r.job_id, r.attempt)] = _Pending(r)
 
     def due(self, now: float) -> list[messages.Result]:
         """Results whose next delivery attempt is due, oldest first."""
@@ -73,10 +84,24 @@ class Spool:
             entry.next_try = now + min(RETRY_MAX_S, RETRY_FIRST_S * 2 ** (entry.tries - 1))
 
     def ack(self, job_id: str, attempt: int) -> None:
-        if self.pending.pop((job_id, attempt), None) is not None:
-            self.conn.execute(
-                "DELETE FROM results WHERE job_id = ? AND attempt = ?", (job_id, attempt)
-            )
+        self.ack_many([(job_id, attempt)])
+
+    def ack_many(self, keys: list[tuple[str, int]]) -> None:
+        """Forget acknowledged results (one transaction); unknown keys are ignored."""
+        gone = [key for key in keys if self.pending.pop(key, None) is not None]
+        if gone:
+            with self._transaction():
+                self.conn.executemany("DELETE FROM results WHERE job_id = ? AND attempt = ?", gone)
+
+    @contextmanager
+    def _transaction(self) -> Iterator[None]:
+        self.conn.execute("BEGIN")
+        try:
+            yield
+        except BaseException:
+            self.conn.execute("ROLLBACK")
+            raise
+        self.conn.execute("COMMIT")
 
     def __len__(self) -> int:
         return len(self.pending)

@@ -40,5 +40,6 @@ class GameBackend(Protocol):
         ...
 
     def play(self, job: Job, workdir: Path) -> GameOutcome:
-        """Play the job's game in `workdir` (the job's own scratch directory)."""
+        """Play the job's game in `workdir` (the job's own scratch directory, which the
+        backend creates if it writes anything)."""
         ...
