@@ -41,6 +41,9 @@ class Engine:
         self.store = store
         self.plans: dict[str, ClusterPlan] = {}
         self.worker_slots: dict[str, int] = {}
+        """Most jobs a worker asked for at once: its slots plus any prefetch."""
+        self.worker_reported_slots: dict[str, int] = {}
+        """Game slots, as the worker says of itself (worker-state)."""
         self.worker_done: dict[str, int] = {}
         self.worker_seen: dict[str, float] = {}
         self.fold_times: deque[float] = deque()
@@ -386,7 +389,7 @@ class Engine:
             "rejected": self.rejected,
             "reissued": self.reissued,
             "workers": workers,
-            "slots": sum(self.worker_slots.values()),
+            "slots": sum(self.slots_of(w) for w in self.worker_slots),
             "games_per_hour": round(rate, 1),
             "eta_s": round(3600.0 * pending / rate, 1) if rate > 0 else None,
             "eta_budget_s": round(3600.0 * budget_left / rate, 1) if rate > 0 else None,
@@ -443,11 +446,18 @@ class Engine:
     def note_worker_state(self, worker: str, body: bytes) -> None:
         """What a worker says of itself (running, draining, stopped); junk is ignored."""
         try:
-            state = json.loads(body[:4096]).get("state")
+            said = json.loads(body[:4096])
+            state, slots = said.get("state"), said.get("slots")
         except (ValueError, AttributeError):
             return
         if state in WORKER_STATES:
             self.worker_states[worker] = state
+        if isinstance(slots, int) and not isinstance(slots, bool) and 0 <= slots <= 4096:
+            self.worker_reported_slots[worker] = slots
+
+    def slots_of(self, worker: str) -> int:
+        """A worker's game slots (what it reports; else what it asks for at once)."""
+        return self.worker_reported_slots.get(worker, self.worker_slots.get(worker, 0))
 
     def worker_progress(self, worker: str, alive: bool, now: float) -> dict[str, object]:
         running = [j.job_id for j in self.store.leased_to(worker)]
@@ -455,7 +465,7 @@ class Engine:
             "worker": worker,
             "alive": alive,
             "state": self.worker_states.get(worker),
-            "slots": self.worker_slots.get(worker, 0),
+            "slots": self.slots_of(worker),
             "running": running,
             "done": self.worker_done.get(worker, 0),
             "last_seen_s": round(now - self.worker_seen[worker], 1)

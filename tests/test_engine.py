@@ -153,3 +153,17 @@ def test_results_do_not_depend_on_timing(tmp_path: Path) -> None:
             [(r.cluster, r.formation, r.mean, r.games) for r in engine.store.association()]
         )
     assert tables[0] == tables[1] == tables[2]
+
+
+def test_a_worker_shows_its_own_slots_not_its_prefetch(tmp_path: Path) -> None:
+    """A one-slot worker with short games asks for nine jobs at once; the dashboard says
+    one slot (what the worker reports), the queue is sized for the nine."""
+    engine = engine_for(tmp_path)
+    with engine.store.transaction():
+        engine.lease_jobs("w", 9, ["synthetic"], 1.0)
+    assert engine.worker_progress("w", True, 1.0)["slots"] == 9  # nothing reported yet
+    engine.note_worker_state("w", b'{"state": "running", "slots": 1}')
+    engine.note_worker_state("w", b'{"state": "running", "slots": "many"}')  # junk: ignored
+    assert engine.worker_progress("w", True, 1.0)["slots"] == 1
+    assert engine.summary(1.0, 1)["slots"] == 1
+    assert engine.worker_slots["w"] == 9
