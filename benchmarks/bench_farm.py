@@ -123,21 +123,7 @@ def protocol_client(port: int, name: str, batch: int, seconds: float, counts: An
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             results = [
-                m.to_dict(
-                    m.Result(
-                        j.job_id,
-                        j.attempt,
-                        j.campaign,
-                        j.cluster,
-                        j.formation,
-                        j.opponent,
-                        True,
-                        37,
-                        11,
-                        {"goal": 11},
-                        name,
-                    )
-                )
+                m.to_dict(m.result_of(j, ok=True, n=37, k=11, outcomes={"goal": 11}, worker=name))
                 for j in held
             ]
             request = m.JobRequest(name, batch, ["synthetic"], results=results, hold=False)
@@ -210,6 +196,22 @@ def cornerfarm(*args: str) -> subprocess.Popen[bytes]:
     )
 
 
+def worker(port: int, directory: Path, name: str, *extra: str) -> subprocess.Popen[bytes]:
+    """A single-slot worker process with its spool and game directory in `directory`."""
+    return cornerfarm(
+        "worker",
+        "--connect",
+        f"tcp/127.0.0.1:{port}",
+        "--id",
+        name,
+        "--spool",
+        str(directory / f"spool-{name}.db"),
+        "--workdir",
+        str(directory / f"games-{name}"),
+        *extra,
+    )
+
+
 def stop_all(processes: list[subprocess.Popen[bytes]]) -> None:
     for p in processes:
         if p.poll() is None:
@@ -255,20 +257,7 @@ def farm_rate(workers: int, seconds: float) -> tuple[float, float, float]:
         campaign = campaign_file(directory, port, 0.0, 10_000_000)
         coordinator = cornerfarm("coordinator", str(campaign))
         wait_listening(port)
-        procs = [coordinator] + [
-            cornerfarm(
-                "worker",
-                "--connect",
-                f"tcp/127.0.0.1:{port}",
-                "--id",
-                f"b{i}",
-                "--spool",
-                str(directory / f"s{i}.db"),
-                "--workdir",
-                str(directory / f"g{i}"),
-            )
-            for i in range(workers)
-        ]
+        procs = [coordinator] + [worker(port, directory, f"b{i}") for i in range(workers)]
         try:
             db = directory / "bench.db"
             warm_end = time.monotonic() + 60
@@ -300,20 +289,7 @@ def campaign_wall(slots: int, duration: float, games: int) -> tuple[float, float
             'connect/retry:{"period_init_ms": 50, "period_max_ms": 50}',
         ]
         procs = [
-            cornerfarm(
-                "worker",
-                "--connect",
-                f"tcp/127.0.0.1:{port}",
-                "--id",
-                f"c{i}",
-                "--exit-when-done",
-                "--spool",
-                str(directory / f"s{i}.db"),
-                "--workdir",
-                str(directory / f"g{i}"),
-                *fast_join,
-            )
-            for i in range(slots)
+            worker(port, directory, f"c{i}", "--exit-when-done", *fast_join) for i in range(slots)
         ]
         time.sleep(3.0)  # every worker process is up and waiting for the router
         coordinator = cornerfarm("coordinator", str(campaign))

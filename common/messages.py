@@ -264,6 +264,35 @@ def result_from_dict(body: Any) -> Result:
     return _build(Result, body)
 
 
+def result_of(
+    job: Job,
+    *,
+    ok: bool,
+    n: int,
+    k: int,
+    outcomes: dict[str, int],
+    worker: str,
+    reason: str = "",
+    provenance: dict[str, Any] | None = None,
+) -> Result:
+    """The Result of one attempt at `job`: the job's identity, the game's counts."""
+    return Result(
+        job_id=job.job_id,
+        attempt=job.attempt,
+        campaign=job.campaign,
+        cluster=job.cluster,
+        formation=job.formation,
+        opponent=job.opponent,
+        ok=ok,
+        n=n,
+        k=k,
+        outcomes=outcomes,
+        worker=worker,
+        reason=reason,
+        provenance=provenance or {},
+    )
+
+
 def ack_from_dict(body: Any) -> Ack:
     if not isinstance(body, dict):
         raise DecodeError(f"ack entry should be a map, got {type(body).__name__}")

@@ -265,9 +265,7 @@ class CoordinatorNode:
         try:
             request = messages.decode(_payload(query), messages.JobRequest)
         except DecodeError as exc:
-            reason = f"rejected: {exc}"
-            self.engine.reject("jobs", str(exc), now)
-            return [lambda: _reply_error(query, reason)]
+            return self._refuse(query, "jobs", exc, now)
         acks = []
         for entry in request.results:
             try:
@@ -323,12 +321,18 @@ class CoordinatorNode:
         try:
             result = messages.decode(_payload(query), messages.Result)
         except DecodeError as exc:
-            reason = f"rejected: {exc}"
-            self.engine.reject("results", str(exc), now)
-            return [lambda: _reply_error(query, reason)]
+            return self._refuse(query, "results", exc, now)
         ack = self.engine.accept_result(result, now)
         body = messages.encode(ack)
         return [lambda: _reply(query, self.keys.results, body, MSGPACK)]
+
+    def _refuse(
+        self, query: zenoh.Query, key: str, exc: DecodeError, now: float
+    ) -> list[Callable[[], None]]:
+        """Count an undecodable query as rejected; its error reply says why."""
+        self.engine.reject(key, str(exc), now)
+        reason = f"rejected: {exc}"
+        return [lambda: _reply_error(query, reason)]
 
     # -- progress and table ------------------------------------------------------------
     def table_payload(self) -> dict[str, Any]:

@@ -21,6 +21,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from cornerfarm.common import sqlite
 from cornerfarm.common.errors import StoreError
 from cornerfarm.coordinator.campaign import Campaign
 
@@ -126,7 +127,17 @@ class JobCounts:
     created_by_formation: Counter[tuple[str, str]] = field(default_factory=Counter)
     next_seq: int = 0
 
+    def add(self, cluster: str, formation: str, opponent: str, state: str, count: int = 1) -> None:
+        """`count` jobs of one pairing, created in `state`."""
+        self.by_state[state] += count
+        self.created[(cluster, formation, opponent)] += count
+        self.created_by_formation[(cluster, formation)] += count
+        if state in LIVE_STATES:
+            self.live[(cluster, formation)] += count
+            self.live_by_team[(cluster, formation, opponent)] += count
+
     def move(self, job: JobRow, to: str) -> None:
+        """One job goes from the state `job` says to state `to`."""
         self.by_state[job.state] -= 1
         self.by_state[to] += 1
         was_live, is_live = job.state in LIVE_STATES, to in LIVE_STATES
@@ -153,12 +164,7 @@ class Store:
             " GROUP BY cluster, formation, opponent, state"
         )
         for cluster, formation, opponent, state, count, top in rows:
-            counts.by_state[state] += count
-            counts.created[(cluster, formation, opponent)] += count
-            counts.created_by_formation[(cluster, formation)] += count
-            if state in LIVE_STATES:
-                counts.live[(cluster, formation)] += count
-                counts.live_by_team[(cluster, formation, opponent)] += count
+            counts.add(cluster, formation, opponent, state, count)
             counts.next_seq = max(counts.next_seq, int(top) + 1)
         self.counts = counts
 
@@ -241,14 +247,12 @@ class Store:
     @contextmanager
     def transaction(self) -> Iterator[None]:
         """One durable commit for everything inside (group commit of many folds)."""
-        self.conn.execute("BEGIN IMMEDIATE")
         try:
-            yield
+            with sqlite.transaction(self.conn, immediate=True):
+                yield
         except BaseException:
-            self.conn.execute("ROLLBACK")
-            self.recount()
+            self.recount()  # the counts followed writes that were rolled back
             raise
-        self.conn.execute("COMMIT")
 
     # -- meta ------------------------------------------------------------------------
     def meta(self, key: str) -> str | None:
@@ -279,13 +283,8 @@ class Store:
             " VALUES (?, ?, ?, ?, ?, ?, 0, 'queued', NULL, NULL, 0, ?, ?)",
             (job_id, seq, cluster, formation, opponent, seed, now, now),
         )
-        c = self.counts
-        c.next_seq = seq + 1
-        c.by_state["queued"] += 1
-        c.live[(cluster, formation)] += 1
-        c.live_by_team[(cluster, formation, opponent)] += 1
-        c.created[(cluster, formation, opponent)] += 1
-        c.created_by_formation[(cluster, formation)] += 1
+        self.counts.add(cluster, formation, opponent, "queued")
+        self.counts.next_seq = seq + 1
         return JobRow(job_id, seq, cluster, formation, opponent, seed, 0, "queued", None, None, 0)
 
     def _pairing_seed(self, seed_base: int, cluster: str, formation: str, opponent: str) -> int:
@@ -379,26 +378,25 @@ class Store:
         self, job_id: str, now: float, error: str | None = None, failed_attempt: bool = False
     ) -> None:
         """Put a leased job back in the queue (lease lost, worker gone, or a failed game)."""
-        row = self.job(job_id)
         cur = self.conn.execute(
             "UPDATE jobs SET state = 'queued', worker = NULL, lease_expires = NULL,"
             " failures = failures + ?, last_error = COALESCE(?, last_error), updated = ?"
             " WHERE job_id = ? AND state = 'leased'",
             (1 if failed_attempt else 0, error, now, job_id),
         )
-        if cur.rowcount == 1 and row is not None:
-            self.counts.move(row, "queued")
+        if cur.rowcount == 1:  # leased -> queued: still in flight, only the state moves
+            self.counts.by_state["leased"] -= 1
+            self.counts.by_state["queued"] += 1
 
     def give_up(self, job: JobRow, reason: str, now: float) -> None:
         """A job that failed too often: mark it failed and flag its pairing."""
-        row = self.job(job.job_id)
         cur = self.conn.execute(
             "UPDATE jobs SET state = 'failed', failures = failures + 1, last_error = ?,"
             " worker = NULL, lease_expires = NULL, updated = ? WHERE job_id = ?",
             (reason, now, job.job_id),
         )
-        if cur.rowcount == 1 and row is not None:
-            self.counts.move(row, "failed")
+        if cur.rowcount == 1:
+            self.counts.move(job, "failed")
         self.conn.execute(
             "INSERT OR REPLACE INTO flagged VALUES (?, ?, ?, ?, ?)",
             (job.cluster, job.formation, job.opponent, reason, now),

@@ -132,6 +132,15 @@ def stop(process: subprocess.Popen[bytes], sig: int = signal.SIGTERM, timeout: f
         return process.wait()
 
 
+def association(db: Path) -> dict[str, str]:
+    """cluster -> formation, as the campaign database holds the association table."""
+    store = Store.read_only(db)
+    try:
+        return {row.cluster: row.formation for row in store.association()}
+    finally:
+        store.close()
+
+
 def ledger_matches_posteriors(db: Path) -> bool:
     store = Store.read_only(db)
     try:
@@ -161,16 +170,4 @@ def logs(tmp: Path) -> str:
 
 def result_for(job: m.Job, worker: str, k: int = 9) -> m.Result:
     """A successful result for a job, as its worker would report it: k of its corners."""
-    return m.Result(
-        job.job_id,
-        job.attempt,
-        job.campaign,
-        job.cluster,
-        job.formation,
-        job.opponent,
-        True,
-        job.corner_kicks,
-        k,
-        {"goal": k},
-        worker,
-    )
+    return m.result_of(job, ok=True, n=job.corner_kicks, k=k, outcomes={"goal": k}, worker=worker)

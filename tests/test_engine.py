@@ -32,19 +32,8 @@ def play(job: m.Job, worker: str = "w", ok: bool = True, reason: str = "") -> m.
     """The synthetic game's result for a job (successes from its seed)."""
     n = job.corner_kicks
     k = int(np.random.default_rng(job.seed).binomial(n, job.params["true_rate"])) if ok else 0
-    return m.Result(
-        job.job_id,
-        job.attempt,
-        job.campaign,
-        job.cluster,
-        job.formation,
-        job.opponent,
-        ok,
-        n if ok else 0,
-        k,
-        {"goal": k},
-        worker,
-        reason,
+    return m.result_of(
+        job, ok=ok, n=n if ok else 0, k=k, outcomes={"goal": k}, worker=worker, reason=reason
     )
 
 

@@ -18,9 +18,9 @@ import zenoh
 from cornerfarm.common import messages as m
 from cornerfarm.common.bus import BusConfig, open_session, reply_payload
 from cornerfarm.common.keys import Keys
-from cornerfarm.coordinator.store import Store
 
 from .farmkit import (
+    association,
     db_value,
     free_port,
     ledger_matches_posteriors,
@@ -34,14 +34,6 @@ from .farmkit import (
 )
 
 EXPECTED = {"A": "F2", "B": "F1"}
-
-
-def association(db: Path) -> dict[str, str]:
-    store = Store.read_only(db)
-    try:
-        return {row.cluster: row.formation for row in store.association()}
-    finally:
-        store.close()
 
 
 def test_campaign_runs_to_the_end(tmp_path: Path) -> None:

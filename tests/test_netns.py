@@ -23,7 +23,7 @@ from cornerfarm.coordinator.store import Store
 
 from . import netnskit
 from .accounting import Books, books, record, spooled_results
-from .farmkit import db_value, stop, wait_for, write_campaign
+from .farmkit import association, db_value, stop, wait_for, write_campaign
 
 REASON = netnskit.unavailable()
 pytestmark = [
@@ -111,14 +111,6 @@ def logs(tmp: Path) -> str:
 def close_books(tmp: Path) -> Books:
     worker_logs = [p for p in tmp.glob("*.log") if p.name != "coordinator.log"]
     return books(tmp / "farm.db", worker_logs, tmp.glob("spool-*.db"))
-
-
-def association(db: Path) -> dict[str, str]:
-    store = Store.read_only(db)
-    try:
-        return {row.cluster: row.formation for row in store.association()}
-    finally:
-        store.close()
 
 
 def leased_to(db: Path, worker: str) -> str | None:

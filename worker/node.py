@@ -215,13 +215,8 @@ class WorkerNode:
             "children_cpu_s": answer.get("children_cpu_s"),
         }
         ok = bool(answer.get("ok"))
-        result = messages.Result(
-            job_id=job.job_id,
-            attempt=job.attempt,
-            campaign=job.campaign,
-            cluster=job.cluster,
-            formation=job.formation,
-            opponent=job.opponent,
+        result = messages.result_of(
+            job,
             ok=ok,
             n=int(answer.get("n", 0)) if ok else 0,
             k=int(answer.get("k", 0)) if ok else 0,
@@ -237,13 +232,15 @@ class WorkerNode:
         return result
 
     # -- bus ---------------------------------------------------------------------------
-    def _send_exchange(self, session: zenoh.Session, want: int, hold: bool) -> None:
-        """Start one round trip: deliver the due spooled results and ask for `want` jobs.
+    def _send_exchange(
+        self, session: zenoh.Session, due: list[messages.Result], want: int, hold: bool
+    ) -> None:
+        """Start one round trip: deliver the `due` spooled results, ask for `want` jobs.
 
         The answer comes back as events (see `_on_reply`): the loop keeps feeding the
         slots from the backlog meanwhile, so games and round trips overlap.
         """
-        due = self.spool.due(time.time())[:MAX_RESULTS_PER_REQUEST]
+        due = due[:MAX_RESULTS_PER_REQUEST]
         request = messages.JobRequest(
             self.id,
             want,
@@ -316,7 +313,7 @@ class WorkerNode:
             return
         self.pace.round_trip(now - exchange.sent)
         self.starved = exchange.wanted > 0 and exchange.jobs == 0
-        if exchange.finished and self.running() == 0 and not self.backlog:
+        if exchange.finished and self.in_hand() == 0:
             if self.options.exit_when_done:
                 self.state = "done"
             else:
@@ -333,11 +330,12 @@ class WorkerNode:
         """
         if self.draining.is_set() or self.state == "done":
             return 0, False
-        target = self.options.slots * (1 + self.pace.prefetch())
+        prefetch, in_hand = self.pace.prefetch(), self.in_hand()
+        target = self.options.slots * (1 + prefetch)
         if self.options.max_jobs is not None:
-            target = min(target, self.options.max_jobs - self.jobs_taken + self.in_hand())
-        want = max(0, target - self.in_hand())
-        hold = (self.running() == 0 and not self.backlog) or self.pace.prefetch() == 0
+            target = min(target, self.options.max_jobs - self.jobs_taken + in_hand)
+        want = max(0, target - in_hand)
+        hold = in_hand == 0 or prefetch == 0
         if self.starved and not hold:  # asked for nothing in vain: again when a game ends
             return 0, False
         return want, hold
@@ -348,11 +346,10 @@ class WorkerNode:
         state = "draining" if self.draining.is_set() and self.state != "stopped" else self.state
         snapshot = (state, self.running(), len(self.spool))
         now = time.monotonic()
-        since = now - self.last_state_at
-        if not force and (self.last_state or ("",))[0] == state:
-            if snapshot == self.last_state and since < STATE_HEARTBEAT_S:
-                return
-            if snapshot != self.last_state and since < STATE_COUNTS_EVERY_S:
+        same_state = self.last_state is not None and self.last_state[0] == state
+        if not force and same_state:  # a new state goes out at once
+            pause = STATE_HEARTBEAT_S if snapshot == self.last_state else STATE_COUNTS_EVERY_S
+            if now - self.last_state_at < pause:
                 return
         self.last_state, self.last_state_at = snapshot, now
         body = {
@@ -419,8 +416,9 @@ class WorkerNode:
                 # Results go out at once; asking for jobs waits out a pause (no answer,
                 # or the campaign finished).
                 want, hold = self._want() if now >= self.next_exchange_at else (0, False)
-                if want or self.spool.due(time.time()):
-                    self._send_exchange(session, want, hold)
+                due = self.spool.due(time.time())
+                if want or due:
+                    self._send_exchange(session, due, want, hold)
             winding_down = self.draining.is_set() or self.state == "done"
             if winding_down and self.exchange is None and self._may_exit():
                 return

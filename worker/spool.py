@@ -10,12 +10,10 @@ from __future__ import annotations
 
 import sqlite3
 import time
-from collections.abc import Iterator
-from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
-from cornerfarm.common import messages
+from cornerfarm.common import messages, sqlite
 from cornerfarm.common.errors import CornerfarmError, DecodeError
 
 SCHEMA = """
@@ -64,7 +62,7 @@ class Spool:
         """Write results in one transaction; they are on disk when this returns."""
         now = time.time()
         rows = [(r.job_id, r.attempt, messages.encode(r), now) for r in results]
-        with self._transaction():
+        with sqlite.transaction(self.conn):
             self.conn.executemany(
                 "INSERT OR REPLACE INTO results (job_id, attempt, body, stored)"
                 " VALUES (?, ?, ?, ?)",
@@ -90,18 +88,8 @@ class Spool:
         """Forget acknowledged results (one transaction); unknown keys are ignored."""
         gone = [key for key in keys if self.pending.pop(key, None) is not None]
         if gone:
-            with self._transaction():
+            with sqlite.transaction(self.conn):
                 self.conn.executemany("DELETE FROM results WHERE job_id = ? AND attempt = ?", gone)
-
-    @contextmanager
-    def _transaction(self) -> Iterator[None]:
-        self.conn.execute("BEGIN")
-        try:
-            yield
-        except BaseException:
-            self.conn.execute("ROLLBACK")
-            raise
-        self.conn.execute("COMMIT")
 
     def __len__(self) -> int:
         return len(self.pending)

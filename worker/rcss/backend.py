@@ -318,22 +318,19 @@ class _Game:
     def _start_teams(self, trainer: Trainer, dirs: dict[str, Path], env: dict, ports) -> str:
         order = (("l", self.ours), ("r", self.theirs))
         for side, team in order:
-            self._launch(team, side, dirs[side], env, ports, unums=(1,))
-            wait_for_players(
-                trainer,
-                lambda c, t=team: c.get(t.team, 0) >= 1,
-                timeout_s=self._left(self.p.connect_timeout_s),
-                health=self._health_connecting,
-                what=f"{team.label}'s goalie",
+            steps = (
+                ((1,), 1, f"{team.label}'s goalie"),
+                (range(2, 12), 11, f"11 players of {team.label}"),
             )
-            self._launch(team, side, dirs[side], env, ports, unums=range(2, 12))
-            wait_for_players(
-                trainer,
-                lambda c, t=team: c.get(t.team, 0) >= 11,
-                timeout_s=self._left(self.p.connect_timeout_s),
-                health=self._health_connecting,
-                what=f"11 players of {team.label}",
-            )
+            for unums, players, what in steps:
+                self._launch(team, side, dirs[side], env, ports, unums=unums)
+                wait_for_players(
+                    trainer,
+                    lambda c, t=team, n=players: c.get(t.team, 0) >= n,
+                    timeout_s=self._left(self.p.connect_timeout_s),
+                    health=self._health_connecting,
+                    what=what,
+                )
         for side, team in order:
             if team.coach:
                 self._launch(team, side, dirs[side], env, ports, unums=(), coach=True)
