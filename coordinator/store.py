@@ -61,6 +61,11 @@ CREATE TABLE IF NOT EXISTS rejections (at REAL, key TEXT, reason TEXT);
 """
 
 JOB_STATES = ("queued", "leased", "done", "failed")
+SELECT_JOBS = (
+    "SELECT job_id, seq, cluster, formation, opponent, seed, attempt, state, worker,"
+    " lease_expires, failures FROM jobs"
+)
+"""The columns of a JobRow, in its order."""
 LIVE_STATES = ("queued", "leased")
 """A job in these states is in flight: it will be played and folded."""
 
@@ -299,29 +304,23 @@ class Store:
 
     def job(self, job_id: str) -> JobRow | None:
         row = self.conn.execute(
-            "SELECT job_id, seq, cluster, formation, opponent, seed, attempt, state, worker,"
-            " lease_expires, failures FROM jobs WHERE job_id = ?",
+            SELECT_JOBS + " WHERE job_id = ?",
             (job_id,),
         ).fetchone()
         return None if row is None else JobRow(*row)
 
     def jobs(self, state: str | None = None) -> list[JobRow]:
-        sql = (
-            "SELECT job_id, seq, cluster, formation, opponent, seed, attempt, state, worker,"
-            " lease_expires, failures FROM jobs"
-        )
         rows = (
-            self.conn.execute(sql + " WHERE state = ? ORDER BY seq", (state,))
+            self.conn.execute(SELECT_JOBS + " WHERE state = ? ORDER BY seq", (state,))
             if state
-            else self.conn.execute(sql + " ORDER BY seq")
+            else self.conn.execute(SELECT_JOBS + " ORDER BY seq")
         )
         return [JobRow(*r) for r in rows]
 
     def queued(self, limit: int) -> list[JobRow]:
         """The `limit` oldest queued jobs."""
         rows = self.conn.execute(
-            "SELECT job_id, seq, cluster, formation, opponent, seed, attempt, state, worker,"
-            " lease_expires, failures FROM jobs WHERE state = 'queued' ORDER BY seq LIMIT ?",
+            SELECT_JOBS + " WHERE state = 'queued' ORDER BY seq LIMIT ?",
             (limit,),
         )
         return [JobRow(*r) for r in rows]
@@ -360,8 +359,7 @@ class Store:
 
     def leased_to(self, worker: str) -> list[JobRow]:
         rows = self.conn.execute(
-            "SELECT job_id, seq, cluster, formation, opponent, seed, attempt, state, worker,"
-            " lease_expires, failures FROM jobs WHERE worker = ? AND state = 'leased'",
+            SELECT_JOBS + " WHERE worker = ? AND state = 'leased'",
             (worker,),
         )
         return [JobRow(*r) for r in rows]
