@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from cornerfarm.cli import exitcodes
-from cornerfarm.common.bus import BusConfig, open_session, reply_payload
+from cornerfarm.common.bus import BusConfig, ask_until_answered, open_session
 from cornerfarm.common.errors import BusError, CornerfarmError, InvalidInputError
 from cornerfarm.common.keys import Keys
 from cornerfarm.coordinator.table import FORMATS, PER_TEAM_COLUMNS, render
@@ -276,11 +276,8 @@ def snapshot(bus: BusConfig, prefix: str, timeout: float = 5.0) -> dict[str, Any
     keys = Keys(prefix)
     state: dict[str, Any] = {"summary": None, "clusters": {}, "workers": {}}
     with open_session(bus) as session:
-        for reply in session.get(keys.progress_all, timeout=timeout):
-            body = reply_payload(reply)
-            if body is None:
-                continue
-            _file(state, str(reply.ok.key_expr), json.loads(body), keys)
+        for sample in ask_until_answered(session, keys.progress_all, timeout):
+            _file(state, str(sample.key_expr), json.loads(sample.payload.to_bytes()), keys)
     if state["summary"] is None:
         raise BusError(f"no coordinator answered on {keys.progress_all} within {timeout:g} s")
     return state
@@ -370,10 +367,8 @@ def cmd_table(args: argparse.Namespace) -> int:
 def fetch_table(bus: BusConfig, prefix: str, timeout: float = 5.0) -> dict[str, Any]:
     keys = Keys(prefix)
     with open_session(bus) as session:
-        for reply in session.get(keys.table, timeout=timeout):
-            body = reply_payload(reply)
-            if body is not None:
-                return json.loads(body)
+        for sample in ask_until_answered(session, keys.table, timeout):
+            return json.loads(sample.payload.to_bytes())
     raise BusError(f"no coordinator answered on {keys.table} within {timeout:g} s")
 
 

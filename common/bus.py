@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import logging
+import time
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -87,3 +88,24 @@ def reply_payload(reply: zenoh.Reply) -> bytes | None:
     if reply.ok is None:
         return None
     return reply.ok.payload.to_bytes()
+
+
+def ask_until_answered(
+    session: zenoh.Session, key: str, timeout: float, pause: float = 0.2
+) -> list[zenoh.Sample]:
+    """The ok replies to a query on `key`, asking again until one comes or `timeout` ends.
+
+    A query that reaches no queryable ends at once with no reply: a coordinator that
+    listens but has not yet declared its queryables (it does so a moment after its
+    router comes up), or one restarting. Asking again within the caller's time-out
+    turns that moment into a short wait instead of a "no coordinator" error.
+    """
+    deadline = time.monotonic() + timeout
+    while True:
+        left = deadline - time.monotonic()
+        samples = [
+            reply.ok for reply in session.get(key, timeout=max(left, 0.05)) if reply.ok is not None
+        ]
+        if samples or time.monotonic() + pause >= deadline:
+            return samples
+        time.sleep(pause)

@@ -156,11 +156,27 @@ def listening(port: int) -> bool:
 
 
 def start_coordinator(campaign: Path, tmp: Path, port: int, *extra: str) -> subprocess.Popen[bytes]:
-    """A coordinator process on loopback, returned once its router listens."""
-    process = cornerfarm("coordinator", str(campaign), *extra, log=tmp / "coordinator.log")
-    wait_for(lambda: listening(port) or process.poll() is not None, 20, "the coordinator")
-    assert process.poll() is None, (tmp / "coordinator.log").read_text()
+    """A coordinator process on loopback, returned once it serves.
+
+    Its router listens a moment before its queryables are declared, so a port that
+    accepts is not enough: this waits for the line the coordinator logs once it serves
+    (counted, since a restarted coordinator appends to the same log).
+    """
+    log = tmp / "coordinator.log"
+    before = serving_lines(log)
+    process = cornerfarm("coordinator", str(campaign), *extra, log=log)
+
+    def serving() -> bool:
+        return listening(port) and serving_lines(log) > before
+
+    wait_for(lambda: serving() or process.poll() is not None, 20, "the coordinator")
+    assert process.poll() is None, log.read_text()
     return process
+
+
+def serving_lines(log: Path) -> int:
+    """How many times a coordinator has logged, in `log`, that it serves its campaign."""
+    return log.read_text().count("coordinator: campaign ") if log.exists() else 0
 
 
 def logs(tmp: Path) -> str:
