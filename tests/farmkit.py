@@ -150,33 +150,36 @@ def ledger_matches_posteriors(db: Path) -> bool:
         store.close()
 
 
-def listening(port: int) -> bool:
-    with socket.socket() as s:
-        return s.connect_ex(("127.0.0.1", port)) == 0
-
-
-def start_coordinator(campaign: Path, tmp: Path, port: int, *extra: str) -> subprocess.Popen[bytes]:
-    """A coordinator process on loopback, returned once it serves.
-
-    Its router listens a moment before its queryables are declared, so a port that
-    accepts is not enough: this waits for the line the coordinator logs once it serves
-    (counted, since a restarted coordinator appends to the same log).
-    """
+def start_coordinator(campaign: Path, tmp: Path, *extra: str) -> subprocess.Popen[bytes]:
+    """A coordinator process on loopback, returned once it serves (see `serves_since`)."""
     log = tmp / "coordinator.log"
-    before = serving_lines(log)
+    start = log_end(log)
     process = cornerfarm("coordinator", str(campaign), *extra, log=log)
-
-    def serving() -> bool:
-        return listening(port) and serving_lines(log) > before
-
-    wait_for(lambda: serving() or process.poll() is not None, 20, "the coordinator")
+    wait_for(lambda: serves_since(log, start) or process.poll() is not None, 20, "the coordinator")
     assert process.poll() is None, log.read_text()
     return process
 
 
-def serving_lines(log: Path) -> int:
-    """How many times a coordinator has logged, in `log`, that it serves its campaign."""
-    return log.read_text().count("coordinator: campaign ") if log.exists() else 0
+SERVING = "coordinator: campaign "  # what a coordinator logs once its queryables are declared
+
+
+def log_end(log: Path) -> int:
+    """Where `log` ends now: the lines of a process started next come after it."""
+    return log.stat().st_size if log.exists() else 0
+
+
+def serves_since(log: Path, start: int) -> bool:
+    """Whether a coordinator logged, after byte `start` of `log`, that it serves.
+
+    Its router listens a moment before its queryables are declared, so a port that
+    accepts is not enough; and a restarted coordinator appends to the same log, so
+    only what it wrote after `start` counts.
+    """
+    if not log.exists():
+        return False
+    with open(log, "rb") as f:
+        f.seek(start)
+        return SERVING in f.read().decode(errors="replace")
 
 
 def logs(tmp: Path) -> str:

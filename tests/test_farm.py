@@ -39,7 +39,7 @@ EXPECTED = {"A": "F2", "B": "F1"}
 def test_campaign_runs_to_the_end(tmp_path: Path) -> None:
     port = free_port()
     campaign = write_campaign(tmp_path, port)
-    coordinator = start_coordinator(campaign, tmp_path, port)
+    coordinator = start_coordinator(campaign, tmp_path)
     workers = [
         start_worker(port, tmp_path, f"w{i}", "--slots", "2", "--exit-when-done") for i in range(2)
     ]
@@ -58,7 +58,7 @@ def test_sigkilled_worker_job_is_reissued_and_counted_once(tmp_path: Path) -> No
     port = free_port()
     campaign = write_campaign(tmp_path, port, duration_s=1.0)
     db = tmp_path / "farm.db"
-    coordinator = start_coordinator(campaign, tmp_path, port)
+    coordinator = start_coordinator(campaign, tmp_path)
     victim = start_worker(port, tmp_path, "victim", "--slots", "1")
     wait_for(
         lambda: (
@@ -91,7 +91,7 @@ def test_coordinator_killed_and_restarted_loses_and_doubles_nothing(tmp_path: Pa
     rates = {"a1": {"F1": 0.30, "F2": 0.42}, "b1": {"F1": 0.45, "F2": 0.30}}
     campaign = write_campaign(tmp_path, port, duration_s=0.2, rates=rates)
     db = tmp_path / "farm.db"
-    coordinator = start_coordinator(campaign, tmp_path, port)
+    coordinator = start_coordinator(campaign, tmp_path)
     workers = [
         start_worker(port, tmp_path, f"w{i}", "--slots", "2", "--exit-when-done") for i in range(2)
     ]
@@ -102,7 +102,7 @@ def test_coordinator_killed_and_restarted_loses_and_doubles_nothing(tmp_path: Pa
     coordinator.wait()
     folded_before = db_value(db, "SELECT COUNT(*) FROM ledger")
     assert ledger_matches_posteriors(db)
-    coordinator = start_coordinator(campaign, tmp_path, port)
+    coordinator = start_coordinator(campaign, tmp_path)
     assert coordinator.wait(timeout=180) == 0, logs(tmp_path)
     assert all(w.wait(timeout=60) == 0 for w in workers), logs(tmp_path)
     assert db_value(db, "SELECT COUNT(*) FROM ledger") > folded_before
@@ -121,7 +121,7 @@ def test_malformed_and_duplicate_messages_are_rejected_never_folded(tmp_path: Pa
     port = free_port()
     campaign = write_campaign(tmp_path, port)
     db = tmp_path / "farm.db"
-    coordinator = start_coordinator(campaign, tmp_path, port)
+    coordinator = start_coordinator(campaign, tmp_path)
     keys = Keys()
     bus = BusConfig(mode="client", connect=(f"tcp/127.0.0.1:{port}",))
     try:
@@ -171,7 +171,7 @@ def test_malformed_and_duplicate_messages_are_rejected_never_folded(tmp_path: Pa
 def test_table_and_monitor_over_the_bus(tmp_path: Path) -> None:
     port = free_port()
     campaign = write_campaign(tmp_path, port)
-    coordinator = start_coordinator(campaign, tmp_path, port, "--serve")
+    coordinator = start_coordinator(campaign, tmp_path, "--serve")
     worker = start_worker(port, tmp_path, "w0", "--slots", "2")
     endpoint = f"tcp/127.0.0.1:{port}"
     try:
@@ -238,7 +238,7 @@ def test_short_games_are_prefetched_and_nothing_in_hand_is_lost(tmp_path: Path) 
     decision = {"rule": "glr", "allocation": "top-two", "max_games": 100_000}
     campaign = write_campaign(tmp_path, port, rates=even, decision=decision)
     db = tmp_path / "farm.db"
-    coordinator = start_coordinator(campaign, tmp_path, port)
+    coordinator = start_coordinator(campaign, tmp_path)
     leased_to = "SELECT COUNT(*) FROM jobs WHERE state = 'leased' AND worker = ?"
     try:
         victim = start_worker(port, tmp_path, "victim", "--slots", "1")

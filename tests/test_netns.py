@@ -23,7 +23,7 @@ from cornerfarm.coordinator.store import Store
 
 from . import netnskit
 from .accounting import Books, books, record, spooled_results
-from .farmkit import association, db_value, stop, wait_for, write_campaign
+from .farmkit import association, db_value, log_end, serves_since, stop, wait_for, write_campaign
 
 REASON = netnskit.unavailable()
 pytestmark = [
@@ -63,13 +63,13 @@ def start_coordinator(
     lab: netnskit.Lab, campaign: Path, tmp: Path, *extra: str
 ) -> subprocess.Popen[bytes]:
     log = tmp / "coordinator.log"
-    start = log.stat().st_size if log.exists() else 0
+    start = log_end(log)
     process = lab.coordinator.cornerfarm("coordinator", str(campaign), *extra, log=log)
-
-    def ready() -> bool:
-        return process.poll() is not None or "coordinator: campaign" in _tail(log, start)
-
-    wait_for(ready, 30, "the coordinator on its host")
+    wait_for(
+        lambda: serves_since(log, start) or process.poll() is not None,
+        30,
+        "the coordinator on its host",
+    )
     assert process.poll() is None, log.read_text()
     return process
 
@@ -94,14 +94,6 @@ def start_worker(
         *extra,
         log=tmp / f"{name}.log",
     )
-
-
-def _tail(path: Path, start: int) -> str:
-    if not path.exists():
-        return ""
-    with open(path, "rb") as f:
-        f.seek(start)
-        return f.read().decode(errors="replace")
 
 
 def logs(tmp: Path) -> str:

@@ -117,7 +117,7 @@ def password_farm(tmp_path: Path):
         },
     }
     campaign = write_campaign(tmp_path, port, extra={"bus": bus})
-    coordinator = start_coordinator(campaign, tmp_path, port, "--serve")
+    coordinator = start_coordinator(campaign, tmp_path, "--serve")
     yield f"tcp/127.0.0.1:{port}", coordinator
     stop(coordinator)
 
@@ -183,7 +183,7 @@ def test_tls_bus_admits_only_clients_that_trust_the_farm_ca(
     port = free_port()
     bus = {"listen": [f"tls/127.0.0.1:{port}"], "zenoh": tls_listen(pki)}
     campaign = write_campaign(tmp_path, port, extra={"bus": bus})
-    coordinator = start_coordinator(campaign, tmp_path, port, "--serve")
+    coordinator = start_coordinator(campaign, tmp_path, "--serve")
     roots = {"farm-ca": pki / "ca.pem", "rogue-ca": pki / "rogue-ca.pem"}
     overrides = (
         {"transport/link/tls/root_ca_certificate": str(roots[client])} if client in roots else {}
@@ -227,7 +227,7 @@ def test_secured_farm_runs_a_campaign_over_tls_with_passwords(tmp_path: Path, pk
     (tmp_path / "worker.json5").write_text(json.dumps(client, indent=2))
     bus = {"listen": [f"tls/127.0.0.1:{port}"], "zenoh_config": "coordinator.json5"}
     campaign = write_campaign(tmp_path, port, extra={"bus": bus})
-    coordinator = start_coordinator(campaign, tmp_path, port)
+    coordinator = start_coordinator(campaign, tmp_path)
     worker = cornerfarm(
         "worker",
         "--connect",
@@ -270,7 +270,7 @@ def test_result_for_a_job_leased_to_another_worker_is_rejected_and_counted(
 ) -> None:
     port = free_port()
     campaign = write_campaign(tmp_path, port)
-    coordinator = start_coordinator(campaign, tmp_path, port)
+    coordinator = start_coordinator(campaign, tmp_path)
     db = tmp_path / "farm.db"
     try:
         with open_session(BusConfig(mode="client", connect=(f"tcp/127.0.0.1:{port}",))) as s:
@@ -297,7 +297,7 @@ def test_result_for_a_job_leased_to_another_worker_is_rejected_and_counted(
 def test_results_after_the_campaign_finished_are_rejected_and_counted(tmp_path: Path) -> None:
     port = free_port()
     campaign = write_campaign(tmp_path, port, lease_s=1.0)
-    coordinator = start_coordinator(campaign, tmp_path, port, "--serve")
+    coordinator = start_coordinator(campaign, tmp_path, "--serve")
     db = tmp_path / "farm.db"
     try:
         with open_session(BusConfig(mode="client", connect=(f"tcp/127.0.0.1:{port}",))) as s:
@@ -349,7 +349,7 @@ def test_oversized_and_malformed_messages_neither_crash_nor_stall_the_coordinato
 ) -> None:
     port = free_port()
     campaign = write_campaign(tmp_path, port)
-    coordinator = start_coordinator(campaign, tmp_path, port)
+    coordinator = start_coordinator(campaign, tmp_path)
     repeats = 20
     try:
         with open_session(BusConfig(mode="client", connect=(f"tcp/127.0.0.1:{port}",))) as s:
