@@ -22,15 +22,15 @@ import numpy as np
 from scipy.cluster.hierarchy import fcluster, linkage
 from scipy.spatial.distance import squareform
 
-from cornerfarm.common.emd import GroundDistance, emd_linprog
-from cornerfarm.common.partition import default_partition
-from cornerfarm.common.rcglog import ShowFrame, read_log
-from cornerfarm.coordinator.clustering import (
+from cornerfarm.common.opponents.clustering import (
     PARALLEL_MIN_PAIRS,
     default_workers,
     distance_matrix,
 )
-from cornerfarm.coordinator.distributions import collect
+from cornerfarm.common.opponents.distributions import collect
+from cornerfarm.common.opponents.emd import GroundDistance, emd_linprog
+from cornerfarm.common.opponents.partition import default_partition
+from cornerfarm.common.opponents.rcglog import ShowFrame, read_log
 
 REPO = Path(__file__).resolve().parents[1]
 

@@ -24,9 +24,9 @@ import time
 import numpy as np
 from scipy import optimize
 
-from cornerfarm.common.bayes import diff_hdi, diff_hdi_many, normal_diff_hdi
-from cornerfarm.coordinator.allocation import top_two_many
-from cornerfarm.coordinator.decision import (
+from cornerfarm.common.stats.allocation import top_two_many
+from cornerfarm.common.stats.beta import diff_hdi, diff_hdi_many, normal_diff_hdi
+from cornerfarm.common.stats.compare import (
     EQUAL,
     GREATER,
     LESS,
@@ -34,7 +34,7 @@ from cornerfarm.coordinator.decision import (
     glr_codes,
     paper_codes,
 )
-from cornerfarm.coordinator.policy import DecisionPolicy
+from cornerfarm.common.stats.policy import DecisionPolicy
 
 CASES = {
     ".22/.20/.12": (0.22, 0.20, 0.12),

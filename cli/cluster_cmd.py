@@ -9,8 +9,7 @@ from pathlib import Path
 
 from cornerfarm.cli import exitcodes
 from cornerfarm.common.errors import ConfigError, SelectionError
-from cornerfarm.common.partition import Partition, default_partition
-from cornerfarm.coordinator.clustering import (
+from cornerfarm.common.opponents.clustering import (
     DEFAULT_METHOD,
     DEFAULT_THRESHOLD,
     METHODS,
@@ -20,9 +19,10 @@ from cornerfarm.coordinator.clustering import (
     summary,
     write_distance_csv,
 )
-from cornerfarm.coordinator.distributions import collect
+from cornerfarm.common.opponents.distributions import collect
+from cornerfarm.common.opponents.partition import Partition, default_partition
+from cornerfarm.common.yamlsource import load_with_lines
 from cornerfarm.coordinator.selector import select
-from cornerfarm.coordinator.yamlsource import load_with_lines
 
 PRINT_CHOICES = ("text", "formation", "formation-dir", "json")
 
@@ -98,7 +98,7 @@ def run_cluster(args: argparse.Namespace) -> int:
     write_distance_csv(matrix_path, clustering.names, clustering.matrix)
     written = [args.out, matrix_path]
     if args.plot is not None:
-        from cornerfarm.coordinator import cluster_plots
+        from cornerfarm.coordinator.plots import clusters as cluster_plots
 
         written += [
             cluster_plots.plot_dendrogram(clustering, args.plot / "dendrogram.png"),

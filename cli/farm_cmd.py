@@ -217,7 +217,7 @@ def coordinator_bus(
 
 
 def cmd_coordinator(args: argparse.Namespace) -> int:
-    from cornerfarm.coordinator.campaign import load_campaign
+    from cornerfarm.common.campaign.loader import load_campaign
     from cornerfarm.coordinator.service import run_coordinator
 
     campaign = load_campaign(args.campaign)
@@ -251,7 +251,7 @@ def cmd_worker(args: argparse.Namespace) -> int:
     backends = args.backend or ["synthetic"]
     campaign = None
     if args.campaign is not None:
-        from cornerfarm.coordinator.campaign import load_campaign
+        from cornerfarm.common.campaign.loader import load_campaign
 
         campaign = load_campaign(args.campaign)
     preflight(backends, campaign)
@@ -373,7 +373,7 @@ def fetch_table(bus: BusConfig, prefix: str, timeout: float = 5.0) -> dict[str, 
 
 
 def cmd_plot(args: argparse.Namespace) -> int:
-    from cornerfarm.coordinator.posterior_plot import plot_posteriors
+    from cornerfarm.coordinator.plots.posteriors import plot_posteriors
     from cornerfarm.coordinator.store import Store
 
     store = Store.read_only(args.db)
@@ -397,7 +397,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from rich.live import Live
 
     from cornerfarm.cli.dashboard import render as render_dashboard
-    from cornerfarm.coordinator.campaign import example_path, load_campaign
+    from cornerfarm.common.campaign.loader import example_path, load_campaign
     from cornerfarm.coordinator.node import CoordinatorNode, CoordinatorOptions
     from cornerfarm.coordinator.service import open_store
 
@@ -480,7 +480,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         f"with {args.workers} workers; database: {args.db}"
     )
     if args.plot:
-        from cornerfarm.coordinator.posterior_plot import plot_posteriors
+        from cornerfarm.coordinator.plots.posteriors import plot_posteriors
 
         for path in plot_posteriors(store, args.plot, campaign.decision.mass):
             print(path)

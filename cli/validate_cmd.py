@@ -12,8 +12,8 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from cornerfarm.cli import exitcodes
 from cornerfarm.common.errors import CornerfarmError
-from cornerfarm.coordinator.policy import ALLOCATIONS, CHECK_ORDERS, RULES, DecisionPolicy
-from cornerfarm.coordinator.validation import ValidationSettings, format_table, run_validation
+from cornerfarm.common.stats.policy import ALLOCATIONS, CHECK_ORDERS, RULES, DecisionPolicy
+from cornerfarm.common.stats.validation import ValidationSettings, format_table, run_validation
 
 
 def register(subparsers: Any) -> None:
@@ -111,7 +111,7 @@ def run(args: argparse.Namespace) -> int:
         if args.json:
             args.json.write_text(json.dumps(report.to_json(), indent=2) + "\n")
         if args.plot:
-            from cornerfarm.coordinator.validation_plot import plot_validation
+            from cornerfarm.coordinator.plots.validation import plot_validation
 
             plot_validation(report, args.plot)
     except OSError as exc:

@@ -14,10 +14,11 @@ from collections import deque
 
 import numpy as np
 
-from cornerfarm.common.bayes import beta_hdi
+from cornerfarm.common.campaign.jobs import job_for
+from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.common.messages import Ack, Job, Result
-from cornerfarm.coordinator.campaign import Campaign
-from cornerfarm.coordinator.planner import ArmCounts, ClusterPlan, PairVerdict, plan_cluster
+from cornerfarm.common.stats.beta import beta_hdi
+from cornerfarm.common.stats.planner import ArmCounts, ClusterPlan, PairVerdict, plan_cluster
 from cornerfarm.coordinator.store import AssociationRow, JobRow, Store
 
 log = logging.getLogger(__name__)
@@ -240,7 +241,15 @@ class Engine:
         return jobs
 
     def job_message(self, row: JobRow) -> Job:
-        return job_for(self.campaign, row)
+        return job_for(
+            self.campaign,
+            row.job_id,
+            row.attempt,
+            row.cluster,
+            row.formation,
+            row.opponent,
+            row.seed,
+        )
 
     def renew(self, worker: str, jobs: list[list[object]], now: float) -> int:
         """Extend the leases a worker says it is still playing; only its own count.
@@ -472,44 +481,3 @@ class Engine:
             if worker in self.worker_seen
             else None,
         }
-
-
-def job_for(campaign: Campaign, row: JobRow) -> Job:
-    """The wire Job for one job row: the campaign's launch specs and backend settings."""
-    formation = campaign.formation(row.formation)
-    opponent = campaign.opponent(row.opponent)
-    params = dict(campaign.backend_params)
-    if campaign.backend == "synthetic":
-        params["true_rate"] = opponent.true_rates[row.formation]
-    return Job(
-        job_id=row.job_id,
-        attempt=row.attempt,
-        campaign=campaign.name,
-        cluster=row.cluster,
-        formation=row.formation,
-        opponent=row.opponent,
-        seed=row.seed,
-        corner_kicks=campaign.games.corner_kicks,
-        success=list(campaign.games.success),
-        backend=campaign.backend,
-        lease_s=campaign.bus.job_lease_s,
-        formation_spec=dict(formation.spec),
-        opponent_spec=dict(opponent.spec),
-        params=params,
-    )
-
-
-def probe_jobs(campaign: Campaign) -> list[Job]:
-    """One job per formation and per opponent: what a worker checks before taking any."""
-    rows = []
-    first = campaign.opponents[0]
-    for f in campaign.formations:
-        rows.append((f.name, first))
-    for o in campaign.opponents[1:]:
-        rows.append((campaign.formations[0].name, o))
-    return [
-        job_for(
-            campaign, JobRow(f"probe{i}", i, o.cluster, f, o.name, 0, 0, "probe", None, None, 0)
-        )
-        for i, (f, o) in enumerate(rows)
-    ]

@@ -20,9 +20,9 @@ import zenoh
 
 from cornerfarm.common import messages
 from cornerfarm.common.bus import JSON, MSGPACK, BusConfig, open_session
+from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.common.errors import DecodeError
 from cornerfarm.common.keys import Keys, worker_of_token
-from cornerfarm.coordinator.campaign import Campaign
 from cornerfarm.coordinator.engine import Engine
 from cornerfarm.coordinator.store import Store
 

@@ -23,10 +23,10 @@ from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
-from cornerfarm.common.emd import GroundDistance
 from cornerfarm.common.errors import ConfigError, LogFormatError, SelectionError, StoreError
-from cornerfarm.common.partition import Partition, default_partition
-from cornerfarm.coordinator.distributions import TeamDistribution, collect
+from cornerfarm.common.opponents.distributions import TeamDistribution, collect
+from cornerfarm.common.opponents.emd import GroundDistance
+from cornerfarm.common.opponents.partition import Partition, default_partition
 
 FORMATION_PATH_KEYS = ("formation_dir", "formation_file")
 """Keys of a formation's spec that `--print formation-dir` prints (the first present)."""

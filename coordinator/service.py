@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from cornerfarm.common.bus import BusConfig
-from cornerfarm.coordinator.campaign import Campaign
+from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.coordinator.node import CoordinatorNode, CoordinatorOptions
 from cornerfarm.coordinator.store import Store
 from cornerfarm.coordinator.table import association_table

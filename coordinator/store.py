@@ -22,8 +22,8 @@ from pathlib import Path
 from typing import Any
 
 from cornerfarm.common import sqlite
+from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.common.errors import StoreError
-from cornerfarm.coordinator.campaign import Campaign
 
 SCHEMA_VERSION = 1
 

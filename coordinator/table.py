@@ -39,7 +39,7 @@ def _prior(store: Store) -> tuple[float, float]:
 
 def association_table(store: Store, mass: float = 0.95) -> dict[str, Any]:
     """Rows for every cluster: its association when finished, its leader while running."""
-    from cornerfarm.common.bayes import beta_hdi  # scipy: only when a table is built
+    from cornerfarm.common.stats.beta import beta_hdi  # scipy: only when a table is built
 
     finished = {row.cluster: row for row in store.association()}
     a, b = _prior(store)
@@ -95,7 +95,7 @@ def per_team_table(store: Store, mass: float = 0.95) -> dict[str, Any]:
 
     Per-team posteriors come straight from the ledger (every game names its opponent).
     """
-    from cornerfarm.common.bayes import beta_hdi  # scipy: only when a table is built
+    from cornerfarm.common.stats.beta import beta_hdi  # scipy: only when a table is built
 
     a, b = _prior(store)
     selected = {row["cluster"]: row["formation"] for row in association_table(store, mass)["rows"]}

@@ -1,6 +1,6 @@
 """An independent high-precision reference for Beta HDIs, in mpmath (tests only).
 
-Nothing here shares code with cornerfarm.common.bayes: the incomplete Beta function is
+Nothing here shares code with cornerfarm.common.stats.beta: the incomplete Beta function is
 Lentz's continued fraction in 20-digit arithmetic, integrals are mpmath quadratures.
 `refine_beta` and `refine_diff` take a candidate HDI, evaluate both defining conditions
 (equal density at the endpoints, the mass between them) to high precision and return the

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cornerfarm.common.bayes import (
+from cornerfarm.common.errors import InvalidInputError
+from cornerfarm.common.stats.beta import (
     BetaPosterior,
     beta_hdi,
     beta_hdi_many,
@@ -15,7 +16,6 @@ from cornerfarm.common.bayes import (
     diff_pdf,
     normal_diff_hdi,
 )
-from cornerfarm.common.errors import InvalidInputError
 
 from . import mp_reference as ref
 

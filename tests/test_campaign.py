@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
+from cornerfarm.common.campaign.loader import example_path, load_campaign
 from cornerfarm.common.errors import ConfigError
-from cornerfarm.coordinator.campaign import example_path, load_campaign
 
 
 def test_paper_example_is_the_papers_setup() -> None:
@@ -86,7 +86,7 @@ def test_missing_file_is_named(tmp_path: Path) -> None:
 
 
 def clusters_file(tmp_path: Path) -> Path:
-    from cornerfarm.common.partition import default_partition
+    from cornerfarm.common.opponents.partition import default_partition
 
     body = {
         "threshold": 3.0,

@@ -13,23 +13,23 @@ import numpy as np
 import pytest
 import yaml
 
-from cornerfarm.common.emd import GroundDistance
 from cornerfarm.common.errors import ConfigError, InvalidInputError
-from cornerfarm.common.partition import default_partition
-from cornerfarm.common.rcglog import read_log
-from cornerfarm.coordinator import clustering as clustering_module
-from cornerfarm.coordinator.clustering import (
+from cornerfarm.common.opponents import clustering as clustering_module
+from cornerfarm.common.opponents.clustering import (
     cluster_teams,
     distance_matrix,
     dump_clusters,
     load_clusters,
     write_distance_csv,
 )
-from cornerfarm.coordinator.distributions import (
+from cornerfarm.common.opponents.distributions import (
     TeamDistribution,
     collect,
     defended_corners,
 )
+from cornerfarm.common.opponents.emd import GroundDistance
+from cornerfarm.common.opponents.partition import default_partition
+from cornerfarm.common.opponents.rcglog import read_log
 
 from .rcgfixtures import StagedCorner, write_log
 from .test_rcglog import needs_real_logs, rcg_dir

@@ -5,10 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cornerfarm.common.bayes import BetaPosterior, beta_hdi, diff_hdi_many
 from cornerfarm.common.errors import InvalidInputError
-from cornerfarm.coordinator.allocation import blocks_schedule, top_two_draws, top_two_many
-from cornerfarm.coordinator.decision import (
+from cornerfarm.common.stats.allocation import blocks_schedule, top_two_draws, top_two_many
+from cornerfarm.common.stats.beta import BetaPosterior, beta_hdi, diff_hdi_many
+from cornerfarm.common.stats.compare import (
     EQUAL,
     GREATER,
     LESS,
@@ -21,7 +21,7 @@ from cornerfarm.coordinator.decision import (
     interval_codes,
     paper_codes,
 )
-from cornerfarm.coordinator.policy import DecisionPolicy
+from cornerfarm.common.stats.policy import DecisionPolicy
 
 ROPE = (-0.015, 0.015)
 

@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment
 
-from cornerfarm.common import emd as emd_module
-from cornerfarm.common.emd import GroundDistance, emd, emd_linprog
+from cornerfarm.common.opponents import emd as emd_module
 from cornerfarm.common.errors import InvalidInputError
-from cornerfarm.common.partition import default_partition
+from cornerfarm.common.opponents.emd import GroundDistance, emd, emd_linprog
+from cornerfarm.common.opponents.partition import default_partition
 
 GROUND = default_partition().ground_distance()
 SOLVER = GroundDistance(GROUND)

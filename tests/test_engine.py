@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from cornerfarm.common import messages as m
-from cornerfarm.coordinator.campaign import load_campaign
+from cornerfarm.common.campaign.loader import load_campaign
 from cornerfarm.coordinator.engine import Engine
 from cornerfarm.coordinator.store import Store
 

@@ -9,7 +9,7 @@ import pytest
 import yaml
 
 from cornerfarm.common.errors import ConfigError
-from cornerfarm.common.partition import Block, Partition, default_partition
+from cornerfarm.common.opponents.partition import Block, Partition, default_partition
 
 DEFAULT = default_partition()
 

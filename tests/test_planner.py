@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from cornerfarm.common.errors import InvalidInputError
-from cornerfarm.coordinator.planner import ArmCounts, PairVerdict, plan_cluster
-from cornerfarm.coordinator.policy import DecisionPolicy
+from cornerfarm.common.stats.planner import ArmCounts, PairVerdict, plan_cluster
+from cornerfarm.common.stats.policy import DecisionPolicy
 
 ZERO = ArmCounts(0, 0, 0)
 

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
+from cornerfarm.common.campaign.jobs import probe_jobs
+from cornerfarm.common.campaign.loader import example_path, load_campaign
 from cornerfarm.common.errors import BackendError
-from cornerfarm.coordinator.campaign import example_path, load_campaign
-from cornerfarm.coordinator.engine import probe_jobs
 from cornerfarm.worker.preflight import preflight
 
 

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from cornerfarm.common.errors import LogFormatError
-from cornerfarm.common.rcglog import (
+from cornerfarm.common.opponents.rcglog import (
     LogFormat,
     PlayModeChange,
     ShowFrame,

@@ -11,10 +11,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from cornerfarm.common.emd import GroundDistance
 from cornerfarm.common.errors import SelectionError, StoreError
-from cornerfarm.common.partition import Block, Partition, default_partition
-from cornerfarm.coordinator.distributions import TeamDistribution
+from cornerfarm.common.opponents.distributions import TeamDistribution
+from cornerfarm.common.opponents.emd import GroundDistance
+from cornerfarm.common.opponents.partition import Block, Partition, default_partition
 from cornerfarm.coordinator.selector import (
     Association,
     Member,

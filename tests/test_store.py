@@ -8,8 +8,8 @@ from pathlib import Path
 
 import pytest
 
+from cornerfarm.common.campaign.loader import example_path, load_campaign
 from cornerfarm.common.errors import StoreError
-from cornerfarm.coordinator.campaign import example_path, load_campaign
 from cornerfarm.coordinator.store import JobCounts, Store
 
 from .farmkit import write_campaign

@@ -10,7 +10,7 @@ from pathlib import Path
 import pytest
 
 from cornerfarm.common.errors import InvalidInputError
-from cornerfarm.coordinator.validation import ValidationSettings, draw_pairs, run_validation
+from cornerfarm.common.stats.validation import ValidationSettings, draw_pairs, run_validation
 
 FIELDS = {"low", "high", "label", "pairs", "correct", "wrong", "undecided", "equal"}
 FIELDS |= {"mean_steps", "max_steps"}

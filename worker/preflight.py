@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from typing import Any
 
+from cornerfarm.common.campaign.jobs import probe_jobs
 from cornerfarm.common.errors import BackendError
 from cornerfarm.worker.backends import load_backend
 
@@ -21,8 +22,6 @@ def preflight(backends: list[str], campaign: Any | None = None) -> None:
         problems += [f"backend {name}: {item}" for item in backend.missing(params)]
         check_job = getattr(backend, "check_job", None)
         if campaign is not None and campaign.backend == name and check_job is not None:
-            from cornerfarm.coordinator.engine import probe_jobs
-
             for job in probe_jobs(campaign):
                 for item in check_job(job):
                     line = f"backend {name}: {item}"

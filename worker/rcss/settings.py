@@ -32,80 +32,24 @@ from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
+from cornerfarm.common.campaign.rcss_spec import (  # noqa: F401 (the backend's API)
+    CORNER_SIDES,
+    HELIOS_FORMATION_FILES,
+    OUR_HOME_FILE,
+    PARAM_KEYS,
+    RULE_KEYS,
+    TEAM_KEYS,
+    THEIR_HOME_FILE,
+    check_params,
+    check_spec,
+    check_team,
+)
 from cornerfarm.common.errors import ConfigError
 from cornerfarm.worker.rcss import server
 from cornerfarm.worker.rcss.outcomes import Rules
-from cornerfarm.worker.rcss.teams import PLACEHOLDERS, expand
 
 ENV_SERVER = "CORNERFARM_RCSSSERVER"
 DEFAULT_SERVER = "rcssserver"
-OUR_HOME_FILE = "kickin-our-formation.conf"
-"""helios-base uses this formation for our corner kicks (and kick-ins)."""
-THEIR_HOME_FILE = "setplay-opp-formation.conf"
-"""helios-base uses this formation to defend the opponent's set plays, corners included."""
-HELIOS_FORMATION_FILES = (
-    "before-kick-off.conf",
-    "defense-formation.conf",
-    "goal-kick-opp.conf",
-    "goal-kick-our.conf",
-    "goalie-catch-opp.conf",
-    "goalie-catch-our.conf",
-    "goalie-formation.conf",
-    "indirect-freekick-opp-formation.conf",
-    "indirect-freekick-our-formation.conf",
-    "kickin-our-formation.conf",
-    "normal-formation.conf",
-    "offense-formation.conf",
-    "setplay-opp-formation.conf",
-    "setplay-our-formation.conf",
-)
-"""The files a helios-base `--config_dir` must hold (it reads all 14 at start-up)."""
-
-PARAM_KEYS = {
-    "rcssserver": str,
-    "host": str,
-    "player": str,
-    "coach": str,
-    "vars": dict,
-    "env": dict,
-    "base_formation_dir": str,
-    "move_players_home": bool,
-    "corner_side": str,
-    "game_log": bool,
-    "text_log": bool,
-    "transcript": bool,
-    "time_limit_s": (int, float),
-    "connect_timeout_s": (int, float),
-    "think_timeout_s": (int, float),
-    "max_restages": int,
-    "port_base": int,
-    "half_time_s": int,
-    "server_options": dict,
-    "rules": dict,
-}
-TEAM_KEYS = {
-    "name": str,
-    "cluster": str,
-    "team": str,
-    "formation_dir": str,
-    "formation_file": str,
-    "formation_role": str,
-    "base_formation_dir": str,
-    "home_formation": str,
-    "player": str,
-    "coach": str,
-    "goalie_flag": str,
-    "vars": dict,
-}
-RULE_KEYS = {
-    "touch_cycles",
-    "capture_grace",
-    "kick_timeout",
-    "play_timeout",
-    "shot_min_speed",
-    "shot_max_x",
-}
-CORNER_SIDES = {"alternate": (-1, 1), "top": (-1,), "bottom": (1,)}
 
 
 @dataclass(frozen=True)
@@ -163,97 +107,9 @@ class Params:
         )
 
 
-def check_spec(kind: str, spec: dict[str, Any]) -> list[str]:
-    """Problems with one campaign entry: kind is 'params', 'formation' or 'opponent'."""
-    if kind == "params":
-        return _check_params(spec)
-    if kind in ("formation", "opponent"):
-        return _check_team(kind, spec)
-    return [f"unknown kind {kind!r}: expected params, formation or opponent"]
-
-
-def _check_types(where: str, spec: dict[str, Any], keys: dict[str, Any]) -> list[str]:
-    if not isinstance(spec, dict):
-        return [f"{where}: expected a mapping, got {type(spec).__name__}"]
-    problems = []
-    for key, value in spec.items():
-        if key not in keys:
-            problems.append(f"{where}: unknown key {key!r}; known: {', '.join(sorted(keys))}")
-        elif not isinstance(value, keys[key]) or (
-            isinstance(value, bool) and keys[key] is not bool
-        ):
-            expected = getattr(keys[key], "__name__", "number")
-            problems.append(f"{where}.{key}: expected {expected}, got {value!r}")
-    return problems
-
-
-def _check_params(spec: dict[str, Any]) -> list[str]:
-    problems = _check_types("backend.params", spec, PARAM_KEYS)
-    if problems:
-        return problems
-    side = spec.get("corner_side", "alternate")
-    if side not in CORNER_SIDES:
-        problems.append(
-            f"backend.params.corner_side: expected one of {', '.join(CORNER_SIDES)}, got {side!r}"
-        )
-    for key in ("time_limit_s", "connect_timeout_s", "think_timeout_s"):
-        if key in spec and spec[key] <= 0:
-            problems.append(f"backend.params.{key}: expected a positive number, got {spec[key]}")
-    if "port_base" in spec and not 1024 <= spec["port_base"] <= 65000:
-        problems.append(f"backend.params.port_base: expected 1024..65000, got {spec['port_base']}")
-    for key in spec.get("rules", {}):
-        if key not in RULE_KEYS:
-            problems.append(
-                f"backend.params.rules: unknown key {key!r}; known: {', '.join(sorted(RULE_KEYS))}"
-            )
-    vars_ = {**spec.get("vars", {})}
-    for key in ("player", "coach"):
-        if spec.get(key):
-            problems += _check_template(f"backend.params.{key}", spec[key], vars_)
-    return problems
-
-
-def _check_team(kind: str, spec: dict[str, Any]) -> list[str]:
-    where = f"{kind} {spec.get('name', '?')!s}" if isinstance(spec, dict) else kind
-    problems = _check_types(where, spec, TEAM_KEYS)
-    if problems:
-        return problems
-    if "formation_dir" in spec and "formation_file" in spec:
-        problems.append(f"{where}: give formation_dir or formation_file, not both")
-    if "formation_dir" not in spec and "formation_file" not in spec:
-        problems.append(
-            f"{where}: needs formation_dir (a helios-base formation directory) "
-            f"or formation_file (one formation file)"
-        )
-    team = spec.get("team", spec.get("name", ""))
-    if team and (len(team) > 15 or not team.replace("_", "").replace("-", "").isalnum()):
-        problems.append(
-            f"{where}.team: a team name has at most 15 letters, digits, '_' or '-', got {team!r}"
-        )
-    role = spec.get("formation_role")
-    if role is not None and role not in HELIOS_FORMATION_FILES:
-        problems.append(
-            f"{where}.formation_role: expected one of the helios-base file names "
-            f"({', '.join(HELIOS_FORMATION_FILES)}), got {role!r}"
-        )
-    for key in ("player", "coach"):
-        if spec.get(key):
-            problems += _check_template(f"{where}.{key}", spec[key], spec.get("vars", {}))
-    return problems
-
-
-def _check_template(where: str, template: str, vars_: dict[str, Any]) -> list[str]:
-    values = {name: "x" for name in (*PLACEHOLDERS, *vars_)}
-    try:
-        expand(template, values)
-    except ConfigError as exc:
-        return [f"{where}: {p}" for p in exc.problems]
-    return []
-
-
 def resolve_params(raw: dict[str, Any]) -> Params:
     """Params from `backend.params` (checked), with $ENV expanded and CORNERFARM_RCSSSERVER."""
-    problems = _check_params(raw)
+    problems = check_params(raw)
     if problems:
         raise ConfigError(problems)
     values = dict(raw)
@@ -266,7 +122,7 @@ def resolve_params(raw: dict[str, Any]) -> Params:
 
 def resolve_team(kind: str, raw: dict[str, Any], params: Params) -> TeamSpec:
     """A TeamSpec from a formation/opponent entry, with the params' defaults filled in."""
-    problems = _check_team(kind, raw)
+    problems = check_team(kind, raw)
     if problems:
         raise ConfigError(problems)
     label = str(raw.get("name", kind))

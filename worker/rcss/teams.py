@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import shlex
 import shutil
 import signal
 import subprocess
@@ -20,49 +19,13 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import IO
 
-from cornerfarm.common.errors import BackendError, ConfigError
+from cornerfarm.common.campaign.rcss_spec import PLACEHOLDERS, expand  # noqa: F401 (API)
+from cornerfarm.common.errors import BackendError
 
-PLACEHOLDERS = (
-    "host",
-    "port",
-    "coach_port",
-    "olcoach_port",
-    "team",
-    "formation_dir",
-    "goalie_flag",
-    "unum",
-    "workdir",
-)
-"""Placeholders every launch template may use; campaign `vars` add more."""
 KILL_GRACE_S = 2.0
 GROUP_GONE_S = 2.0
 """After SIGKILL, how long to wait for the group's last processes (grandchildren) to die."""
 """Seconds between SIGTERM and SIGKILL to the game's process group."""
-
-
-def expand(template: str, values: Mapping[str, object]) -> list[str]:
-    """The argument vector of `template` with its placeholders filled in."""
-    try:
-        tokens = shlex.split(template)
-    except ValueError as exc:
-        raise ConfigError(f"launch template {template!r} does not split: {exc}") from exc
-    argv = []
-    for token in tokens:
-        try:
-            value = token.format_map(values)
-        except KeyError as exc:
-            known = ", ".join("{" + k + "}" for k in values)
-            raise ConfigError(
-                f"launch template {template!r} uses unknown placeholder {{{exc.args[0]}}}; "
-                f"known: {known}"
-            ) from exc
-        except (ValueError, IndexError) as exc:
-            raise ConfigError(f"launch template {template!r}: bad placeholder: {exc}") from exc
-        if value != "":
-            argv.append(value)
-    if not argv:
-        raise ConfigError(f"launch template {template!r} expands to an empty command")
-    return argv
 
 
 def program_problem(argv: list[str], env: Mapping[str, str] | None = None) -> str | None:

@@ -23,8 +23,8 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cornerfarm.common.errors import InvalidInputError
-from cornerfarm.coordinator.decision import EQUAL, GREATER, LESS, UNDECIDED, glr_codes, paper_codes
-from cornerfarm.coordinator.policy import ALLOCATIONS, RULES, DecisionPolicy
+from cornerfarm.common.stats.compare import EQUAL, GREATER, LESS, UNDECIDED, glr_codes, paper_codes
+from cornerfarm.common.stats.policy import ALLOCATIONS, RULES, DecisionPolicy
 
 BIN_WIDTH = 0.01
 THETA_RANGE = (0.05, 0.6)

@@ -34,14 +34,14 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-from cornerfarm.common.bayes import (
+from cornerfarm.common.errors import InvalidInputError
+from cornerfarm.common.stats.beta import (
     BetaPosterior,
     beta_hdi_many,
     diff_hdi_many,
     normal_diff_hdi,
 )
-from cornerfarm.common.errors import InvalidInputError
-from cornerfarm.coordinator.policy import CHECK_ORDERS
+from cornerfarm.common.stats.policy import CHECK_ORDERS
 
 UNDECIDED, GREATER, LESS, EQUAL = 0, 1, -1, 2
 """Verdict codes of the vectorised functions."""

@@ -19,7 +19,7 @@ GOALS = ("best", "ranking")
 """best: stop once the best formation is certain; ranking: stop once every pair is decided."""
 CHECK_ORDERS = ("rope-first", "sign-first")
 """paper rule: whether "HDI inside the ROPE" (equal) is checked before "HDI excludes 0"
-(rope-first, Kruschke's order) or after (sign-first). See coordinator/decision.py."""
+(rope-first, Kruschke's order) or after (sign-first). See common/stats/compare.py."""
 
 DEFAULT_PRIOR = (2.0, 2.0)
 DEFAULT_MASS = 0.95

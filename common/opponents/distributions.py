@@ -23,8 +23,14 @@ from pathlib import Path
 import numpy as np
 
 from cornerfarm.common.errors import LogFormatError
-from cornerfarm.common.partition import Partition
-from cornerfarm.common.rcglog import LogEvent, PlayModeChange, ShowFrame, TeamChange, read_log
+from cornerfarm.common.opponents.partition import Partition
+from cornerfarm.common.opponents.rcglog import (
+    LogEvent,
+    PlayModeChange,
+    ShowFrame,
+    TeamChange,
+    read_log,
+)
 
 log = logging.getLogger(__name__)
 

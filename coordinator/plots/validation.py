@@ -11,7 +11,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-from cornerfarm.coordinator.validation import ValidationReport
+from cornerfarm.common.stats.validation import ValidationReport
 
 
 def plot_validation(report: ValidationReport, path: str | Path) -> None:

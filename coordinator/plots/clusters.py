@@ -15,7 +15,8 @@ from matplotlib.figure import Figure
 from matplotlib.patches import Circle, Rectangle
 from scipy.cluster.hierarchy import dendrogram, leaves_list
 
-from cornerfarm.common.partition import (
+from cornerfarm.common.opponents.clustering import Clustering
+from cornerfarm.common.opponents.partition import (
     GOAL_AREA_HALF_WIDTH,
     GOAL_AREA_X,
     PENALTY_AREA_HALF_WIDTH,
@@ -24,7 +25,6 @@ from cornerfarm.common.partition import (
     PITCH_HALF_WIDTH,
     Partition,
 )
-from cornerfarm.coordinator.clustering import Clustering
 
 DPI = 120
 CORNER_BALL = (PITCH_HALF_LENGTH - 1.0, -(PITCH_HALF_WIDTH - 1.0))

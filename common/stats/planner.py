@@ -23,11 +23,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from cornerfarm.common.bayes import BetaPosterior, beta_hdi
 from cornerfarm.common.errors import InvalidInputError
-from cornerfarm.coordinator.allocation import blocks_schedule, top_two_draws
-from cornerfarm.coordinator.decision import Comparison, compare_glr, compare_paper
-from cornerfarm.coordinator.policy import DecisionPolicy
+from cornerfarm.common.stats.allocation import blocks_schedule, top_two_draws
+from cornerfarm.common.stats.beta import BetaPosterior, beta_hdi
+from cornerfarm.common.stats.compare import Comparison, compare_glr, compare_paper
+from cornerfarm.common.stats.policy import DecisionPolicy
 
 
 @dataclass(frozen=True)

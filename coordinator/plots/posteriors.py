@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from scipy import stats
 
-from cornerfarm.common.bayes import beta_hdi
+from cornerfarm.common.stats.beta import beta_hdi
 from cornerfarm.coordinator.store import Store
 
 

@@ -1,7 +1,7 @@
 """Hierarchical clustering of opponents by the EMD between their defending distributions.
 
 The distance between two teams is the exact EMD between their distributions (mean metres
-a defender moves, see common/emd.py). The matrix is exactly symmetric with a zero
+a defender moves, see common/opponents/emd.py). The matrix is exactly symmetric with a zero
 diagonal, as `squareform` needs. Clusters are what `linkage` + `fcluster(criterion=
 "distance")` give: with complete linkage (the default) every pair of teams inside a
 cluster is within the threshold, so the threshold is "the maximum distance between
@@ -29,11 +29,11 @@ import yaml
 from scipy.cluster.hierarchy import fcluster, linkage
 from scipy.spatial.distance import squareform
 
-from cornerfarm.common.emd import GroundDistance
 from cornerfarm.common.errors import ConfigError, InvalidInputError
-from cornerfarm.common.partition import Partition, default_partition
-from cornerfarm.coordinator.distributions import PLAYERS, TeamDistribution, Unplaced
-from cornerfarm.coordinator.yamlsource import KeyPath, ProblemReader, load_with_lines
+from cornerfarm.common.opponents.distributions import PLAYERS, TeamDistribution, Unplaced
+from cornerfarm.common.opponents.emd import GroundDistance
+from cornerfarm.common.opponents.partition import Partition, default_partition
+from cornerfarm.common.yamlsource import KeyPath, ProblemReader, load_with_lines
 
 METHODS = ("complete", "average", "single", "weighted")
 """Linkages that need no Euclidean embedding (centroid, median and ward do)."""

@@ -1,0 +1,52 @@
+"""The job specification: what one game of a campaign is, as the wire `Job` says it.
+
+The coordinator sends these; a worker's pre-flight builds the same for every formation
+and opponent before it takes any job, so both sides read a job one way.
+"""
+
+from __future__ import annotations
+
+from cornerfarm.common.campaign.model import Campaign
+from cornerfarm.common.messages import Job
+
+
+def job_for(
+    campaign: Campaign,
+    job_id: str,
+    attempt: int,
+    cluster: str,
+    formation: str,
+    opponent: str,
+    seed: int,
+) -> Job:
+    """The wire Job for one game: the campaign's launch specs and backend settings."""
+    ours = campaign.formation(formation)
+    theirs = campaign.opponent(opponent)
+    params = dict(campaign.backend_params)
+    if campaign.backend == "synthetic":
+        params["true_rate"] = theirs.true_rates[formation]
+    return Job(
+        job_id=job_id,
+        attempt=attempt,
+        campaign=campaign.name,
+        cluster=cluster,
+        formation=formation,
+        opponent=opponent,
+        seed=seed,
+        corner_kicks=campaign.games.corner_kicks,
+        success=list(campaign.games.success),
+        backend=campaign.backend,
+        lease_s=campaign.bus.job_lease_s,
+        formation_spec=dict(ours.spec),
+        opponent_spec=dict(theirs.spec),
+        params=params,
+    )
+
+
+def probe_jobs(campaign: Campaign) -> list[Job]:
+    """One job per formation and per opponent: what a worker checks before taking any."""
+    pairs = [(f.name, campaign.opponents[0]) for f in campaign.formations]
+    pairs += [(campaign.formations[0].name, o) for o in campaign.opponents[1:]]
+    return [
+        job_for(campaign, f"probe{i}", 0, o.cluster, f, o.name, 0) for i, (f, o) in enumerate(pairs)
+    ]

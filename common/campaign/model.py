@@ -1,0 +1,147 @@
+"""A campaign: which formations meet which opponents, how they are compared, where.
+
+Frozen values only; `loader.load_campaign` builds them from a campaign file.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from cornerfarm.common.stats.policy import DecisionPolicy
+
+DEFAULT_CORNER_KICKS = 37
+"""Corner kicks staged per game (the paper's scripts ran about 37)."""
+DEFAULT_SUCCESS = ("goal",)
+DEFAULT_RETRY_LIMIT = 3
+"""Failed attempts of one job before its pairing is flagged and the job given up."""
+DEFAULT_JOB_LEASE_S = 120.0
+"""A leased job not renewed for this long is handed to another worker."""
+DEFAULT_PER_TEAM_MIN_GAMES = 10
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+DEFAULT_PREFIX = "cornerfarm"
+SEED_POLICIES = ("per-job", "fixed")
+"""per-job: each job gets its own seed from the campaign seed; fixed: every game the same seed."""
+BUS_MODES = ("router", "client")
+BACKENDS = ("synthetic", "rcss")
+
+TOP_KEYS = {
+    "campaign",
+    "seed",
+    "formations",
+    "opponents",
+    "decision",
+    "games",
+    "backend",
+    "bus",
+    "store",
+    "per_team",
+    "clusters_from",
+    "description",
+}
+DECISION_KEYS = {
+    "check_order",
+    "prior",
+    "mass",
+    "rope",
+    "rule",
+    "hdi_shortcut",
+    "delta",
+    "allocation",
+    "block_games",
+    "goal",
+    "max_games",
+    "top_two_beta",
+}
+GAMES_KEYS = {"corner_kicks", "success", "seed_policy", "retry_limit"}
+BUS_KEYS = {
+    "mode",
+    "listen",
+    "connect",
+    "lease_ms",
+    "job_lease_s",
+    "prefix",
+    "zenoh_config",
+    "zenoh",
+}
+
+
+@dataclass(frozen=True)
+class Formation:
+    """One of our formations, and how the backend launches our team with it."""
+
+    name: str
+    spec: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class Opponent:
+    """One opponent team, its cluster, how it is launched, and (synthetic) true rates."""
+
+    name: str
+    cluster: str
+    spec: dict[str, Any]
+    true_rates: dict[str, float] = field(default_factory=dict)
+    distribution: tuple[float, ...] | None = None
+    corners: int | None = None
+
+
+@dataclass(frozen=True)
+class GamesSettings:
+    corner_kicks: int = DEFAULT_CORNER_KICKS
+    success: tuple[str, ...] = DEFAULT_SUCCESS
+    seed_policy: str = "per-job"
+    retry_limit: int = DEFAULT_RETRY_LIMIT
+
+
+@dataclass(frozen=True)
+class BusSettings:
+    mode: str = "router"
+    listen: tuple[str, ...] = (DEFAULT_ENDPOINT,)
+    connect: tuple[str, ...] = ()
+    lease_ms: int | None = None
+    job_lease_s: float = DEFAULT_JOB_LEASE_S
+    prefix: str = DEFAULT_PREFIX
+    zenoh_config: Path | None = None
+    zenoh: dict[str, Any] = field(default_factory=dict)
+    """Raw Zenoh settings, key path -> value (e.g. TLS or user/password), applied last."""
+
+
+@dataclass(frozen=True)
+class Campaign:
+    name: str
+    seed: int
+    formations: tuple[Formation, ...]
+    opponents: tuple[Opponent, ...]
+    decision: DecisionPolicy
+    games: GamesSettings
+    backend: str
+    backend_params: dict[str, Any]
+    bus: BusSettings
+    store_path: Path
+    per_team: bool = False
+    per_team_min_games: int = 0
+    """With per_team: each (team, formation) pair of a decided cluster is topped up to
+    this many games, so every team's own best formation can be checked (Table 2)."""
+    members: tuple[Opponent, ...] = ()
+    """Teams of the clusters file that are not played, kept for the Selector."""
+    partition: dict[str, Any] | None = None
+    threshold: float | None = None
+    source: Path | None = None
+    fingerprint: str = ""
+    """Hash of what decides the campaign's results; a database of another is refused."""
+
+    @property
+    def clusters(self) -> tuple[str, ...]:
+        """Cluster names in the order they first appear among the opponents."""
+        return tuple(dict.fromkeys(o.cluster for o in self.opponents))
+
+    def opponents_of(self, cluster: str) -> tuple[Opponent, ...]:
+        return tuple(o for o in self.opponents if o.cluster == cluster)
+
+    def formation(self, name: str) -> Formation:
+        return next(f for f in self.formations if f.name == name)
+
+    def opponent(self, name: str) -> Opponent:
+        return next(o for o in self.opponents if o.name == name)

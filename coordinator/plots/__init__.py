@@ -1,0 +1,1 @@
+"""Pictures of a campaign: posteriors, clustering and the system validation (matplotlib)."""
