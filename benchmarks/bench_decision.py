@@ -18,23 +18,15 @@ sample per formation), which is how a farm with many games in flight behaves.
 from __future__ import annotations
 
 import argparse
-import itertools
 import time
 
 import numpy as np
 from scipy import optimize
 
-from cornerfarm.common.stats.allocation import top_two_many
 from cornerfarm.common.stats.beta import diff_hdi, diff_hdi_many, normal_diff_hdi
-from cornerfarm.common.stats.compare import (
-    EQUAL,
-    GREATER,
-    LESS,
-    bernoulli_kl,
-    glr_codes,
-    paper_codes,
-)
+from cornerfarm.common.stats.compare import bernoulli_kl, paper_codes
 from cornerfarm.common.stats.policy import DecisionPolicy
+from cornerfarm.common.stats.simulate import simulate
 
 CASES = {
     ".22/.20/.12": (0.22, 0.20, 0.12),
@@ -44,8 +36,12 @@ CASES = {
 }
 METHODS = (("paper", "blocks"), ("glr", "blocks"), ("glr", "top-two"))
 PAPER_BLOCK = 20
+GLR_GROWTH = 200
+"""GLR runs look at their counts after batches of 1/200 of the samples so far."""
 MAX_SAMPLES = 2_000_000
 """Per run; a run that reaches it counts as undecided (none did in the recorded runs)."""
+MAX_STEPS = 10**9
+"""No step budget: runs end at a decision or at MAX_SAMPLES."""
 
 
 def characteristic_time(mu: tuple[float, ...]) -> float:
@@ -81,71 +77,17 @@ def characteristic_time(mu: tuple[float, ...]) -> float:
 def race(
     mu: tuple[float, ...], rule: str, allocation: str, runs: int, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Samples used and the formation identified as best, for `runs` independent runs."""
-    policy = DecisionPolicy()
-    pa, pb = policy.prior
-    truth = np.asarray(mu)
-    k_arms = truth.size
-    n = np.zeros((runs, k_arms), dtype=np.int64)
-    s = np.zeros((runs, k_arms), dtype=np.int64)
-    active = np.ones((runs, k_arms), dtype=bool)
-    done = np.zeros(runs, dtype=bool)
-    pairs = list(itertools.combinations(range(k_arms), 2))
-    while not done.all():
-        live = np.flatnonzero(~done)
-        plays = _plays(rule, allocation, n[live], s[live], active[live], policy, rng)
-        s[live] += rng.binomial(plays, truth)
-        n[live] += plays
-        t = n[live].sum(axis=1)
-        for i, j in pairs:
-            rows = live[active[live, i] & active[live, j]]
-            if rows.size == 0:
-                continue
-            if rule == "glr":
-                codes = glr_codes(
-                    n[rows, i],
-                    s[rows, i],
-                    n[rows, j],
-                    s[rows, j],
-                    n[rows].sum(axis=1),
-                    policy.delta,
-                )
-            else:
-                a1, b1 = pa + s[rows, i], pb + n[rows, i] - s[rows, i]
-                a2, b2 = pa + s[rows, j], pb + n[rows, j] - s[rows, j]
-                codes = paper_codes(a1, b1, a2, b2, policy.mass, policy.rope)
-                var1 = a1 * b1 / ((a1 + b1) ** 2 * (a1 + b1 + 1))
-                var2 = a2 * b2 / ((a2 + b2) ** 2 * (a2 + b2 + 1))
-                codes = np.where(codes == EQUAL, np.where(var1 <= var2, GREATER, LESS), codes)
-            active[rows[codes == GREATER], j] = False
-            active[rows[codes == LESS], i] = False
-        done[live] = (active[live].sum(axis=1) == 1) | (t >= MAX_SAMPLES)
-    means = (pa + s) / (pa + pb + n)
-    chosen = np.argmax(np.where(active, means, -np.inf), axis=1)
-    return n.sum(axis=1), chosen
-
-
-def _plays(rule, allocation, n, s, active, policy, rng) -> np.ndarray:
-    """Samples per formation for this round, shape (runs, formations)."""
-    runs, k_arms = n.shape
+    """Samples used and the formation identified as best, for `runs` independent runs,
+    decided by the planner's own step (`simulate` over `judge.decide`)."""
+    policy = DecisionPolicy(rule=rule, allocation=allocation)
+    truth = np.broadcast_to(np.asarray(mu, dtype=float), (runs, len(mu)))
     if rule == "paper":
-        return np.where(active, PAPER_BLOCK, 0)
-    t = n.sum(axis=1)
-    batch = np.maximum(t // 200, 1)
-    if allocation == "blocks":
-        per = np.maximum(batch // active.sum(axis=1), 1)
-        return np.where(active, per[:, None], 0)
-    size = int(batch.max())
-    pa, pb = policy.prior
-    a = np.repeat(pa + s, size, axis=0)
-    b = np.repeat(pb + n - s, size, axis=0)
-    picks = top_two_many(a, b, np.repeat(active, size, axis=0), policy.top_two_beta, rng)
-    picks = picks.reshape(runs, size)
-    keep = np.arange(size)[None, :] < batch[:, None]
-    plays = np.zeros((runs, k_arms), dtype=np.int64)
-    for arm in range(k_arms):
-        plays[:, arm] = np.sum((picks == arm) & keep, axis=1)
-    return plays
+        result = simulate(truth, policy, rng, PAPER_BLOCK, MAX_STEPS, max_samples=MAX_SAMPLES)
+    else:
+        result = simulate(
+            truth, policy, rng, 1, MAX_STEPS, growth=GLR_GROWTH, max_samples=MAX_SAMPLES
+        )
+    return result.n.sum(axis=1), result.chosen
 
 
 def time_hdi() -> None:

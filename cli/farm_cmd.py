@@ -398,6 +398,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
 
     from cornerfarm.cli.dashboard import render as render_dashboard
     from cornerfarm.common.campaign.loader import example_path, load_campaign
+    from cornerfarm.coordinator import progress
     from cornerfarm.coordinator.node import CoordinatorNode, CoordinatorOptions
     from cornerfarm.coordinator.service import open_store
 
@@ -476,7 +477,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     table = association_table(store, campaign.decision.mass)
     print(render(table, "text"), end="")
     print(
-        f"\n{node.engine.summary(time.time(), 0)['games_done']} games in {elapsed:.1f} s "
+        f"\n{progress.summary(node.engine, time.time(), 0)['games_done']} games in {elapsed:.1f} s "
         f"with {args.workers} workers; database: {args.db}"
     )
     if args.plot:

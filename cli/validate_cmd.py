@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import time
 from pathlib import Path
 from typing import Any
 
@@ -105,11 +106,15 @@ def run(args: argparse.Namespace) -> int:
         *columns, console=console, transient=True, disable=not console.is_terminal
     ) as bar:
         task = bar.add_task("validate", total=settings.max_steps)
+        started = time.perf_counter()
         report = run_validation(settings, lambda done, _: bar.update(task, completed=done))
+        seconds = time.perf_counter() - started
     print(format_table(report))
+    print(f"{int(report.pair_bin.size)} pairs in {seconds:.1f} s")
     try:
         if args.json:
-            args.json.write_text(json.dumps(report.to_json(), indent=2) + "\n")
+            body = {**report.to_json(), "seconds": round(seconds, 3)}
+            args.json.write_text(json.dumps(body, indent=2) + "\n")
         if args.plot:
             from cornerfarm.coordinator.plots.validation import plot_validation
 

@@ -13,6 +13,7 @@ import types
 import typing
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from enum import StrEnum
 from typing import Any, ClassVar, TypeVar
 
 import msgpack
@@ -99,6 +100,19 @@ class Result:
     provenance: dict[str, Any] = field(default_factory=dict)
 
 
+class AckStatus(StrEnum):
+    """What became of a result."""
+
+    FOLDED = "folded"
+    DUPLICATE = "duplicate"
+    """Folded before (a re-sent result): the worker may forget it too."""
+    RETRY = "retry-scheduled"
+    """The game failed and the job is queued again."""
+    FAILED = "failed"
+    """The game failed too often: the job is given up and its pairing flagged."""
+    REJECTED = "rejected"
+
+
 @dataclass(frozen=True)
 class Ack:
     """The coordinator's reply to a Result, sent only once the fold is durable."""
@@ -106,8 +120,8 @@ class Ack:
     TYPE: ClassVar[str] = "ack"
     job_id: str
     attempt: int
-    status: str
-    """folded | duplicate | retry-scheduled | rejected"""
+    status: AckStatus
+    """On the wire as its string."""
     reason: str = ""
 
 
@@ -162,6 +176,8 @@ class _FieldSpec:
     hint: Any
     check: Check
     optional: bool
+    convert: Callable[[Any], Any] | None = None
+    """Enum fields: from the wire's string to the member."""
 
 
 @functools.cache
@@ -177,6 +193,7 @@ def _schema_of(
             hints[f.name],
             _checker(hints[f.name]),
             f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING,
+            _enum_of(hints[f.name]),
         )
         for f in fields
     )
@@ -198,7 +215,7 @@ def _build(cls: type[M], body: dict[str, Any]) -> M:
                 f"{cls.TYPE} field {spec.name!r} should be {_describe(spec.hint)}, "
                 f"got {type(value).__name__}"
             )
-        values[spec.name] = value
+        values[spec.name] = value if spec.convert is None else spec.convert(value)
     unknown = body.keys() - known
     if unknown:
         raise DecodeError(f"{cls.TYPE} message has unknown fields {sorted(unknown)}")
@@ -223,6 +240,9 @@ def _checker(hint: Any) -> Check:
         return lambda value: (
             type(value) is int or (isinstance(value, int) and not isinstance(value, bool))
         )
+    if _enum_of(hint) is not None:
+        members = frozenset(m.value for m in hint)
+        return lambda value: isinstance(value, str) and value in members
     if hint is str:
         return lambda value: isinstance(value, str)
     if origin is list:
@@ -240,6 +260,10 @@ def _checker(hint: Any) -> Check:
             isinstance(value, dict) and all(check_key(k) and check_val(v) for k, v in value.items())
         )
     return lambda value: isinstance(value, hint)
+
+
+def _enum_of(hint: Any) -> type[StrEnum] | None:
+    return hint if isinstance(hint, type) and issubclass(hint, StrEnum) else None
 
 
 def _describe(hint: Any) -> str:

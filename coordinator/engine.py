@@ -16,10 +16,18 @@ import numpy as np
 
 from cornerfarm.common.campaign.jobs import job_for
 from cornerfarm.common.campaign.model import Campaign
-from cornerfarm.common.messages import Ack, Job, Result
-from cornerfarm.common.stats.beta import beta_hdi
-from cornerfarm.common.stats.planner import ArmCounts, ClusterPlan, PairVerdict, plan_cluster
-from cornerfarm.coordinator.store import AssociationRow, JobRow, Store
+from cornerfarm.common.messages import Ack, AckStatus, Job, Result
+from cornerfarm.common.stats.beta import PosteriorSummary
+from cornerfarm.common.stats.compare import Verdict
+from cornerfarm.common.stats.planner import (
+    ArmCounts,
+    Association,
+    ClusterPlan,
+    PairVerdict,
+    plan_cluster,
+)
+from cornerfarm.common.stats.policy import Allocation
+from cornerfarm.coordinator.store import JobRow, JobState, Store
 
 log = logging.getLogger(__name__)
 
@@ -50,7 +58,7 @@ class Engine:
         self.fold_times: deque[float] = deque()
         self.rejected = store.rejection_count()
         self.reissued = 0
-        self.associations: dict[str, AssociationRow] = {r.cluster: r for r in store.association()}
+        self.associations: dict[str, Association] = {r.cluster: r for r in store.association()}
         """Decided clusters: sticky, whatever later games do to the posteriors."""
         self.validation_pending: dict[str, int] = {}
         self.worker_states: dict[str, str] = {}
@@ -78,7 +86,9 @@ class Engine:
 
     def _worth_replanning(self, cluster: str, now: float) -> bool:
         since = now - self.last_replan.get(cluster, -math.inf)
-        by_round = cluster in self.associations or self.campaign.decision.allocation == "blocks"
+        by_round = (
+            cluster in self.associations or self.campaign.decision.allocation == Allocation.BLOCKS
+        )
         if since >= (STATUS_REFRESH_S if by_round else REPLAN_EVERY_S):
             return True
         in_flight = sum(self.store.in_flight(cluster).values())
@@ -90,7 +100,7 @@ class Engine:
     def replan_soon(self) -> bool:
         """A top-two cluster waits for a deferred replan: look again within milliseconds.
         (A blocks cluster waits for its round, which a fold ends.)"""
-        return bool(self.dirty) and self.campaign.decision.allocation == "top-two"
+        return bool(self.dirty) and self.campaign.decision.allocation == Allocation.TOP_TWO
 
     def replan(self, cluster: str, now: float) -> ClusterPlan:
         """Ask the planner what the cluster needs now; persist decisions and new jobs."""
@@ -99,7 +109,10 @@ class Engine:
         counts = self.store.posteriors(cluster)
         arms = {f: ArmCounts(*counts[(cluster, f)]) for f in formations}
         in_flight = self.store.in_flight(cluster)
-        decided = [PairVerdict(*row) for row in self.store.decided(cluster)]
+        decided = [
+            PairVerdict(better, worse, Verdict(verdict), detail)
+            for better, worse, verdict, detail in self.store.decided(cluster)
+        ]
         folded = sum(a.games for a in arms.values())
         index = self.campaign.clusters.index(cluster)
         rng = np.random.default_rng([self.campaign.seed, index, folded, sum(in_flight.values())])
@@ -124,21 +137,10 @@ class Engine:
         )
         stored = self.associations.get(cluster)
         if stored is None and plan.finished and plan.association is not None:
-            a = plan.association
-            stored = AssociationRow(
-                a.cluster,
-                a.formation,
-                a.mean,
-                a.hdi,
-                a.ratio,
-                a.games,
-                "best",
-                a.reason,
-                a.ranking,
-            )
+            stored = a = plan.association
             self.associations[cluster] = stored
             self.store.set_association(stored)
-            self.store.drop_queued(cluster, now)
+            self.store.cancel_queued(cluster, now)
             log.info(
                 "coordinator: cluster %s -> %s (%s, %d games)",
                 cluster,
@@ -155,30 +157,21 @@ class Engine:
         self.plans[cluster] = plan
         return plan
 
-    def _refresh_association(self, row: AssociationRow, arms: dict[str, ArmCounts]) -> None:
+    def _refresh_association(self, row: Association, arms: dict[str, ArmCounts]) -> None:
         """Games folded after the decision (late or validation games) sharpen its numbers;
         the decision itself stays."""
-        a, b = self.campaign.decision.prior
-        means = {f: (a + c.k) / (a + b + c.n) for f, c in arms.items()}
-        chosen = arms[row.formation]
-        others = [m for f, m in means.items() if f != row.formation]
-        second = max(others) if others else 0.0
-        games = sum(c.games for c in arms.values())
-        if games == row.games:
+        if sum(c.games for c in arms.values()) == row.games:
             return
-        refreshed = AssociationRow(
-            row.cluster,
-            row.formation,
-            means[row.formation],
-            beta_hdi(a + chosen.k, b + chosen.n - chosen.k, self.campaign.decision.mass),
-            means[row.formation] / second if second > 0 else None,
-            games,
-            row.status,
-            row.reason,
-            row.ranking,
-        )
+        refreshed = row.refreshed(self.posteriors(arms))
         self.associations[row.cluster] = refreshed
         self.store.set_association(refreshed)
+
+    def posteriors(self, arms: dict[str, ArmCounts]) -> dict[str, PosteriorSummary]:
+        policy = self.campaign.decision
+        return {
+            f: PosteriorSummary.of(policy.prior, c.games, c.n, c.k, policy.mass)
+            for f, c in arms.items()
+        }
 
     def _validation_games(self, cluster: str, now: float) -> int:
         """Cluster validation: top every (team, formation) pair of a finished cluster up to
@@ -293,7 +286,7 @@ class Engine:
     def expire_leases(self, now: float, alive: set[str] | None = None) -> list[str]:
         """Re-issue leased jobs whose lease ran out (or whose worker is not alive)."""
         expired = []
-        for job in self.store.jobs("leased"):
+        for job in self.store.jobs(JobState.LEASED):
             gone = alive is not None and job.worker not in alive
             if gone or (job.lease_expires is not None and job.lease_expires < now):
                 self.store.requeue(job.job_id, now, error="lease expired")
@@ -313,7 +306,7 @@ class Engine:
         """Fold a result exactly once, or say why not. The caller commits, then acks."""
         job = self.store.job(result.job_id)
 
-        def refuse(reason: str, status: str = "rejected") -> Ack:
+        def refuse(reason: str, status: AckStatus = AckStatus.REJECTED) -> Ack:
             self.reject("results", f"job {result.job_id} attempt {result.attempt}: {reason}", now)
             return Ack(result.job_id, result.attempt, status, reason)
 
@@ -321,11 +314,11 @@ class Engine:
             return refuse(f"campaign {result.campaign!r} is not {self.campaign.name!r}")
         if job is None:
             return refuse("unknown job")
-        if job.state == "done":
-            return refuse("already folded", status="duplicate")
+        if job.state == JobState.DONE:
+            return refuse("already folded", status=AckStatus.DUPLICATE)
         if result.attempt != job.attempt:
             return refuse(f"stale attempt (current attempt is {job.attempt})")
-        if job.state != "leased":
+        if job.state != JobState.LEASED:
             return refuse(f"job is {job.state}, not leased")
         if result.worker != job.worker:
             return refuse(f"job was leased to {job.worker}, not {result.worker}")
@@ -346,7 +339,7 @@ class Engine:
         self.worker_done[result.worker] = self.worker_done.get(result.worker, 0) + 1
         self.worker_seen[result.worker] = now
         self.dirty.add(job.cluster)
-        return Ack(result.job_id, result.attempt, "folded")
+        return Ack(result.job_id, result.attempt, AckStatus.FOLDED)
 
     def _failed(self, job: JobRow, reason: str, now: float) -> Ack:
         if job.failures + 1 >= self.campaign.games.retry_limit:
@@ -361,13 +354,13 @@ class Engine:
                 job.opponent,
             )
             self.dirty.add(job.cluster)
-            return Ack(job.job_id, job.attempt, "failed", reason)
+            return Ack(job.job_id, job.attempt, AckStatus.FAILED, reason)
         self.store.requeue(job.job_id, now, error=reason, failed_attempt=True)
         self.reissued += 1
         log.warning(
             "coordinator: job %s attempt %d failed (%s); retrying", job.job_id, job.attempt, reason
         )
-        return Ack(job.job_id, job.attempt, "retry-scheduled", reason)
+        return Ack(job.job_id, job.attempt, AckStatus.RETRY, reason)
 
     # -- progress --------------------------------------------------------------------
     def games_per_hour(self, now: float) -> float:
@@ -377,80 +370,6 @@ class Engine:
             return 0.0
         span = max(now - self.fold_times[0], 1e-3)
         return 3600.0 * len(self.fold_times) / span
-
-    def summary(self, now: float, workers: int) -> dict[str, object]:
-        states = self.store.counts_by_state()
-        rate = self.games_per_hour(now)
-        budget_left = sum(
-            max(
-                0, self.campaign.decision.max_games - sum(f.games for f in self.plans[c].formations)
-            )
-            for c in self.campaign.clusters
-            if c in self.plans and c not in self.associations
-        )
-        pending = states.get("queued", 0) + states.get("leased", 0)
-        return {
-            "campaign": self.campaign.name,
-            "games_done": states.get("done", 0),
-            "running": states.get("leased", 0),
-            "queued": states.get("queued", 0),
-            "failed": len(self.store.flagged()),
-            "rejected": self.rejected,
-            "reissued": self.reissued,
-            "workers": workers,
-            "slots": sum(self.slots_of(w) for w in self.worker_slots),
-            "games_per_hour": round(rate, 1),
-            "eta_s": round(3600.0 * pending / rate, 1) if rate > 0 else None,
-            "eta_budget_s": round(3600.0 * budget_left / rate, 1) if rate > 0 else None,
-            "clusters_finished": sum(1 for c in self.campaign.clusters if self.cluster_finished(c)),
-            "clusters": len(self.campaign.clusters),
-            "finished": self.finished,
-            "at": now,
-        }
-
-    def cluster_progress(self, cluster: str) -> dict[str, object]:
-        """The cluster's formations as folded now (the plan may be a little older)."""
-        plan = self.plans[cluster]
-        a, b = self.campaign.decision.prior
-        mass = self.campaign.decision.mass
-        stored = self.associations.get(cluster)
-        counts = self.store.posteriors(cluster)
-        formations = []
-        for f in plan.formations:
-            games, n, k = counts[(cluster, f.formation)]
-            formations.append(
-                {
-                    "formation": f.formation,
-                    "status": f.status,
-                    "games": games,
-                    "n": n,
-                    "k": k,
-                    "mean": (a + k) / (a + b + n),
-                    "hdi": list(beta_hdi(a + k, b + n - k, mass)),
-                    "alpha": a + k,
-                    "beta": b + n - k,
-                }
-            )
-        return {
-            "cluster": cluster,
-            "finished": self.cluster_finished(cluster),
-            "validation_pending": self.validation_pending.get(cluster, 0),
-            "formations": formations,
-            "decided": [
-                {"better": d.better, "worse": d.worse, "verdict": d.verdict, "detail": d.detail}
-                for d in plan.decided
-            ],
-            "association": None
-            if stored is None
-            else {
-                "formation": stored.formation,
-                "mean": stored.mean,
-                "hdi": list(stored.hdi),
-                "ratio": stored.ratio,
-                "games": stored.games,
-                "reason": stored.reason,
-            },
-        }
 
     def note_worker_state(self, worker: str, body: bytes) -> None:
         """What a worker says of itself (running, draining, stopped); junk is ignored."""
@@ -467,17 +386,3 @@ class Engine:
     def slots_of(self, worker: str) -> int:
         """A worker's game slots (what it reports; else what it asks for at once)."""
         return self.worker_reported_slots.get(worker, self.worker_slots.get(worker, 0))
-
-    def worker_progress(self, worker: str, alive: bool, now: float) -> dict[str, object]:
-        running = [j.job_id for j in self.store.leased_to(worker)]
-        return {
-            "worker": worker,
-            "alive": alive,
-            "state": self.worker_states.get(worker),
-            "slots": self.slots_of(worker),
-            "running": running,
-            "done": self.worker_done.get(worker, 0),
-            "last_seen_s": round(now - self.worker_seen[worker], 1)
-            if worker in self.worker_seen
-            else None,
-        }

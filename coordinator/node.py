@@ -23,6 +23,7 @@ from cornerfarm.common.bus import JSON, MSGPACK, BusConfig, open_session
 from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.common.errors import DecodeError
 from cornerfarm.common.keys import Keys, worker_of_token
+from cornerfarm.coordinator import progress
 from cornerfarm.coordinator.engine import Engine
 from cornerfarm.coordinator.store import Store
 
@@ -341,17 +342,20 @@ class CoordinatorNode:
         return association_table(self.store, self.campaign.decision.mass)
 
     def progress_items(self, now: float) -> list[tuple[str, dict[str, Any]]]:
-        items = [(self.keys.progress_summary, self.engine.summary(now, len(self.alive)))]
+        items = [(self.keys.progress_summary, progress.summary(self.engine, now, len(self.alive)))]
         for cluster in self.campaign.clusters:
             if cluster in self.engine.plans:
                 items.append(
-                    (self.keys.progress_cluster(cluster), self.engine.cluster_progress(cluster))
+                    (
+                        self.keys.progress_cluster(cluster),
+                        progress.cluster_progress(self.engine, cluster),
+                    )
                 )
         for worker in sorted(self.alive | set(self.engine.worker_slots)):
             items.append(
                 (
                     self.keys.progress_worker(worker),
-                    self.engine.worker_progress(worker, worker in self.alive, now),
+                    progress.worker_progress(self.engine, worker, worker in self.alive, now),
                 )
             )
         return items

@@ -12,144 +12,35 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import logging
 import sqlite3
 import time
-from collections import Counter
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from cornerfarm.common import sqlite
 from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.common.errors import StoreError
-
-SCHEMA_VERSION = 1
-
-SCHEMA = """
-CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT);
-CREATE TABLE IF NOT EXISTS formations (name TEXT PRIMARY KEY, position INTEGER, spec TEXT);
-CREATE TABLE IF NOT EXISTS opponents (
-    name TEXT PRIMARY KEY, cluster TEXT, position INTEGER, spec TEXT,
-    distribution TEXT, corners INTEGER, played INTEGER DEFAULT 1);
-CREATE TABLE IF NOT EXISTS jobs (
-    job_id TEXT PRIMARY KEY, seq INTEGER UNIQUE, cluster TEXT, formation TEXT,
-    opponent TEXT, seed INTEGER, attempt INTEGER, state TEXT, worker TEXT,
-    lease_expires REAL, failures INTEGER DEFAULT 0, last_error TEXT,
-    created REAL, updated REAL);
-CREATE INDEX IF NOT EXISTS jobs_state ON jobs (state, seq);
-CREATE INDEX IF NOT EXISTS jobs_worker ON jobs (worker, state);
-CREATE INDEX IF NOT EXISTS jobs_pairing ON jobs (cluster, formation, opponent);
-CREATE TABLE IF NOT EXISTS ledger (
-    job_id TEXT PRIMARY KEY, attempt INTEGER, cluster TEXT, formation TEXT,
-    opponent TEXT, n INTEGER, k INTEGER, outcomes TEXT, worker TEXT, provenance TEXT,
-    folded_at REAL);
-CREATE TABLE IF NOT EXISTS posteriors (
-    cluster TEXT, formation TEXT, games INTEGER, n INTEGER, k INTEGER,
-    PRIMARY KEY (cluster, formation));
-CREATE TABLE IF NOT EXISTS decided (
-    cluster TEXT, better TEXT, worse TEXT, verdict TEXT, detail TEXT, decided_at REAL,
-    PRIMARY KEY (cluster, better, worse));
-CREATE TABLE IF NOT EXISTS association (
-    cluster TEXT PRIMARY KEY, formation TEXT, mean REAL, hdi_lo REAL, hdi_hi REAL,
-    ratio REAL, games INTEGER, status TEXT, reason TEXT, ranking TEXT);
-CREATE TABLE IF NOT EXISTS flagged (
-    cluster TEXT, formation TEXT, opponent TEXT, reason TEXT, at REAL,
-    PRIMARY KEY (cluster, formation, opponent));
-CREATE TABLE IF NOT EXISTS rejections (at REAL, key TEXT, reason TEXT);
-"""
-
-JOB_STATES = ("queued", "leased", "done", "failed")
-SELECT_JOBS = (
-    "SELECT job_id, seq, cluster, formation, opponent, seed, attempt, state, worker,"
-    " lease_expires, failures FROM jobs"
+from cornerfarm.common.stats.association import Association, AssociationReason
+from cornerfarm.coordinator.schema import (  # noqa: F401 (the store's API)
+    JOB_STATES,
+    LIVE_STATES,
+    SCHEMA,
+    SCHEMA_VERSION,
+    SELECT_JOBS,
+    JobCounts,
+    JobRow,
+    JobState,
+    LedgerEntry,
+    upgrade,
 )
-"""The columns of a JobRow, in its order."""
-LIVE_STATES = ("queued", "leased")
-"""A job in these states is in flight: it will be played and folded."""
 
+log = logging.getLogger(__name__)
 
-@dataclass(frozen=True)
-class JobRow:
-    job_id: str
-    seq: int
-    cluster: str
-    formation: str
-    opponent: str
-    seed: int
-    attempt: int
-    state: str
-    worker: str | None
-    lease_expires: float | None
-    failures: int
-
-
-@dataclass(frozen=True)
-class AssociationRow:
-    cluster: str
-    formation: str
-    mean: float
-    hdi: tuple[float, float]
-    ratio: float | None
-    games: int
-    status: str
-    reason: str
-    ranking: tuple[str, ...]
-
-
-@dataclass(frozen=True)
-class LedgerEntry:
-    job_id: str
-    attempt: int
-    cluster: str
-    formation: str
-    opponent: str
-    n: int
-    k: int
-    outcomes: dict[str, int]
-    worker: str
-    provenance: dict[str, Any]
-
-
-@dataclass
-class JobCounts:
-    """The job table's counts that the hot path asks for, kept in memory.
-
-    COUNT queries over the jobs table grow with the campaign; these counters cost O(1)
-    per step. The state thread is the store's only writer, so it keeps them in step
-    with every write; they are rebuilt from the table on open and after a rollback
-    (`Store.recount`), and a test holds them equal to the SQL counts.
-    """
-
-    by_state: Counter[str] = field(default_factory=Counter)
-    live: Counter[tuple[str, str]] = field(default_factory=Counter)
-    """(cluster, formation) -> jobs queued or leased."""
-    live_by_team: Counter[tuple[str, str, str]] = field(default_factory=Counter)
-    """(cluster, formation, opponent) -> jobs queued or leased."""
-    created: Counter[tuple[str, str, str]] = field(default_factory=Counter)
-    """(cluster, formation, opponent) -> jobs ever created, in any state."""
-    created_by_formation: Counter[tuple[str, str]] = field(default_factory=Counter)
-    next_seq: int = 0
-
-    def add(self, cluster: str, formation: str, opponent: str, state: str, count: int = 1) -> None:
-        """`count` jobs of one pairing, created in `state`."""
-        self.by_state[state] += count
-        self.created[(cluster, formation, opponent)] += count
-        self.created_by_formation[(cluster, formation)] += count
-        if state in LIVE_STATES:
-            self.live[(cluster, formation)] += count
-            self.live_by_team[(cluster, formation, opponent)] += count
-
-    def move(self, job: JobRow, to: str) -> None:
-        """One job goes from the state `job` says to state `to`."""
-        self.by_state[job.state] -= 1
-        self.by_state[to] += 1
-        was_live, is_live = job.state in LIVE_STATES, to in LIVE_STATES
-        if was_live != is_live:
-            step = 1 if is_live else -1
-            self.live[(job.cluster, job.formation)] += step
-            self.live_by_team[(job.cluster, job.formation, job.opponent)] += step
+ASSOCIATION_STATUS = "best"
+"""The association table's status column (read by the Selector): always the chosen one."""
 
 
 class Store:
@@ -190,12 +81,14 @@ class Store:
         existing = store.meta("fingerprint")
         if existing is None:
             store._initialise(campaign)
-        elif existing != campaign.fingerprint:
+            return store
+        if existing != campaign.fingerprint:
             raise StoreError(
                 f"{path} holds campaign {store.meta('campaign')!r} "
                 f"(fingerprint {existing}), not this campaign {campaign.name!r} "
                 f"(fingerprint {campaign.fingerprint}): use another store path or remove it"
             )
+        store._upgrade()
         return store
 
     @classmethod
@@ -210,6 +103,22 @@ class Store:
         except sqlite3.DatabaseError as exc:
             raise StoreError(f"{path}: not a campaign database: {exc}") from exc
         return cls(conn, Path(path))
+
+    def _upgrade(self) -> None:
+        """Refuse a database of a newer cornerfarm; upgrade one of an older schema."""
+        raw = self.meta("schema") or "1"
+        found = int(raw) if raw.isdigit() else -1
+        if found == SCHEMA_VERSION:
+            return
+        if not 1 <= found < SCHEMA_VERSION:
+            raise StoreError(
+                f"{self.path} has database schema {raw!r}; this cornerfarm reads schemas 1 to "
+                f"{SCHEMA_VERSION}: open it with the cornerfarm that wrote it"
+            )
+        with self.transaction():
+            for step in upgrade(self.conn, found):
+                log.warning("store: %s: upgraded, %s", self.path, step)
+        self.recount()
 
     def close(self) -> None:
         self.conn.close()
@@ -288,9 +197,11 @@ class Store:
             " VALUES (?, ?, ?, ?, ?, ?, 0, 'queued', NULL, NULL, 0, ?, ?)",
             (job_id, seq, cluster, formation, opponent, seed, now, now),
         )
-        self.counts.add(cluster, formation, opponent, "queued")
+        self.counts.add(cluster, formation, opponent, JobState.QUEUED)
         self.counts.next_seq = seq + 1
-        return JobRow(job_id, seq, cluster, formation, opponent, seed, 0, "queued", None, None, 0)
+        return JobRow(
+            job_id, seq, cluster, formation, opponent, seed, 0, JobState.QUEUED, None, None, 0
+        )
 
     def _pairing_seed(self, seed_base: int, cluster: str, formation: str, opponent: str) -> int:
         """The seed of the n-th game of one (cluster, formation, opponent) pairing.
@@ -307,7 +218,7 @@ class Store:
             SELECT_JOBS + " WHERE job_id = ?",
             (job_id,),
         ).fetchone()
-        return None if row is None else JobRow(*row)
+        return None if row is None else _job_row(row)
 
     def jobs(self, state: str | None = None) -> list[JobRow]:
         rows = (
@@ -315,7 +226,7 @@ class Store:
             if state
             else self.conn.execute(SELECT_JOBS + " ORDER BY seq")
         )
-        return [JobRow(*r) for r in rows]
+        return [_job_row(r) for r in rows]
 
     def queued(self, limit: int) -> list[JobRow]:
         """The `limit` oldest queued jobs."""
@@ -323,7 +234,7 @@ class Store:
             SELECT_JOBS + " WHERE state = 'queued' ORDER BY seq LIMIT ?",
             (limit,),
         )
-        return [JobRow(*r) for r in rows]
+        return [_job_row(r) for r in rows]
 
     def lease(self, job: JobRow | str, worker: str, expires: float, now: float) -> JobRow:
         """Hand a queued job to `worker` as a new attempt."""
@@ -338,7 +249,10 @@ class Store:
         if cur.rowcount != 1:
             raise StoreError(f"job {row.job_id} is not queued and cannot be leased")
         self.counts.move(
-            row if row.state == "queued" else dataclasses.replace(row, state="queued"), "leased"
+            row
+            if row.state == JobState.QUEUED
+            else dataclasses.replace(row, state=JobState.QUEUED),
+            JobState.LEASED,
         )
         return JobRow(  # not dataclasses.replace: this is the hot path
             row.job_id,
@@ -348,21 +262,21 @@ class Store:
             row.opponent,
             row.seed,
             row.attempt + 1,
-            "leased",
+            JobState.LEASED,
             worker,
             expires,
             row.failures,
         )
 
     def queued_count(self) -> int:
-        return self.counts.by_state["queued"]
+        return self.counts.by_state[JobState.QUEUED]
 
     def leased_to(self, worker: str) -> list[JobRow]:
         rows = self.conn.execute(
             SELECT_JOBS + " WHERE worker = ? AND state = 'leased'",
             (worker,),
         )
-        return [JobRow(*r) for r in rows]
+        return [_job_row(r) for r in rows]
 
     def renew(self, job_id: str, attempt: int, worker: str, expires: float) -> bool:
         cur = self.conn.execute(
@@ -383,8 +297,8 @@ class Store:
             (1 if failed_attempt else 0, error, now, job_id),
         )
         if cur.rowcount == 1:  # leased -> queued: still in flight, only the state moves
-            self.counts.by_state["leased"] -= 1
-            self.counts.by_state["queued"] += 1
+            self.counts.by_state[JobState.LEASED] -= 1
+            self.counts.by_state[JobState.QUEUED] += 1
 
     def give_up(self, job: JobRow, reason: str, now: float) -> None:
         """A job that failed too often: mark it failed and flag its pairing."""
@@ -394,7 +308,7 @@ class Store:
             (reason, now, job.job_id),
         )
         if cur.rowcount == 1:
-            self.counts.move(job, "failed")
+            self.counts.move(job, JobState.FAILED)
         self.conn.execute(
             "INSERT OR REPLACE INTO flagged VALUES (?, ?, ?, ?, ?)",
             (job.cluster, job.formation, job.opponent, reason, now),
@@ -436,12 +350,12 @@ class Store:
             "UPDATE jobs SET state = 'done', lease_expires = NULL, updated = ? WHERE job_id = ?",
             (now, job.job_id),
         )
-        self.counts.move(job, "done")
+        self.counts.move(job, JobState.DONE)
 
-    def drop_queued(self, cluster: str, now: float) -> int:
+    def cancel_queued(self, cluster: str, now: float) -> int:
         """Queued jobs of a finished cluster are no longer needed."""
         cur = self.conn.execute(
-            "UPDATE jobs SET state = 'failed', last_error = 'cluster finished', updated = ?"
+            "UPDATE jobs SET state = 'cancelled', last_error = 'cluster finished', updated = ?"
             " WHERE cluster = ? AND state = 'queued'",
             (now, cluster),
         )
@@ -464,10 +378,10 @@ class Store:
         }
 
     def given_up_by_team(self, cluster: str) -> dict[tuple[str, str], int]:
-        """Jobs that failed too often (not those dropped when their cluster finished)."""
+        """Jobs that failed too often (not those cancelled when their cluster finished)."""
         rows = self.conn.execute(
             "SELECT formation, opponent, COUNT(*) FROM jobs WHERE cluster = ? AND state = 'failed'"
-            " AND COALESCE(last_error, '') != 'cluster finished' GROUP BY formation, opponent",
+            " GROUP BY formation, opponent",
             (cluster,),
         )
         return {(f, o): c for f, o, c in rows}
@@ -532,7 +446,7 @@ class Store:
                 (cluster, better, worse, verdict, detail, now),
             )
 
-    def set_association(self, row: AssociationRow) -> None:
+    def set_association(self, row: Association) -> None:
         self.conn.execute(
             "INSERT OR REPLACE INTO association VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             (
@@ -543,27 +457,26 @@ class Store:
                 row.hdi[1],
                 row.ratio,
                 row.games,
-                row.status,
-                row.reason,
+                ASSOCIATION_STATUS,
+                str(row.reason),
                 json.dumps(list(row.ranking)),
             ),
         )
 
-    def association(self) -> list[AssociationRow]:
+    def association(self) -> list[Association]:
         rows = self.conn.execute(
             "SELECT a.cluster, formation, mean, hdi_lo, hdi_hi, ratio, games, status, reason,"
             " ranking FROM association a ORDER BY a.cluster"
         )
         return [
-            AssociationRow(
+            Association(
                 r[0],
                 r[1],
                 r[2],
                 (r[3], r[4]),
                 r[5],
                 r[6],
-                r[7],
-                r[8],
+                AssociationReason(r[8]),
                 tuple(json.loads(r[9] or "[]")),
             )
             for r in rows
@@ -597,3 +510,7 @@ class Store:
             " GROUP BY cluster ORDER BY p"
         )
         return [r[0] for r in rows]
+
+
+def _job_row(r: tuple[Any, ...]) -> JobRow:
+    return JobRow(r[0], r[1], r[2], r[3], r[4], r[5], r[6], JobState(r[7]), r[8], r[9], r[10])

@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 from scipy.optimize import linear_sum_assignment
 
-from cornerfarm.common.opponents import emd as emd_module
 from cornerfarm.common.errors import InvalidInputError
+from cornerfarm.common.opponents import emd as emd_module
 from cornerfarm.common.opponents.emd import GroundDistance, emd, emd_linprog
 from cornerfarm.common.opponents.partition import default_partition
 

@@ -13,6 +13,7 @@ import pytest
 
 from cornerfarm.common import messages as m
 from cornerfarm.common.campaign.loader import load_campaign
+from cornerfarm.coordinator import progress
 from cornerfarm.coordinator.engine import Engine
 from cornerfarm.coordinator.store import Store
 
@@ -150,9 +151,9 @@ def test_a_worker_shows_its_own_slots_not_its_prefetch(tmp_path: Path) -> None:
     engine = engine_for(tmp_path)
     with engine.store.transaction():
         engine.lease_jobs("w", 9, ["synthetic"], 1.0)
-    assert engine.worker_progress("w", True, 1.0)["slots"] == 9  # nothing reported yet
+    assert progress.worker_progress(engine, "w", True, 1.0)["slots"] == 9  # nothing reported yet
     engine.note_worker_state("w", b'{"state": "running", "slots": 1}')
     engine.note_worker_state("w", b'{"state": "running", "slots": "many"}')  # junk: ignored
-    assert engine.worker_progress("w", True, 1.0)["slots"] == 1
-    assert engine.summary(1.0, 1)["slots"] == 1
+    assert progress.worker_progress(engine, "w", True, 1.0)["slots"] == 1
+    assert progress.summary(engine, 1.0, 1)["slots"] == 1
     assert engine.worker_slots["w"] == 9

@@ -122,7 +122,7 @@ def test_in_memory_job_counts_follow_every_write(tmp_path: Path, campaign) -> No
                 elif op < 0.95 and leased:
                     store.give_up(rng.choice(leased), "broken", float(step))
                 else:
-                    store.drop_queued("B", float(step))
+                    store.cancel_queued("B", float(step))
         assert _nonzero(store.counts) == _nonzero(_sql_counts(store)), step
     with pytest.raises(RuntimeError), store.transaction():
         store.add_job("A", "F1", "a1", 7, False, 999.0)

@@ -287,7 +287,7 @@ class WorkerNode:
         self.spool.ack_many([(a.job_id, a.attempt) for a in acks])
         for ack in acks:
             exchange.acked.add((ack.job_id, ack.attempt))
-            if ack.status not in ("folded", "duplicate"):
+            if ack.status not in (messages.AckStatus.FOLDED, messages.AckStatus.DUPLICATE):
                 log.warning(
                     "worker %s: %s attempt %d %s: %s",
                     self.id,

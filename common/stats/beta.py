@@ -108,6 +108,52 @@ class BetaPosterior:
         return beta_hdi(self.a, self.b, mass)
 
 
+@dataclass(frozen=True)
+class PosteriorSummary:
+    """What every view shows of one formation's posterior: the one summary that the
+    planner, the engine's progress topics, the table and the plots read."""
+
+    games: int
+    n: int
+    k: int
+    alpha: float
+    beta: float
+    """The posterior is Beta(alpha, beta)."""
+    mass: float
+    """Of the HDI."""
+
+    @classmethod
+    def of(
+        cls, prior: tuple[float, float], games: int, n: int, k: int, mass: float
+    ) -> PosteriorSummary:
+        return cls(games, n, k, prior[0] + k, prior[1] + n - k, mass)
+
+    @property
+    def mean(self) -> float:
+        return self.alpha / (self.alpha + self.beta)
+
+    @property
+    def variance(self) -> float:
+        s = self.alpha + self.beta
+        return self.alpha * self.beta / (s * s * (s + 1.0))
+
+    @functools.cached_property
+    def hdi(self) -> tuple[float, float]:
+        """The exact `mass` HDI, solved only when someone reads it (the planner does not)."""
+        return beta_hdi(self.alpha, self.beta, self.mass)
+
+    def to_json(self) -> dict[str, object]:
+        return {
+            "games": self.games,
+            "n": self.n,
+            "k": self.k,
+            "mean": self.mean,
+            "hdi": list(self.hdi),
+            "alpha": self.alpha,
+            "beta": self.beta,
+        }
+
+
 def _check_counts(n: int, k: int) -> None:
     if isinstance(n, bool) or isinstance(k, bool) or not isinstance(n, int | np.integer):
         raise InvalidInputError(f"n must be an integer count, got {n!r}")

@@ -28,8 +28,8 @@ The threshold grows with t, so the test may be looked at after every game.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
+from enum import StrEnum
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -41,11 +41,33 @@ from cornerfarm.common.stats.beta import (
     diff_hdi_many,
     normal_diff_hdi,
 )
-from cornerfarm.common.stats.policy import CHECK_ORDERS
+from cornerfarm.common.stats.policy import (
+    CheckOrder,
+    DecisionPolicy,
+    Rule,
+    check_rope,
+    choice,
+)
+
+
+class Verdict(StrEnum):
+    """What a comparison says of formation 1 against formation 2."""
+
+    GREATER = "greater"
+    LESS = "less"
+    EQUAL = "equal"
+    """Equal for practical purposes (the paper rule's ROPE)."""
+    UNDECIDED = "undecided"
+
 
 UNDECIDED, GREATER, LESS, EQUAL = 0, 1, -1, 2
 """Verdict codes of the vectorised functions."""
-VERDICT_NAMES = {UNDECIDED: "undecided", GREATER: "greater", LESS: "less", EQUAL: "equal"}
+VERDICT_NAMES = {
+    UNDECIDED: Verdict.UNDECIDED,
+    GREATER: Verdict.GREATER,
+    LESS: Verdict.LESS,
+    EQUAL: Verdict.EQUAL,
+}
 
 Codes = NDArray[np.int8]
 
@@ -54,29 +76,14 @@ Codes = NDArray[np.int8]
 class Comparison:
     """The verdict on formation 1 against formation 2, and why."""
 
-    verdict: str
-    """"greater" | "less" | "equal" | "undecided" (about formation 1)."""
+    verdict: Verdict
+    """About formation 1."""
     detail: str
     interval: tuple[float, float] | None = None
     """paper rule: the interval of p1 - p2 that was judged."""
     statistic: float | None = None
     """glr rule: Z, signed (positive when formation 1 looks better)."""
     threshold: float | None = None
-
-
-def _check_rope(rope: tuple[float, float]) -> None:
-    lo, hi = rope
-    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
-        raise InvalidInputError(
-            f"rope must be a non-empty interval (low, high) with low < high, got {rope!r}"
-        )
-
-
-def _check_order(order: str) -> None:
-    if order not in CHECK_ORDERS:
-        raise InvalidInputError(
-            f"check order must be one of {', '.join(CHECK_ORDERS)}, got {order!r}"
-        )
 
 
 # --------------------------------------------------------------------------- paper rule
@@ -86,8 +93,8 @@ def interval_codes(
     lo: ArrayLike, hi: ArrayLike, rope: tuple[float, float], order: str = "rope-first"
 ) -> Codes:
     """The paper's verdict on intervals [lo, hi] of p1 - p2, in the documented order."""
-    _check_rope(rope)
-    _check_order(order)
+    check_rope(rope)
+    order = choice(CheckOrder, "check order", order)
     lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
     equal = (lo >= rope[0]) & (hi <= rope[1])
     sign = np.where(lo >= 0.0, GREATER, np.where(hi <= 0.0, LESS, UNDECIDED))
@@ -121,17 +128,19 @@ def paper_codes(
     rope: tuple[float, float],
     order: str = "rope-first",
     shortcut: bool = False,
+    exact: bool = False,
 ) -> Codes:
-    """The paper's verdicts for many pairs of Beta posteriors, exactly, but fast.
+    """The paper's verdicts for many pairs of Beta posteriors.
 
-    The exact HDI is computed only where the normal approximation's endpoints lie
-    within their error bound of a threshold (0 or a ROPE end); everywhere else no value
-    inside the bound can change the verdict, so the approximation's verdict stands.
+    `exact`: from the exact HDI of every difference. Otherwise fast: the exact HDI is
+    computed only where the normal approximation's endpoints lie within their error
+    bound of a threshold (0 or a ROPE end); everywhere else no value inside the bound
+    can change the verdict, so the approximation's verdict stands (the bound is measured,
+    see `normal_diff_hdi`).
     """
-    _check_rope(rope)
-    _check_order(order)
-    if shortcut:
-        lo, hi = difference_interval(a1, b1, a2, b2, mass, shortcut=True)
+    check_rope(rope)
+    if shortcut or exact:
+        lo, hi = difference_interval(a1, b1, a2, b2, mass, shortcut=shortcut)
         return interval_codes(lo, hi, rope, order)
     lo, hi, bound = normal_diff_hdi(a1, b1, a2, b2, mass)
     thresholds = np.array([rope[0], 0.0, rope[1]])
@@ -152,7 +161,7 @@ def compare_paper(
     order: str = "rope-first",
     shortcut: bool = False,
 ) -> Comparison:
-    """The paper's verdict on one pair, with the interval it judged."""
+    """The paper's verdict on one pair, with the interval it judged (exact)."""
     lo, hi = difference_interval(first.a, first.b, second.a, second.b, mass, shortcut)
     code = int(interval_codes(lo, hi, rope, order)[0])
     what = "HDI shortcut of difference" if shortcut else "HDI of difference"
@@ -213,3 +222,61 @@ def compare_glr(first: BetaPosterior, second: BetaPosterior, t: int, delta: floa
     relation = ">" if abs(z) > beta else "<="
     detail = f"GLR {abs(z):.2f} {relation} {beta:.2f}"
     return Comparison(VERDICT_NAMES[code], detail, statistic=z, threshold=beta)
+
+
+# --------------------------------------------------------------------------- either rule
+
+
+def verdict_codes(
+    policy: DecisionPolicy,
+    n1: ArrayLike,
+    k1: ArrayLike,
+    n2: ArrayLike,
+    k2: ArrayLike,
+    t: ArrayLike,
+    exact: bool = False,
+) -> Codes:
+    """The policy's rule on many pairs of counts; `t` the corner kicks of each cluster.
+
+    The one place where a rule is chosen: the planner, `validate` and the benchmarks all
+    judge through here. `exact` (paper rule): no fast path.
+    """
+    if policy.rule == Rule.GLR:
+        return glr_codes(n1, k1, n2, k2, t, policy.delta)
+    pa, pb = policy.prior
+    n1, k1, n2, k2 = (np.asarray(x) for x in (n1, k1, n2, k2))
+    return paper_codes(
+        pa + k1,
+        pb + n1 - k1,
+        pa + k2,
+        pb + n2 - k2,
+        policy.mass,
+        policy.rope,
+        policy.check_order,
+        policy.hdi_shortcut,
+        exact,
+    )
+
+
+def compare(
+    policy: DecisionPolicy, first: BetaPosterior, second: BetaPosterior, t: int
+) -> Comparison:
+    """The policy's rule on one pair, with the detail a person reads (exact)."""
+    if policy.rule == Rule.GLR:
+        return compare_glr(first, second, t, policy.delta)
+    return compare_paper(
+        first, second, policy.mass, policy.rope, policy.check_order, policy.hdi_shortcut
+    )
+
+
+def first_wins_tie(a1: ArrayLike, b1: ArrayLike, a2: ArrayLike, b2: ArrayLike) -> NDArray:
+    """At EQUAL, whether formation 1 counts as the better of the pair (the paper's rule).
+
+    The smaller posterior variance wins; at equal variances the higher posterior mean,
+    then formation 1 (the first by name).
+    """
+    a1, b1, a2, b2 = (np.asarray(x, dtype=float) for x in (a1, b1, a2, b2))
+    s1, s2 = a1 + b1, a2 + b2
+    var1 = a1 * b1 / (s1 * s1 * (s1 + 1.0))
+    var2 = a2 * b2 / (s2 * s2 * (s2 + 1.0))
+    return np.where(var1 != var2, var1 < var2, a1 / s1 >= a2 / s2)

@@ -8,18 +8,53 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import StrEnum
+from typing import TypeVar
 
 from cornerfarm.common.errors import InvalidInputError
 
-RULES = ("paper", "glr")
-"""paper: HDI of the difference against the ROPE; glr: GLR (Chernoff) stopping at 1 - delta."""
-ALLOCATIONS = ("blocks", "top-two")
-"""blocks: M games per active formation per round (the paper); top-two: Top-Two Thompson."""
-GOALS = ("best", "ranking")
-"""best: stop once the best formation is certain; ranking: stop once every pair is decided."""
-CHECK_ORDERS = ("rope-first", "sign-first")
-"""paper rule: whether "HDI inside the ROPE" (equal) is checked before "HDI excludes 0"
-(rope-first, Kruschke's order) or after (sign-first). See common/stats/compare.py."""
+
+class Rule(StrEnum):
+    """How a pair of formations is compared."""
+
+    PAPER = "paper"
+    """HDI of the difference against the ROPE (the paper's Section 4.3)."""
+    GLR = "glr"
+    """GLR (Chernoff) stopping at 1 - delta."""
+
+
+class Allocation(StrEnum):
+    """Which formations play the next games."""
+
+    BLOCKS = "blocks"
+    """M games per active formation per round (the paper)."""
+    TOP_TWO = "top-two"
+    """Top-Two Thompson sampling."""
+
+
+class Goal(StrEnum):
+    """When a cluster is finished."""
+
+    BEST = "best"
+    """Once the best formation is certain."""
+    RANKING = "ranking"
+    """Once every pair is decided."""
+
+
+class CheckOrder(StrEnum):
+    """paper rule: whether "HDI inside the ROPE" (equal) is checked before "HDI excludes 0"
+    (rope-first, Kruschke's order) or after (sign-first). See common/stats/compare.py."""
+
+    ROPE_FIRST = "rope-first"
+    SIGN_FIRST = "sign-first"
+
+
+E = TypeVar("E", bound=StrEnum)
+
+RULES = tuple(Rule)
+ALLOCATIONS = tuple(Allocation)
+GOALS = tuple(Goal)
+CHECK_ORDERS = tuple(CheckOrder)
 
 DEFAULT_PRIOR = (2.0, 2.0)
 DEFAULT_MASS = 0.95
@@ -32,6 +67,24 @@ DEFAULT_TOP_TWO_BETA = 0.5
 """Top-Two: probability of playing the posterior leader (Russo 2016)."""
 
 
+def choice(kind: type[E], name: str, value: object) -> E:
+    """`value` as a member of `kind`, or an error naming the setting and the choices."""
+    try:
+        return kind(value)
+    except ValueError:
+        known = ", ".join(m.value for m in kind)
+        raise InvalidInputError(f"{name} must be one of {known}, got {value!r}") from None
+
+
+def check_rope(rope: tuple[float, float]) -> None:
+    """A ROPE is a non-empty interval of finite numbers."""
+    lo, hi = rope
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        raise InvalidInputError(
+            f"rope must be a non-empty interval [low, high] with low < high, got {rope!r}"
+        )
+
+
 @dataclass(frozen=True)
 class DecisionPolicy:
     """How a cluster's formations are compared, allocated games, and retired."""
@@ -39,21 +92,29 @@ class DecisionPolicy:
     prior: tuple[float, float] = DEFAULT_PRIOR
     mass: float = DEFAULT_MASS
     rope: tuple[float, float] = DEFAULT_ROPE
-    rule: str = "paper"
+    rule: Rule = Rule.PAPER
     hdi_shortcut: bool = False
     """paper rule only: take the difference from the two HDIs (the paper's shortcut)
     instead of the exact distribution of p1 - p2."""
     delta: float = DEFAULT_DELTA
-    allocation: str = "blocks"
+    allocation: Allocation = Allocation.BLOCKS
     block_games: int = DEFAULT_BLOCK_GAMES
-    goal: str = "best"
+    goal: Goal = Goal.BEST
     max_games: int = DEFAULT_MAX_GAMES
     top_two_beta: float = DEFAULT_TOP_TWO_BETA
-    check_order: str = "rope-first"
+    check_order: CheckOrder = CheckOrder.ROPE_FIRST
     """paper rule: which of "equal" (HDI inside the ROPE) and "greater"/"less" (HDI on one
     side of 0) is checked first when both hold."""
 
     def __post_init__(self) -> None:
+        # Settings read from a file arrive as strings: keep them as their enums.
+        for name, kind in (
+            ("rule", Rule),
+            ("allocation", Allocation),
+            ("goal", Goal),
+            ("check_order", CheckOrder),
+        ):
+            object.__setattr__(self, name, choice(kind, name, getattr(self, name)))
         a, b = self.prior
         if not (a > 0 and b > 0 and math.isfinite(a) and math.isfinite(b)):
             raise InvalidInputError(
@@ -61,28 +122,12 @@ class DecisionPolicy:
             )
         if not 0.0 < self.mass < 1.0:
             raise InvalidInputError(f"mass must be strictly between 0 and 1, got {self.mass!r}")
-        lo, hi = self.rope
-        if not lo < hi:
-            raise InvalidInputError(
-                f"rope must be a non-empty interval [low, high] with low < high, got {self.rope!r}"
-            )
-        if self.rule == "paper" and min(a, b) < 1.0:
+        check_rope(self.rope)
+        if self.rule == Rule.PAPER and min(a, b) < 1.0:
             raise InvalidInputError(
                 "the paper rule needs a prior with a, b >= 1, so that every difference of "
                 f"posteriors has a single HDI interval; got {self.prior!r}"
             )
-        if self.check_order not in CHECK_ORDERS:
-            raise InvalidInputError(
-                f"check_order must be one of {', '.join(CHECK_ORDERS)}, got {self.check_order!r}"
-            )
-        if self.rule not in RULES:
-            raise InvalidInputError(f"rule must be one of {', '.join(RULES)}, got {self.rule!r}")
-        if self.allocation not in ALLOCATIONS:
-            raise InvalidInputError(
-                f"allocation must be one of {', '.join(ALLOCATIONS)}, got {self.allocation!r}"
-            )
-        if self.goal not in GOALS:
-            raise InvalidInputError(f"goal must be one of {', '.join(GOALS)}, got {self.goal!r}")
         if not 0.0 < self.delta < 1.0:
             raise InvalidInputError(f"delta must be strictly between 0 and 1, got {self.delta!r}")
         if self.block_games < 1:

@@ -4,34 +4,32 @@ Pairs of true rates (theta1, theta2) are drawn so that their difference falls in
 0.01-wide bins, `pairs_per_bin` pairs per bin; the first bin, [0, 0.01), stands for
 "equal". Each step plays n Bernoulli samples (corner kicks) per formation (blocks), or
 2n samples shared out by Top-Two Thompson sampling, folds them into the Beta posteriors,
-and lets the decision rule judge every still-undecided pair. A pair is correctly ordered
-when the formation the rule calls better (at "equal": the one with the smaller posterior
-variance) has the higher true rate, wrongly ordered otherwise, undecided when no verdict
-came within `max_steps` steps.
+and lets the decision rule judge every still-undecided pair: each pair is a simulated
+cluster of two formations, played by `simulate.simulate` through the planner's own
+decision step. A pair is correctly ordered when the formation the rule calls better (at
+"equal": the one with the smaller posterior variance) has the higher true rate, wrongly
+ordered otherwise, undecided when no verdict came within `max_steps` steps.
 
-All pairs run at once as arrays, and every random draw comes from one generator seeded
-with `seed`, so a run is reproducible bit for bit.
+Every random draw comes from one generator seeded with `seed`, so a run is reproducible
+bit for bit.
 """
 
 from __future__ import annotations
 
-import time
-from collections.abc import Callable
+import dataclasses
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 from numpy.typing import NDArray
 
 from cornerfarm.common.errors import InvalidInputError
-from cornerfarm.common.stats.compare import EQUAL, GREATER, LESS, UNDECIDED, glr_codes, paper_codes
-from cornerfarm.common.stats.policy import ALLOCATIONS, RULES, DecisionPolicy
+from cornerfarm.common.stats.compare import EQUAL, GREATER, LESS, UNDECIDED
+from cornerfarm.common.stats.policy import Allocation, DecisionPolicy, Rule
+from cornerfarm.common.stats.simulate import Progress, simulate
 
 BIN_WIDTH = 0.01
 THETA_RANGE = (0.05, 0.6)
 """The lower true rate of a pair is uniform in this range (corner-kick success rates)."""
-
-Progress = Callable[[int, int], None]
-"""Called with (steps done, max_steps) after every step."""
 
 
 @dataclass(frozen=True)
@@ -41,30 +39,32 @@ class ValidationSettings:
     max_steps: int = 50
     pairs_per_bin: int = 10
     bins: int = 10
-    rule: str = "paper"
-    allocation: str = "blocks"
+    rule: Rule = Rule.PAPER
+    allocation: Allocation = Allocation.BLOCKS
     seed: int = 0
     policy: DecisionPolicy = field(default_factory=DecisionPolicy)
     """Prior, mass, ROPE, check order, HDI shortcut, delta and top-two beta come from here;
-    its rule and allocation are replaced by the two fields above."""
+    its rule and allocation are replaced by the two fields above (`decision`)."""
 
     def __post_init__(self) -> None:
         for name in ("n", "max_steps", "pairs_per_bin", "bins"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
                 raise InvalidInputError(f"{name} must be a positive integer, got {value!r}")
-        if self.rule not in RULES:
-            raise InvalidInputError(f"rule must be one of {', '.join(RULES)}, got {self.rule!r}")
-        if self.allocation not in ALLOCATIONS:
-            raise InvalidInputError(
-                f"allocation must be one of {', '.join(ALLOCATIONS)}, got {self.allocation!r}"
-            )
+        decision = dataclasses.replace(self.policy, rule=self.rule, allocation=self.allocation)
+        object.__setattr__(self, "rule", decision.rule)
+        object.__setattr__(self, "allocation", decision.allocation)
         if THETA_RANGE[1] + self.bins * BIN_WIDTH > 1.0:
             top = round((1.0 - THETA_RANGE[1]) / BIN_WIDTH)
             raise InvalidInputError(
                 f"bins must be at most {top}, so that every true rate stays below 1; "
                 f"got {self.bins}"
             )
+
+    @property
+    def decision(self) -> DecisionPolicy:
+        """The policy the pairs are decided by."""
+        return dataclasses.replace(self.policy, rule=self.rule, allocation=self.allocation)
 
     def to_json(self) -> dict:
         p = self.policy
@@ -109,7 +109,6 @@ class BinResult:
 class ValidationReport:
     settings: ValidationSettings
     bins: tuple[BinResult, ...]
-    seconds: float
     pair_bin: NDArray[np.intp]
     """Per pair: its bin; with the two arrays below, what the plot draws."""
     pair_steps: NDArray[np.int64]
@@ -118,11 +117,7 @@ class ValidationReport:
     """Per pair: 1 correct, -1 wrong, 0 undecided."""
 
     def to_json(self) -> dict:
-        return {
-            "settings": self.settings.to_json(),
-            "bins": [asdict(b) for b in self.bins],
-            "seconds": round(self.seconds, 3),
-        }
+        return {"settings": self.settings.to_json(), "bins": [asdict(b) for b in self.bins]}
 
 
 def draw_pairs(settings: ValidationSettings, rng: np.random.Generator) -> tuple[NDArray, ...]:
@@ -139,88 +134,33 @@ def run_validation(
     settings: ValidationSettings, progress: Progress | None = None
 ) -> ValidationReport:
     """Run every pair to a decision or to `max_steps`, and sum up per bin."""
-    started = time.perf_counter()
     rng = np.random.default_rng(settings.seed)
     theta1, theta2, bins = draw_pairs(settings, rng)
-    count = bins.size
-    n1 = np.zeros(count, dtype=np.int64)
-    n2 = np.zeros(count, dtype=np.int64)
-    k1 = np.zeros(count, dtype=np.int64)
-    k2 = np.zeros(count, dtype=np.int64)
-    code = np.full(count, UNDECIDED, dtype=np.int8)
-    steps = np.zeros(count, dtype=np.int64)
-    first_better = np.zeros(count, dtype=bool)
-    prior_a, prior_b = settings.policy.prior
-    for step in range(1, settings.max_steps + 1):
-        open_ = np.flatnonzero(code == UNDECIDED)
-        if open_.size == 0:
-            if progress:
-                progress(settings.max_steps, settings.max_steps)
-            break
-        play1, play2 = _allocate(settings, rng, open_, n1, k1, n2, k2)
-        k1[open_] += rng.binomial(play1, theta1[open_])
-        k2[open_] += rng.binomial(play2, theta2[open_])
-        n1[open_] += play1
-        n2[open_] += play2
-        a1, b1 = prior_a + k1[open_], prior_b + n1[open_] - k1[open_]
-        a2, b2 = prior_a + k2[open_], prior_b + n2[open_] - k2[open_]
-        verdict = _judge(settings, a1, b1, a2, b2, n1[open_], k1[open_], n2[open_], k2[open_])
-        hit = verdict != UNDECIDED
-        idx = open_[hit]
-        code[idx] = verdict[hit]
-        steps[idx] = step
-        first_better[idx] = _first_is_better(verdict[hit], a1[hit], b1[hit], a2[hit], b2[hit])
-        if progress:
-            progress(step, settings.max_steps)
-    truth_first = theta1 > theta2
-    outcome = np.where(code == UNDECIDED, 0, np.where(first_better == truth_first, 1, -1)).astype(
-        np.int8
+    policy = settings.decision
+    per_step = settings.n if policy.allocation == Allocation.BLOCKS else 2 * settings.n
+    runs = simulate(
+        np.column_stack([theta1, theta2]),
+        policy,
+        rng,
+        per_step,
+        settings.max_steps,
+        progress=progress,
     )
+    if progress and runs.steps.size and runs.steps.max() < settings.max_steps:
+        progress(settings.max_steps, settings.max_steps)
+    first_better = runs.board.better[:, 0, 1]
+    decided = first_better | runs.board.better[:, 1, 0]
+    equal = runs.board.equal[:, 0, 1] | runs.board.equal[:, 1, 0]
+    code = np.where(
+        ~decided, UNDECIDED, np.where(equal, EQUAL, np.where(first_better, GREATER, LESS))
+    )
+    truth_first = theta1 > theta2
+    outcome = np.where(~decided, 0, np.where(first_better == truth_first, 1, -1)).astype(np.int8)
+    steps = np.where(decided, runs.steps, 0)
     results = tuple(
         _bin_result(settings, i, bins, outcome, code, steps) for i in range(settings.bins)
     )
-    return ValidationReport(settings, results, time.perf_counter() - started, bins, steps, outcome)
-
-
-def _allocate(
-    settings: ValidationSettings,
-    rng: np.random.Generator,
-    open_: NDArray[np.intp],
-    n1: NDArray,
-    k1: NDArray,
-    n2: NDArray,
-    k2: NDArray,
-) -> tuple[NDArray, NDArray]:
-    """Samples for formation 1 and 2 of each open pair in this step."""
-    if settings.allocation == "blocks":
-        full = np.full(open_.size, settings.n, dtype=np.int64)
-        return full, full
-    # Top-Two with two formations: the challenger is always the other one.
-    pa, pb = settings.policy.prior
-    draws = 2 * settings.n
-    shape = (draws, open_.size)
-    t1 = rng.beta(pa + k1[open_], pb + n1[open_] - k1[open_], size=shape)
-    t2 = rng.beta(pa + k2[open_], pb + n2[open_] - k2[open_], size=shape)
-    leader_is_1 = t1 > t2
-    play_leader = rng.random(shape) < settings.policy.top_two_beta
-    play1 = np.sum(leader_is_1 == play_leader, axis=0).astype(np.int64)
-    return play1, draws - play1
-
-
-def _judge(settings: ValidationSettings, a1, b1, a2, b2, n1, k1, n2, k2) -> NDArray[np.int8]:
-    p = settings.policy
-    if settings.rule == "glr":
-        return glr_codes(n1, k1, n2, k2, n1 + n2, p.delta)
-    return paper_codes(a1, b1, a2, b2, p.mass, p.rope, p.check_order, p.hdi_shortcut)
-
-
-def _first_is_better(verdict: NDArray, a1, b1, a2, b2) -> NDArray[np.bool_]:
-    """GREATER / LESS say it; at EQUAL the smaller variance wins (then the higher mean)."""
-    s1, s2 = a1 + b1, a2 + b2
-    var1 = a1 * b1 / (s1 * s1 * (s1 + 1.0))
-    var2 = a2 * b2 / (s2 * s2 * (s2 + 1.0))
-    by_variance = np.where(var1 != var2, var1 < var2, a1 / s1 >= a2 / s2)
-    return np.where(verdict == GREATER, True, np.where(verdict == LESS, False, by_variance))
+    return ValidationReport(settings, results, bins, steps, outcome)
 
 
 def _bin_result(
@@ -268,5 +208,4 @@ def format_table(report: ValidationReport) -> str:
             f"{b.undecided:>9.3f}  {b.equal:>6.3f}  {mean:>10}  {most:>9}"
         )
     lines.append("")
-    lines.append(f"{int(report.pair_bin.size)} pairs in {report.seconds:.1f} s")
     return "\n".join(lines)

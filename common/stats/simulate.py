@@ -1,0 +1,117 @@
+"""Simulated campaigns: many clusters of known success rates, decided by the farm's step.
+
+Each run is one cluster whose formations have known true rates. A step shares out
+samples (corner kicks) by the policy's allocation, draws their outcomes, and lets
+`judge.decide` (the planner's own step) judge every open pair; a run ends when its goal is
+reached or at the budget. All runs advance at once as arrays, and every random draw
+comes from the generator passed in, so a run is reproducible bit for bit.
+
+A step here is a round of the planner with nothing in flight: blocks give every active
+formation `per_step` samples (the planner's block of games); Top-Two shares `per_step`
+samples in all by Top-Two Thompson sampling (the planner's draw of the next games).
+`growth` makes steps grow with the samples so far (a step of at least t // growth
+samples), which is how a farm with many games in flight looks at its counts.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from cornerfarm.common.errors import InvalidInputError
+from cornerfarm.common.stats import judge
+from cornerfarm.common.stats.allocation import top_two_many
+from cornerfarm.common.stats.policy import Allocation, DecisionPolicy
+
+Progress = Callable[[int, int], None]
+"""Called with (steps done, max_steps) after every step."""
+
+
+@dataclass(frozen=True)
+class Runs:
+    """Where every simulated run ended."""
+
+    n: NDArray[np.int64]
+    """(R, K) samples played."""
+    k: NDArray[np.int64]
+    """(R, K) successes."""
+    board: judge.Board
+    steps: NDArray[np.int64]
+    """(R,) the step at which the run reached its goal; 0 if it never did."""
+    chosen: NDArray[np.intp]
+    """(R,) the formation the run would be associated with (its ranking's first)."""
+
+
+def simulate(
+    truth: NDArray[np.float64],
+    policy: DecisionPolicy,
+    rng: np.random.Generator,
+    per_step: int,
+    max_steps: int,
+    growth: int = 0,
+    max_samples: int | None = None,
+    exact: bool = False,
+    progress: Progress | None = None,
+) -> Runs:
+    """Play every run of `truth` ((R, K) true rates, columns in name order) to its end."""
+    if per_step < 1 or max_steps < 1 or growth < 0:
+        raise InvalidInputError(
+            f"per_step and max_steps must be >= 1 and growth >= 0, got {per_step}, "
+            f"{max_steps}, {growth}"
+        )
+    runs, arms = truth.shape
+    n = np.zeros((runs, arms), dtype=np.int64)
+    k = np.zeros((runs, arms), dtype=np.int64)
+    board = judge.Board.empty(runs, arms)
+    steps = np.zeros(runs, dtype=np.int64)
+    over = np.zeros(runs, dtype=bool)
+    """Ended at the budget of samples."""
+    for step in range(1, max_steps + 1):
+        live = np.flatnonzero((steps == 0) & ~over)
+        if live.size == 0:
+            break
+        active = board.active(policy.goal)[live]
+        plays = _plays(policy, rng, n[live], k[live], active, per_step, growth)
+        for arm in range(arms):
+            k[live, arm] += rng.binomial(plays[:, arm], truth[live, arm])
+        n[live] += plays
+        judge.decide(board, n, k, policy, live, exact)
+        done = board.finished(policy.goal)[live]
+        steps[live[done]] = step
+        if max_samples is not None:
+            over[live] |= ~done & (n[live].sum(axis=1) >= max_samples)
+        if progress:
+            progress(step, max_steps)
+    chosen = judge.ranking(board, n, k, policy)[:, 0]
+    return Runs(n, k, board, steps, chosen)
+
+
+def _plays(
+    policy: DecisionPolicy,
+    rng: np.random.Generator,
+    n: NDArray[np.int64],
+    k: NDArray[np.int64],
+    active: NDArray[np.bool_],
+    per_step: int,
+    growth: int,
+) -> NDArray[np.int64]:
+    """(runs, K) samples each formation plays in this step."""
+    grown = n.sum(axis=1) // growth if growth else np.zeros(n.shape[0], dtype=np.int64)
+    if policy.allocation == Allocation.BLOCKS:
+        per = np.maximum(per_step, grown // np.maximum(active.sum(axis=1), 1))
+        return np.where(active, per[:, None], 0).astype(np.int64)
+    count = np.maximum(per_step, grown)
+    size = int(count.max())
+    pa, pb = policy.prior
+    a = np.repeat(pa + k, size, axis=0)
+    b = np.repeat(pb + n - k, size, axis=0)
+    picks = top_two_many(a, b, np.repeat(active, size, axis=0), policy.top_two_beta, rng)
+    picks = picks.reshape(n.shape[0], size)
+    keep = np.arange(size)[None, :] < count[:, None]
+    plays = np.zeros(n.shape, dtype=np.int64)
+    for arm in range(n.shape[1]):
+        plays[:, arm] = np.sum((picks == arm) & keep, axis=1)
+    return plays

@@ -1,0 +1,94 @@
+"""The progress topics: the engine's state shaped as the JSON that monitors read.
+
+Views only: nothing here changes the engine. The coordinator's node publishes them on
+`cornerfarm/progress/...`; `monitor`, the dashboard and `table --connect` read them.
+"""
+
+from __future__ import annotations
+
+from cornerfarm.common.stats.beta import PosteriorSummary
+from cornerfarm.coordinator.engine import Engine
+from cornerfarm.coordinator.schema import JobState
+
+
+def summary(engine: Engine, now: float, workers: int) -> dict[str, object]:
+    """The campaign as a whole: games, workers, throughput and time left."""
+    states = engine.store.counts_by_state()
+    rate = engine.games_per_hour(now)
+    budget_left = sum(
+        max(
+            0,
+            engine.campaign.decision.max_games
+            - sum(f.posterior.games for f in engine.plans[c].formations),
+        )
+        for c in engine.campaign.clusters
+        if c in engine.plans and c not in engine.associations
+    )
+    pending = states.get(JobState.QUEUED, 0) + states.get(JobState.LEASED, 0)
+    return {
+        "campaign": engine.campaign.name,
+        "games_done": states.get(JobState.DONE, 0),
+        "running": states.get(JobState.LEASED, 0),
+        "queued": states.get(JobState.QUEUED, 0),
+        "failed": len(engine.store.flagged()),
+        "rejected": engine.rejected,
+        "reissued": engine.reissued,
+        "workers": workers,
+        "slots": sum(engine.slots_of(w) for w in engine.worker_slots),
+        "games_per_hour": round(rate, 1),
+        "eta_s": round(3600.0 * pending / rate, 1) if rate > 0 else None,
+        "eta_budget_s": round(3600.0 * budget_left / rate, 1) if rate > 0 else None,
+        "clusters_finished": sum(1 for c in engine.campaign.clusters if engine.cluster_finished(c)),
+        "clusters": len(engine.campaign.clusters),
+        "finished": engine.finished,
+        "at": now,
+    }
+
+
+def cluster_progress(engine: Engine, cluster: str) -> dict[str, object]:
+    """The cluster's formations as folded now (the plan may be a little older)."""
+    plan = engine.plans[cluster]
+    policy = engine.campaign.decision
+    stored = engine.associations.get(cluster)
+    counts = engine.store.posteriors(cluster)
+    formations = []
+    for f in plan.formations:
+        games, n, k = counts[(cluster, f.formation)]
+        posterior = PosteriorSummary.of(policy.prior, games, n, k, policy.mass)
+        formations.append({"formation": f.formation, "status": f.status, **posterior.to_json()})
+    return {
+        "cluster": cluster,
+        "finished": engine.cluster_finished(cluster),
+        "validation_pending": engine.validation_pending.get(cluster, 0),
+        "formations": formations,
+        "decided": [
+            {"better": d.better, "worse": d.worse, "verdict": d.verdict, "detail": d.detail}
+            for d in plan.decided
+        ],
+        "association": None
+        if stored is None
+        else {
+            "formation": stored.formation,
+            "mean": stored.mean,
+            "hdi": list(stored.hdi),
+            "ratio": stored.ratio,
+            "games": stored.games,
+            "reason": stored.reason,
+        },
+    }
+
+
+def worker_progress(engine: Engine, worker: str, alive: bool, now: float) -> dict[str, object]:
+    """One worker: what it says of itself and what the coordinator leased to it."""
+    running = [j.job_id for j in engine.store.leased_to(worker)]
+    return {
+        "worker": worker,
+        "alive": alive,
+        "state": engine.worker_states.get(worker),
+        "slots": engine.slots_of(worker),
+        "running": running,
+        "done": engine.worker_done.get(worker, 0),
+        "last_seen_s": round(now - engine.worker_seen[worker], 1)
+        if worker in engine.worker_seen
+        else None,
+    }

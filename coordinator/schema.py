@@ -1,0 +1,156 @@
+"""The campaign database's layout: its tables, its version, its rows and the job counts.
+
+`store.Store` reads and writes it; this module says what is there.
+"""
+
+from __future__ import annotations
+
+import sqlite3
+from collections import Counter
+from dataclasses import dataclass, field
+from enum import StrEnum
+from typing import Any
+
+SCHEMA_VERSION = 2
+"""1: a job dropped when its cluster finished was state 'failed' with last_error
+'cluster finished'; 2: it is state 'cancelled'. A version-1 database is upgraded in place
+when a coordinator resumes it (`upgrade`)."""
+
+SCHEMA = """
+CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT);
+CREATE TABLE IF NOT EXISTS formations (name TEXT PRIMARY KEY, position INTEGER, spec TEXT);
+CREATE TABLE IF NOT EXISTS opponents (
+    name TEXT PRIMARY KEY, cluster TEXT, position INTEGER, spec TEXT,
+    distribution TEXT, corners INTEGER, played INTEGER DEFAULT 1);
+CREATE TABLE IF NOT EXISTS jobs (
+    job_id TEXT PRIMARY KEY, seq INTEGER UNIQUE, cluster TEXT, formation TEXT,
+    opponent TEXT, seed INTEGER, attempt INTEGER, state TEXT, worker TEXT,
+    lease_expires REAL, failures INTEGER DEFAULT 0, last_error TEXT,
+    created REAL, updated REAL);
+CREATE INDEX IF NOT EXISTS jobs_state ON jobs (state, seq);
+CREATE INDEX IF NOT EXISTS jobs_worker ON jobs (worker, state);
+CREATE INDEX IF NOT EXISTS jobs_pairing ON jobs (cluster, formation, opponent);
+CREATE TABLE IF NOT EXISTS ledger (
+    job_id TEXT PRIMARY KEY, attempt INTEGER, cluster TEXT, formation TEXT,
+    opponent TEXT, n INTEGER, k INTEGER, outcomes TEXT, worker TEXT, provenance TEXT,
+    folded_at REAL);
+CREATE TABLE IF NOT EXISTS posteriors (
+    cluster TEXT, formation TEXT, games INTEGER, n INTEGER, k INTEGER,
+    PRIMARY KEY (cluster, formation));
+CREATE TABLE IF NOT EXISTS decided (
+    cluster TEXT, better TEXT, worse TEXT, verdict TEXT, detail TEXT, decided_at REAL,
+    PRIMARY KEY (cluster, better, worse));
+CREATE TABLE IF NOT EXISTS association (
+    cluster TEXT PRIMARY KEY, formation TEXT, mean REAL, hdi_lo REAL, hdi_hi REAL,
+    ratio REAL, games INTEGER, status TEXT, reason TEXT, ranking TEXT);
+CREATE TABLE IF NOT EXISTS flagged (
+    cluster TEXT, formation TEXT, opponent TEXT, reason TEXT, at REAL,
+    PRIMARY KEY (cluster, formation, opponent));
+CREATE TABLE IF NOT EXISTS rejections (at REAL, key TEXT, reason TEXT);
+"""
+
+
+class JobState(StrEnum):
+    """Where a job is: queued -> leased -> done, or back to queued (lease lost, a failed
+    attempt), failed (too many failed attempts), cancelled (its cluster finished first)."""
+
+    QUEUED = "queued"
+    LEASED = "leased"
+    DONE = "done"
+    FAILED = "failed"
+    CANCELLED = "cancelled"
+
+
+JOB_STATES = tuple(JobState)
+SELECT_JOBS = (
+    "SELECT job_id, seq, cluster, formation, opponent, seed, attempt, state, worker,"
+    " lease_expires, failures FROM jobs"
+)
+"""The columns of a JobRow, in its order."""
+LIVE_STATES = (JobState.QUEUED, JobState.LEASED)
+"""A job in these states is in flight: it will be played and folded."""
+
+
+@dataclass(frozen=True)
+class JobRow:
+    job_id: str
+    seq: int
+    cluster: str
+    formation: str
+    opponent: str
+    seed: int
+    attempt: int
+    state: JobState
+    worker: str | None
+    lease_expires: float | None
+    failures: int
+
+
+@dataclass(frozen=True)
+class LedgerEntry:
+    job_id: str
+    attempt: int
+    cluster: str
+    formation: str
+    opponent: str
+    n: int
+    k: int
+    outcomes: dict[str, int]
+    worker: str
+    provenance: dict[str, Any]
+
+
+@dataclass
+class JobCounts:
+    """The job table's counts that the hot path asks for, kept in memory.
+
+    COUNT queries over the jobs table grow with the campaign; these counters cost O(1)
+    per step. The state thread is the store's only writer, so it keeps them in step
+    with every write; they are rebuilt from the table on open and after a rollback
+    (`Store.recount`), and a test holds them equal to the SQL counts.
+    """
+
+    by_state: Counter[str] = field(default_factory=Counter)
+    live: Counter[tuple[str, str]] = field(default_factory=Counter)
+    """(cluster, formation) -> jobs queued or leased."""
+    live_by_team: Counter[tuple[str, str, str]] = field(default_factory=Counter)
+    """(cluster, formation, opponent) -> jobs queued or leased."""
+    created: Counter[tuple[str, str, str]] = field(default_factory=Counter)
+    """(cluster, formation, opponent) -> jobs ever created, in any state."""
+    created_by_formation: Counter[tuple[str, str]] = field(default_factory=Counter)
+    next_seq: int = 0
+
+    def add(self, cluster: str, formation: str, opponent: str, state: str, count: int = 1) -> None:
+        """`count` jobs of one pairing, created in `state`."""
+        self.by_state[state] += count
+        self.created[(cluster, formation, opponent)] += count
+        self.created_by_formation[(cluster, formation)] += count
+        if state in LIVE_STATES:
+            self.live[(cluster, formation)] += count
+            self.live_by_team[(cluster, formation, opponent)] += count
+
+    def move(self, job: JobRow, to: str) -> None:
+        """One job goes from the state `job` says to state `to`."""
+        self.by_state[job.state] -= 1
+        self.by_state[to] += 1
+        was_live, is_live = job.state in LIVE_STATES, to in LIVE_STATES
+        if was_live != is_live:
+            step = 1 if is_live else -1
+            self.live[(job.cluster, job.formation)] += step
+            self.live_by_team[(job.cluster, job.formation, job.opponent)] += step
+
+
+def upgrade(conn: sqlite3.Connection, found: int) -> list[str]:
+    """Bring a database of an older schema to SCHEMA_VERSION; what was done, for the log.
+
+    Inside the caller's transaction. A newer or unknown version is the caller's refusal.
+    """
+    done = []
+    if found < 2:
+        cur = conn.execute(
+            "UPDATE jobs SET state = 'cancelled'"
+            " WHERE state = 'failed' AND last_error = 'cluster finished'"
+        )
+        done.append(f"schema 1 -> 2: {cur.rowcount} jobs of finished clusters now 'cancelled'")
+    conn.execute("INSERT OR REPLACE INTO meta VALUES ('schema', ?)", (str(SCHEMA_VERSION),))
+    return done
