@@ -23,8 +23,8 @@ import time
 import numpy as np
 from scipy import optimize
 
-from cornerfarm.common.stats.beta import diff_hdi, diff_hdi_many, normal_diff_hdi
 from cornerfarm.common.stats.compare import bernoulli_kl, paper_codes
+from cornerfarm.common.stats.difference import diff_hdi, diff_hdi_many, normal_diff_hdi
 from cornerfarm.common.stats.policy import DecisionPolicy
 from cornerfarm.common.stats.simulate import simulate
 

@@ -15,14 +15,16 @@ from cornerfarm.common.errors import BusError, ConfigError, CornerfarmError, Sel
 SUBCOMMAND_MODULES = (
     "cornerfarm.cli.validate_cmd",
     "cornerfarm.cli.farm_cmd",
+    "cornerfarm.cli.watch_cmd",
+    "cornerfarm.cli.demo_cmd",
     "cornerfarm.cli.cluster_cmd",
 )
 """Each module has `register(subparsers)`; it adds its subcommands with a `func` default."""
 MODULE_OF = {
     "validate": "cornerfarm.cli.validate_cmd",
-    **dict.fromkeys(
-        ("coordinator", "worker", "monitor", "table", "plot", "demo"), "cornerfarm.cli.farm_cmd"
-    ),
+    **dict.fromkeys(("coordinator", "worker"), "cornerfarm.cli.farm_cmd"),
+    **dict.fromkeys(("monitor", "table", "plot"), "cornerfarm.cli.watch_cmd"),
+    "demo": "cornerfarm.cli.demo_cmd",
     **dict.fromkeys(("cluster", "select"), "cornerfarm.cli.cluster_cmd"),
 }
 """Which module a subcommand lives in: a worker starting up imports only its own (no scipy)."""

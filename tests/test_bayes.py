@@ -6,10 +6,8 @@ import numpy as np
 import pytest
 
 from cornerfarm.common.errors import InvalidInputError
-from cornerfarm.common.stats.beta import (
-    BetaPosterior,
-    beta_hdi,
-    beta_hdi_many,
+from cornerfarm.common.stats.beta import BetaPosterior, beta_hdi, beta_hdi_many
+from cornerfarm.common.stats.difference import (
     diff_cdf,
     diff_hdi,
     diff_hdi_many,

@@ -7,7 +7,7 @@ import pytest
 
 from cornerfarm.common.errors import InvalidInputError
 from cornerfarm.common.stats.allocation import blocks_schedule, top_two_draws, top_two_many
-from cornerfarm.common.stats.beta import BetaPosterior, beta_hdi, diff_hdi_many
+from cornerfarm.common.stats.beta import BetaPosterior, beta_hdi
 from cornerfarm.common.stats.compare import (
     EQUAL,
     GREATER,
@@ -21,6 +21,7 @@ from cornerfarm.common.stats.compare import (
     interval_codes,
     paper_codes,
 )
+from cornerfarm.common.stats.difference import diff_hdi_many
 from cornerfarm.common.stats.policy import DecisionPolicy
 
 ROPE = (-0.015, 0.015)

@@ -35,12 +35,8 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cornerfarm.common.errors import InvalidInputError
-from cornerfarm.common.stats.beta import (
-    BetaPosterior,
-    beta_hdi_many,
-    diff_hdi_many,
-    normal_diff_hdi,
-)
+from cornerfarm.common.stats.beta import BetaPosterior, beta_hdi_many
+from cornerfarm.common.stats.difference import diff_hdi_many, normal_diff_hdi
 from cornerfarm.common.stats.policy import (
     CheckOrder,
     DecisionPolicy,

@@ -55,8 +55,14 @@ def simulate(
     max_samples: int | None = None,
     exact: bool = False,
     progress: Progress | None = None,
+    paths: NDArray[np.int8] | None = None,
 ) -> Runs:
-    """Play every run of `truth` ((R, K) true rates, columns in name order) to its end."""
+    """Play every run of `truth` ((R, K) true rates, columns in name order) to its end.
+
+    `paths`: (R, K, T) outcomes of each formation's corner kicks, 1 a success, played in
+    order instead of drawn (so the planner can be driven along the very same sample
+    paths); a run that needs more than T kicks of a formation is an error.
+    """
     if per_step < 1 or max_steps < 1 or growth < 0:
         raise InvalidInputError(
             f"per_step and max_steps must be >= 1 and growth >= 0, got {per_step}, "
@@ -69,14 +75,21 @@ def simulate(
     steps = np.zeros(runs, dtype=np.int64)
     over = np.zeros(runs, dtype=bool)
     """Ended at the budget of samples."""
+    cumulative = None
+    if paths is not None:
+        zero = np.zeros((runs, arms, 1), dtype=np.int64)
+        cumulative = np.concatenate([zero, np.cumsum(paths, axis=2)], axis=2)
     for step in range(1, max_steps + 1):
         live = np.flatnonzero((steps == 0) & ~over)
         if live.size == 0:
             break
         active = board.active(policy.goal)[live]
         plays = _plays(policy, rng, n[live], k[live], active, per_step, growth)
-        for arm in range(arms):
-            k[live, arm] += rng.binomial(plays[:, arm], truth[live, arm])
+        if paths is None:
+            for arm in range(arms):
+                k[live, arm] += rng.binomial(plays[:, arm], truth[live, arm])
+        else:
+            k[live] = _successes(cumulative, live, n[live] + plays)
         n[live] += plays
         judge.decide(board, n, k, policy, live, exact)
         done = board.finished(policy.goal)[live]
@@ -87,6 +100,18 @@ def simulate(
             progress(step, max_steps)
     chosen = judge.ranking(board, n, k, policy)[:, 0]
     return Runs(n, k, board, steps, chosen)
+
+
+def _successes(
+    cumulative: NDArray[np.int64], rows: NDArray[np.intp], kicks: NDArray[np.int64]
+) -> NDArray[np.int64]:
+    """Successes among the first `kicks` corner kicks of each formation's path."""
+    if kicks.max(initial=0) >= cumulative.shape[2]:
+        raise InvalidInputError(
+            f"the sample paths hold {cumulative.shape[2] - 1} corner kicks per formation, "
+            f"a run needs {int(kicks.max())}"
+        )
+    return np.take_along_axis(cumulative[rows], kicks[:, :, None], axis=2)[:, :, 0]
 
 
 def _plays(

@@ -1,0 +1,85 @@
+"""The bus options the subcommands share: where to connect, Zenoh settings, the prefix."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from cornerfarm.common.bus import BusConfig
+from cornerfarm.common.errors import InvalidInputError
+
+
+def add_bus_options(p: argparse.ArgumentParser, connect_required: bool) -> None:
+    p.add_argument(
+        "--connect",
+        action="append",
+        default=None,
+        metavar="ENDPOINT",
+        required=connect_required,
+        help="router endpoint, e.g. tcp/10.0.0.5:7447 (repeatable)",
+    )
+    p.add_argument("--prefix", default="cornerfarm", help="key prefix of the farm")
+    p.add_argument(
+        "--zenoh-config",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="a Zenoh JSON5 config file (TLS, user/password, ...)",
+    )
+    p.add_argument(
+        "--cfg",
+        action="append",
+        default=[],
+        metavar="KEY:VALUE",
+        help="a raw Zenoh setting, VALUE in JSON5 (repeatable), e.g. "
+        "transport/auth/usrpwd/user:'\"worker\"'",
+    )
+    p.add_argument(
+        "--lease-ms",
+        type=int,
+        default=None,
+        help="Zenoh link lease: a cut link is noticed after this long",
+    )
+
+
+def overrides(pairs: list[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for pair in pairs:
+        key, sep, value = pair.partition(":")
+        if not sep or not key:
+            raise InvalidInputError(f"--cfg takes KEY:VALUE, got {pair!r}")
+        try:
+            out[key] = json.loads(value)
+        except json.JSONDecodeError:
+            out[key] = value
+    return out
+
+
+def client_bus(args: argparse.Namespace) -> BusConfig:
+    return BusConfig(
+        mode="client",
+        connect=tuple(args.connect or ()),
+        lease_ms=args.lease_ms,
+        config_file=args.zenoh_config,
+        overrides=overrides(args.cfg),
+    )
+
+
+def coordinator_bus(
+    campaign: Any,
+    listen: list[str] | None = None,
+    connect: list[str] | None = None,
+    zenoh_config: Path | None = None,
+) -> BusConfig:
+    bus = campaign.bus
+    mode = "client" if connect else bus.mode
+    return BusConfig(
+        mode=mode,
+        listen=tuple(listen if listen is not None else (bus.listen if mode == "router" else ())),
+        connect=tuple(connect if connect is not None else bus.connect),
+        lease_ms=bus.lease_ms,
+        config_file=zenoh_config or bus.zenoh_config,
+        overrides=bus.zenoh,
+    )

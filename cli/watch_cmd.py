@@ -1,0 +1,164 @@
+"""`cornerfarm monitor`, `table` and `plot`: watching a farm and fetching its results."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from cornerfarm.cli import exitcodes
+from cornerfarm.cli.busopts import add_bus_options, client_bus
+from cornerfarm.common.bus import BusConfig, ask_until_answered, open_session
+from cornerfarm.common.errors import BusError, InvalidInputError
+from cornerfarm.common.keys import Keys
+from cornerfarm.coordinator.table import FORMATS, PER_TEAM_COLUMNS, render
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "monitor",
+        help="watch a farm's progress topics",
+        description="A live dashboard of the progress topics.",
+    )
+    add_bus_options(p, connect_required=True)
+    p.add_argument("--once", action="store_true", help="print the current state and exit")
+    p.add_argument("--json", action="store_true", help="with --once: JSON for scripts")
+    p.set_defaults(func=cmd_monitor)
+
+    p = subparsers.add_parser("table", help="the association table (cluster -> formation)")
+    add_bus_options(p, connect_required=False)
+    p.add_argument("--db", type=Path, default=None, help="read from a campaign database")
+    p.add_argument("--format", choices=FORMATS, default="text")
+    p.add_argument(
+        "--per-team",
+        action="store_true",
+        help="teams whose own best formation differs from their cluster's",
+    )
+    p.add_argument("--out", type=Path, default=None, help="write to a file instead of stdout")
+    p.set_defaults(func=cmd_table)
+
+    p = subparsers.add_parser("plot", help="posterior densities per cluster, HDIs marked")
+    p.add_argument("--db", type=Path, required=True)
+    p.add_argument("--out", type=Path, required=True, help="output directory")
+    p.set_defaults(func=cmd_plot)
+
+
+# -- monitor --------------------------------------------------------------------------
+def snapshot(bus: BusConfig, prefix: str, timeout: float = 5.0) -> dict[str, Any]:
+    """The progress topics as the coordinator answers them now."""
+    keys = Keys(prefix)
+    state: dict[str, Any] = {"summary": None, "clusters": {}, "workers": {}}
+    with open_session(bus) as session:
+        for sample in ask_until_answered(session, keys.progress_all, timeout):
+            file_progress(state, str(sample.key_expr), json.loads(sample.payload.to_bytes()), keys)
+    if state["summary"] is None:
+        raise BusError(f"no coordinator answered on {keys.progress_all} within {timeout:g} s")
+    return state
+
+
+def file_progress(state: dict[str, Any], key: str, body: dict[str, Any], keys: Keys) -> None:
+    """Put one progress sample where the dashboard looks for it."""
+    if key == keys.progress_summary:
+        state["summary"] = body
+    elif key.startswith(f"{keys.prefix}/progress/cluster/"):
+        state["clusters"][body.get("cluster", key.rsplit("/", 1)[-1])] = body
+    elif key.startswith(f"{keys.prefix}/progress/worker-state/"):
+        worker = body.get("worker", key.rsplit("/", 1)[-1])
+        entry = state["workers"].setdefault(worker, {"worker": worker})
+        entry.update({"state": body.get("state"), "spooled": body.get("spooled")})
+    elif key.startswith(f"{keys.prefix}/progress/worker/"):
+        worker = body.get("worker", key.rsplit("/", 1)[-1])
+        state["workers"].setdefault(worker, {"worker": worker}).update(body)
+
+
+def cmd_monitor(args: argparse.Namespace) -> int:
+    from rich.console import Console
+    from rich.live import Live
+
+    from cornerfarm.cli.dashboard import render as render_dashboard
+
+    bus = client_bus(args)
+    if args.once:
+        state = snapshot(bus, args.prefix)
+        if args.json:
+            print(json.dumps(state, indent=2))
+        else:
+            Console().print(render_dashboard(state["summary"], state["clusters"], state["workers"]))
+        return exitcodes.OK
+    keys = Keys(args.prefix)
+    state = {"summary": None, "clusters": {}, "workers": {}}
+    lock = threading.Lock()
+
+    def on_sample(sample: Any) -> None:
+        body = json.loads(sample.payload.to_bytes())
+        with lock:
+            file_progress(state, str(sample.key_expr), body, keys)
+
+    with open_session(bus) as session:
+        session.declare_subscriber(keys.progress_all, on_sample)
+        with Live(render_dashboard(None, {}, {}), refresh_per_second=2) as live:
+            while True:
+                time.sleep(0.5)
+                with lock:
+                    live.update(
+                        render_dashboard(
+                            state["summary"], dict(state["clusters"]), dict(state["workers"])
+                        )
+                    )
+
+
+# -- table and plot -------------------------------------------------------------------
+def cmd_table(args: argparse.Namespace) -> int:
+    from cornerfarm.coordinator.store import Store
+    from cornerfarm.coordinator.table import association_table, per_team_table
+
+    if args.db is None and not args.connect:
+        raise InvalidInputError("table needs --db PATH or --connect ENDPOINT")
+    if args.db is not None:
+        store = Store.read_only(args.db)
+        try:
+            mass = json.loads(store.meta("mass") or "0.95")
+            table = per_team_table(store, mass) if args.per_team else association_table(store, mass)
+        finally:
+            store.close()
+    else:
+        if args.per_team:
+            raise InvalidInputError("--per-team reads the ledger: use --db PATH")
+        table = fetch_table(client_bus(args), args.prefix)
+    text = (
+        render(table, args.format, PER_TEAM_COLUMNS)
+        if args.per_team
+        else render(table, args.format)
+    )
+    if args.out:
+        args.out.write_text(text)
+    else:
+        print(text, end="")
+    return exitcodes.OK if table["rows"] or args.per_team else exitcodes.NOT_FOUND
+
+
+def fetch_table(bus: BusConfig, prefix: str, timeout: float = 5.0) -> dict[str, Any]:
+    keys = Keys(prefix)
+    with open_session(bus) as session:
+        for sample in ask_until_answered(session, keys.table, timeout):
+            return json.loads(sample.payload.to_bytes())
+    raise BusError(f"no coordinator answered on {keys.table} within {timeout:g} s")
+
+
+def cmd_plot(args: argparse.Namespace) -> int:
+    from cornerfarm.coordinator.plots.posteriors import plot_posteriors
+    from cornerfarm.coordinator.store import Store
+
+    store = Store.read_only(args.db)
+    try:
+        for path in plot_posteriors(store, args.out, json.loads(store.meta("mass") or "0.95")):
+            print(path)
+    finally:
+        store.close()
+    return exitcodes.OK
+
+
+# -- demo -----------------------------------------------------------------------------
