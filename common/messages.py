@@ -100,6 +100,18 @@ class Result:
     provenance: dict[str, Any] = field(default_factory=dict)
 
 
+class WorkerState(StrEnum):
+    """What a worker says of itself on `progress/worker-state/ID` (JSON)."""
+
+    STARTING = "starting"
+    RUNNING = "running"
+    DRAINING = "draining"
+    """Takes no new game; finishes and delivers the running ones."""
+    DONE = "done"
+    """Its coordinator's campaign is finished."""
+    STOPPED = "stopped"
+
+
 class AckStatus(StrEnum):
     """What became of a result."""
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from cornerfarm.common.campaign.jobs import job_for
 from cornerfarm.common.campaign.model import Campaign
-from cornerfarm.common.messages import Ack, AckStatus, Job, Result
+from cornerfarm.common.messages import Ack, AckStatus, Job, Result, WorkerState
 from cornerfarm.common.stats.beta import PosteriorSummary
 from cornerfarm.common.stats.compare import Verdict
 from cornerfarm.common.stats.planner import (
@@ -31,7 +31,7 @@ from cornerfarm.coordinator.store import JobRow, JobState, Store
 
 log = logging.getLogger(__name__)
 
-WORKER_STATES = ("starting", "running", "draining", "done", "stopped")
+WORKER_STATES = frozenset(s.value for s in WorkerState)
 REPLAN_EVERY_S = 0.05
 """top-two: a cluster with new results is replanned at most this often (unless starved)."""
 STATUS_REFRESH_S = 1.0
@@ -378,8 +378,8 @@ class Engine:
             state, slots = said.get("state"), said.get("slots")
         except (ValueError, AttributeError):
             return
-        if state in WORKER_STATES:
-            self.worker_states[worker] = state
+        if isinstance(state, str) and state in WORKER_STATES:
+            self.worker_states[worker] = WorkerState(state)
         if isinstance(slots, int) and not isinstance(slots, bool) and 0 <= slots <= 4096:
             self.worker_reported_slots[worker] = slots
 

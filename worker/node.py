@@ -11,15 +11,12 @@ games run out on the coordinator.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import logging
 import os
 import queue
 import signal
 import socket
-import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -34,7 +31,9 @@ from cornerfarm.common import messages
 from cornerfarm.common.bus import MSGPACK, BusConfig, open_session, reply_payload
 from cornerfarm.common.errors import BusError, DecodeError
 from cornerfarm.common.keys import Keys
+from cornerfarm.common.messages import WorkerState
 from cornerfarm.worker.pace import Pace
+from cornerfarm.worker.slot_pool import SlotPool
 from cornerfarm.worker.spool import Spool
 
 log = logging.getLogger(__name__)
@@ -67,14 +66,6 @@ class WorkerOptions:
 
 
 @dataclass
-class _Slot:
-    index: int
-    process: subprocess.Popen[str]
-    job: messages.Job | None = None
-    started: float = 0.0
-
-
-@dataclass
 class _Exchange:
     """The one job request in flight."""
 
@@ -101,7 +92,7 @@ class WorkerNode:
         self.workdir = options.workdir or root / f"cornerfarm-games-{self.id}"
         self.events: queue.Queue[tuple[str, Any]] = queue.Queue()
         """("slot", (index, answer)), ("reply", (token, body)), ("done", token), ("wake", None)."""
-        self.slots: list[_Slot] = []
+        self.slots = SlotPool(self.events)
         self.backlog: deque[messages.Job] = deque()
         """Jobs leased to this worker and not started yet (the prefetch)."""
         self.exchange: _Exchange | None = None
@@ -114,7 +105,7 @@ class WorkerNode:
         self.draining = threading.Event()
         self.stopping = threading.Event()
         self.jobs_taken = 0
-        self.state = "starting"
+        self.state = WorkerState.STARTING
         self.last_renewal = 0.0
         self.last_state: tuple[str, int, int] | None = None
         self.last_state_at = 0.0
@@ -137,74 +128,20 @@ class WorkerNode:
         signal.signal(signal.SIGTERM, on_term)
         signal.signal(signal.SIGINT, on_term)
 
-    # -- slots -------------------------------------------------------------------------
-    def _start_slot(self, index: int) -> _Slot:
-        process = subprocess.Popen(
-            [sys.executable, "-m", "cornerfarm.worker.slot"],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            text=True,
-            bufsize=1,
-            start_new_session=True,
-        )
-        slot = _Slot(index, process)
-        threading.Thread(
-            target=self._read_slot, args=(slot,), daemon=True, name=f"slot-{index}"
-        ).start()
-        return slot
-
-    def _read_slot(self, slot: _Slot) -> None:
-        assert slot.process.stdout is not None
-        for line in slot.process.stdout:
-            try:
-                answer = json.loads(line)
-            except json.JSONDecodeError:
-                answer = {"ok": False, "reason": "garbled slot answer"}
-            self.events.put(("slot", (slot.index, answer)))
-        code = slot.process.wait()
-        died = {"ok": False, "died": True, "reason": f"game process exited with code {code}"}
-        self.events.put(("slot", (slot.index, died)))
-
     def running(self) -> int:
-        return sum(1 for s in self.slots if s.job is not None)
+        return self.slots.running()
 
     def in_hand(self) -> int:
         """Jobs leased to this worker: playing, or waiting for a slot."""
         return self.running() + len(self.backlog)
 
-    def _dispatch(self, slot: _Slot, job: messages.Job) -> None:
-        slot.job = job
-        slot.started = time.monotonic()
-        workdir = self.workdir / f"{job.job_id}-a{job.attempt}"
-        line = json.dumps({"job": messages.job_to_dict(job), "workdir": str(workdir)})
-        assert slot.process.stdin is not None
-        try:
-            slot.process.stdin.write(line + "\n")
-            slot.process.stdin.flush()
-        except (BrokenPipeError, OSError):
-            gone = {"ok": False, "died": True, "reason": "game process was gone"}
-            self.events.put(("slot", (slot.index, gone)))
-        log.info(
-            "worker %s: slot %d plays %s attempt %d (%s vs %s)",
-            self.id,
-            slot.index,
-            job.job_id,
-            job.attempt,
-            job.formation,
-            job.opponent,
-        )
-
     def _take_answer(self, index: int, answer: dict[str, Any]) -> messages.Result | None:
         """The result of the game a slot answered for (the caller spools it)."""
-        slot = self.slots[index]
-        job = slot.job
-        if answer.get("died"):
-            self.slots[index] = self._start_slot(index)
+        job, started = self.slots.finish(index, restart=bool(answer.get("died")))
         if job is None:
             return None
-        self.slots[index].job = None
         if answer.get("ok"):
-            self.pace.game(time.monotonic() - slot.started)
+            self.pace.game(time.monotonic() - started)
         provenance = {
             **answer.get("provenance", {}),
             "worker": self.id,
@@ -315,7 +252,7 @@ class WorkerNode:
         self.starved = exchange.wanted > 0 and exchange.jobs == 0
         if exchange.finished and self.in_hand() == 0:
             if self.options.exit_when_done:
-                self.state = "done"
+                self.state = WorkerState.DONE
             else:
                 self.next_exchange_at = now + FINISHED_RETRY_S
 
@@ -328,7 +265,7 @@ class WorkerNode:
         are long; with short games playing it is answered at once, so that their
         results do not wait behind a long poll.
         """
-        if self.draining.is_set() or self.state == "done":
+        if self.draining.is_set() or self.state == WorkerState.DONE:
             return 0, False
         prefetch, in_hand = self.pace.prefetch(), self.in_hand()
         target = self.options.slots * (1 + prefetch)
@@ -343,7 +280,11 @@ class WorkerNode:
     def _report_state(self, session: zenoh.Session, force: bool = False) -> None:
         """Publish this worker's own state (running, draining, stopped) when it changes,
         its counts at most once a second, and a heartbeat every STATE_HEARTBEAT_S."""
-        state = "draining" if self.draining.is_set() and self.state != "stopped" else self.state
+        state = (
+            WorkerState.DRAINING
+            if self.draining.is_set() and self.state != WorkerState.STOPPED
+            else self.state
+        )
         snapshot = (state, self.running(), len(self.spool))
         now = time.monotonic()
         same_state = self.last_state is not None and self.last_state[0] == state
@@ -368,7 +309,7 @@ class WorkerNode:
         if now - self.last_renewal < max(0.5, self.lease_s / 3):
             return
         self.last_renewal = now
-        held = [s.job for s in self.slots if s.job is not None] + list(self.backlog)
+        held = self.slots.jobs() + list(self.backlog)
         if held:
             jobs = [[job.job_id, job.attempt] for job in held]
             session.put(
@@ -379,7 +320,7 @@ class WorkerNode:
 
     # -- main loop ---------------------------------------------------------------------
     def run(self) -> int:
-        self.slots = [self._start_slot(i) for i in range(self.options.slots)]
+        self.slots.start(self.options.slots)
         try:
             session = self._connect()
             if session is None:
@@ -394,13 +335,13 @@ class WorkerNode:
                     ", ".join(self.options.backends),
                     len(self.spool),
                 )
-                self.state = "running"
+                self.state = WorkerState.RUNNING
                 self._loop(session)
-                self.state = "stopped"
+                self.state = WorkerState.STOPPED
                 self._report_state(session, force=True)
                 token.undeclare()
         finally:
-            self._stop_slots()
+            self.slots.stop()
             self.spool.close()
         log.info("worker %s: stopped (%d jobs played)", self.id, self.jobs_taken)
         return 0
@@ -419,7 +360,7 @@ class WorkerNode:
                 due = self.spool.due(time.time())
                 if want or due:
                     self._send_exchange(session, due, want, hold)
-            winding_down = self.draining.is_set() or self.state == "done"
+            winding_down = self.draining.is_set() or self.state == WorkerState.DONE
             if winding_down and self.exchange is None and self._may_exit():
                 return
             self._renew(session)
@@ -431,9 +372,20 @@ class WorkerNode:
         return 0.5
 
     def _feed_slots(self) -> None:
-        for slot in self.slots:
-            if slot.job is None and self.backlog:
-                self._dispatch(slot, self.backlog.popleft())
+        for slot in self.slots.free():
+            if not self.backlog:
+                break
+            job = self.backlog.popleft()
+            self.slots.dispatch(slot, job, self.workdir / f"{job.job_id}-a{job.attempt}")
+            log.info(
+                "worker %s: slot %d plays %s attempt %d (%s vs %s)",
+                self.id,
+                slot.index,
+                job.job_id,
+                job.attempt,
+                job.formation,
+                job.opponent,
+            )
 
     def _wait(self, timeout: float) -> None:
         """Handle the next event (waiting up to `timeout`) and every one already queued."""
@@ -492,17 +444,3 @@ class WorkerNode:
             )
             return True
         return False
-
-    def _stop_slots(self) -> None:
-        for slot in self.slots:
-            if slot.process.poll() is None:
-                try:
-                    if slot.process.stdin:
-                        slot.process.stdin.close()
-                    if slot.job is not None:
-                        os.killpg(slot.process.pid, signal.SIGTERM)
-                    slot.process.wait(timeout=10)
-                except (subprocess.TimeoutExpired, ProcessLookupError, OSError):
-                    with contextlib.suppress(ProcessLookupError):
-                        os.killpg(slot.process.pid, signal.SIGKILL)
-                    slot.process.wait()

@@ -1,0 +1,119 @@
+"""A worker's game slots: one process each (`worker.slot`), and which job each plays.
+
+A slot's process reports on its own thread; its answers, and its death, reach the
+worker's one event queue as ("slot", (index, answer)). A slot whose process died is
+started again when its answer is taken.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import queue
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from cornerfarm.common import messages
+
+STOP_WAIT_S = 10.0
+"""How long a stopping slot has to end its game before its process group is killed."""
+
+
+@dataclass
+class GameSlot:
+    index: int
+    process: subprocess.Popen[str]
+    job: messages.Job | None = None
+    started: float = 0.0
+
+
+class SlotPool:
+    """The slots of one worker."""
+
+    def __init__(self, events: queue.Queue[tuple[str, Any]]) -> None:
+        self.events = events
+        self.slots: list[GameSlot] = []
+
+    def start(self, count: int) -> None:
+        self.slots = [self._start(i) for i in range(count)]
+
+    def _start(self, index: int) -> GameSlot:
+        process = subprocess.Popen(
+            [sys.executable, "-m", "cornerfarm.worker.slot"],
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            text=True,
+            bufsize=1,
+            start_new_session=True,
+        )
+        slot = GameSlot(index, process)
+        threading.Thread(target=self._read, args=(slot,), daemon=True, name=f"slot-{index}").start()
+        return slot
+
+    def _read(self, slot: GameSlot) -> None:
+        assert slot.process.stdout is not None
+        for line in slot.process.stdout:
+            try:
+                answer = json.loads(line)
+            except json.JSONDecodeError:
+                answer = {"ok": False, "reason": "garbled slot answer"}
+            self.events.put(("slot", (slot.index, answer)))
+        code = slot.process.wait()
+        died = {"ok": False, "died": True, "reason": f"game process exited with code {code}"}
+        self.events.put(("slot", (slot.index, died)))
+
+    def running(self) -> int:
+        return sum(1 for s in self.slots if s.job is not None)
+
+    def jobs(self) -> list[messages.Job]:
+        """The jobs being played."""
+        return [s.job for s in self.slots if s.job is not None]
+
+    def free(self) -> list[GameSlot]:
+        return [s for s in self.slots if s.job is None]
+
+    def dispatch(self, slot: GameSlot, job: messages.Job, workdir: Path) -> None:
+        """Hand `job` to a free slot; a slot whose process is gone answers that at once."""
+        slot.job = job
+        slot.started = time.monotonic()
+        line = json.dumps({"job": messages.job_to_dict(job), "workdir": str(workdir)})
+        assert slot.process.stdin is not None
+        try:
+            slot.process.stdin.write(line + "\n")
+            slot.process.stdin.flush()
+        except (BrokenPipeError, OSError):
+            gone = {"ok": False, "died": True, "reason": "game process was gone"}
+            self.events.put(("slot", (slot.index, gone)))
+
+    def finish(self, index: int, restart: bool) -> tuple[messages.Job | None, float]:
+        """The job slot `index` played and when it started; the slot is free again
+        (and started anew if its process died)."""
+        slot = self.slots[index]
+        job, started = slot.job, slot.started
+        slot.job = None
+        if restart:
+            self.slots[index] = self._start(index)
+        return job, started
+
+    def stop(self) -> None:
+        """End every slot: idle ones by closing their input, playing ones by SIGTERM to
+        their process group, and SIGKILL for any that does not end in time."""
+        for slot in self.slots:
+            if slot.process.poll() is None:
+                try:
+                    if slot.process.stdin:
+                        slot.process.stdin.close()
+                    if slot.job is not None:
+                        os.killpg(slot.process.pid, signal.SIGTERM)
+                    slot.process.wait(timeout=STOP_WAIT_S)
+                except (subprocess.TimeoutExpired, ProcessLookupError, OSError):
+                    with contextlib.suppress(ProcessLookupError):
+                        os.killpg(slot.process.pid, signal.SIGKILL)
+                    slot.process.wait()
