@@ -5,11 +5,14 @@
 
 from __future__ import annotations
 
+import json
 import sqlite3
 from collections import Counter
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
+
+from cornerfarm.common.campaign.model import Campaign
 
 SCHEMA_VERSION = 2
 """1: a job dropped when its cluster finished was state 'failed' with last_error
@@ -154,3 +157,40 @@ def upgrade(conn: sqlite3.Connection, found: int) -> list[str]:
         done.append(f"schema 1 -> 2: {cur.rowcount} jobs of finished clusters now 'cancelled'")
     conn.execute("INSERT OR REPLACE INTO meta VALUES ('schema', ?)", (str(SCHEMA_VERSION),))
     return done
+
+
+def write_campaign(conn: sqlite3.Connection, campaign: Campaign, created: float) -> None:
+    """A new database's first rows: the campaign's meta, formations, opponents and empty
+    posteriors (inside the caller's transaction)."""
+
+    def set_meta(key: str, value: str) -> None:
+        conn.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, value))
+
+    set_meta("schema", str(SCHEMA_VERSION))
+    set_meta("campaign", campaign.name)
+    set_meta("fingerprint", campaign.fingerprint)
+    set_meta("created", str(created))
+    set_meta("prior", json.dumps(list(campaign.decision.prior)))
+    set_meta("mass", json.dumps(campaign.decision.mass))
+    for i, f in enumerate(campaign.formations):
+        conn.execute("INSERT INTO formations VALUES (?, ?, ?)", (f.name, i, json.dumps(f.spec)))
+    for i, o in enumerate((*campaign.opponents, *campaign.members)):
+        conn.execute(
+            "INSERT INTO opponents VALUES (?, ?, ?, ?, ?, ?, ?)",
+            (
+                o.name,
+                o.cluster,
+                i,
+                json.dumps(o.spec),
+                json.dumps(list(o.distribution)) if o.distribution else None,
+                o.corners,
+                1 if i < len(campaign.opponents) else 0,
+            ),
+        )
+    if campaign.partition is not None:
+        set_meta("partition", json.dumps(campaign.partition))
+    if campaign.threshold is not None:
+        set_meta("threshold", json.dumps(campaign.threshold))
+    for cluster in campaign.clusters:
+        for f in campaign.formations:
+            conn.execute("INSERT INTO posteriors VALUES (?, ?, 0, 0, 0)", (cluster, f.name))

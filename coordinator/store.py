@@ -35,6 +35,7 @@ from cornerfarm.coordinator.schema import (  # noqa: F401 (the store's API)
     JobState,
     LedgerEntry,
     upgrade,
+    write_campaign,
 )
 
 log = logging.getLogger(__name__)
@@ -125,38 +126,7 @@ class Store:
 
     def _initialise(self, campaign: Campaign) -> None:
         with self.transaction():
-            self.set_meta("schema", str(SCHEMA_VERSION))
-            self.set_meta("campaign", campaign.name)
-            self.set_meta("fingerprint", campaign.fingerprint)
-            self.set_meta("created", str(time.time()))
-            self.set_meta("prior", json.dumps(list(campaign.decision.prior)))
-            self.set_meta("mass", json.dumps(campaign.decision.mass))
-            for i, f in enumerate(campaign.formations):
-                self.conn.execute(
-                    "INSERT INTO formations VALUES (?, ?, ?)", (f.name, i, json.dumps(f.spec))
-                )
-            for i, o in enumerate((*campaign.opponents, *campaign.members)):
-                self.conn.execute(
-                    "INSERT INTO opponents VALUES (?, ?, ?, ?, ?, ?, ?)",
-                    (
-                        o.name,
-                        o.cluster,
-                        i,
-                        json.dumps(o.spec),
-                        json.dumps(list(o.distribution)) if o.distribution else None,
-                        o.corners,
-                        1 if i < len(campaign.opponents) else 0,
-                    ),
-                )
-            if campaign.partition is not None:
-                self.set_meta("partition", json.dumps(campaign.partition))
-            if campaign.threshold is not None:
-                self.set_meta("threshold", json.dumps(campaign.threshold))
-            for cluster in campaign.clusters:
-                for f in campaign.formations:
-                    self.conn.execute(
-                        "INSERT INTO posteriors VALUES (?, ?, 0, 0, 0)", (cluster, f.name)
-                    )
+            write_campaign(self.conn, campaign, created=time.time())
 
     @contextmanager
     def transaction(self) -> Iterator[None]:

@@ -138,3 +138,46 @@ def test_in_memory_job_counts_follow_every_write(tmp_path: Path, campaign) -> No
         ).fetchall()
     )
     assert again.in_flight("A") == in_flight
+
+
+def _as_schema_1(path: Path) -> None:
+    """Rewrite a database as schema 1 wrote it: a cancelled job was 'failed'."""
+    conn = sqlite3.connect(path)
+    with conn:
+        conn.execute(
+            "UPDATE jobs SET state = 'failed' WHERE state = 'cancelled'"
+            " AND last_error = 'cluster finished'"
+        )
+        conn.execute("UPDATE meta SET value = '1' WHERE key = 'schema'")
+    conn.close()
+
+
+def test_a_schema_1_database_is_upgraded_on_resume(tmp_path: Path, campaign, caplog) -> None:
+    path = tmp_path / "s.db"
+    store = Store.create_or_resume(path, campaign)
+    with store.transaction():
+        broken = store.lease(store.add_job("A", "F1", "a1", 7, False, 0.0), "w1", 60.0, 0.0)
+        store.give_up(broken, "player crashed", 1.0)
+        store.add_job("A", "F2", "a1", 7, False, 1.0)
+        store.add_job("A", "F2", "a2", 7, False, 1.0)
+        assert store.cancel_queued("A", 2.0) == 2
+    store.close()
+    _as_schema_1(path)
+    with caplog.at_level("WARNING"):
+        store = Store.create_or_resume(path, campaign)
+    assert "schema 1 -> 2: 2 jobs" in caplog.text
+    assert store.meta("schema") == "2"
+    assert store.counts_by_state() == {"cancelled": 2, "failed": 1}
+    assert store.given_up_by_team("A") == {("F1", "a1"): 1}  # the cancelled ones are not
+    store.close()
+
+
+def test_a_database_of_a_newer_schema_is_refused(tmp_path: Path, campaign) -> None:
+    path = tmp_path / "s.db"
+    Store.create_or_resume(path, campaign).close()
+    conn = sqlite3.connect(path)
+    with conn:
+        conn.execute("UPDATE meta SET value = '99' WHERE key = 'schema'")
+    conn.close()
+    with pytest.raises(StoreError, match=r"schema '99'.*schemas 1 to 2"):
+        Store.create_or_resume(path, campaign)

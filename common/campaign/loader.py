@@ -34,6 +34,7 @@ from cornerfarm.common.campaign.model import (
     Opponent,
 )
 from cornerfarm.common.errors import ConfigError, InvalidInputError
+from cornerfarm.common.opponents.clusters_file import load_clusters
 from cornerfarm.common.stats.policy import DecisionPolicy
 from cornerfarm.common.yamlsource import KeyPath, ProblemReader, load_with_lines
 
@@ -190,9 +191,6 @@ class _Reader(ProblemReader):
         if not isinstance(data, str):
             self.problem(("clusters_from",), f"expected the path of a clusters file, got {data!r}")
             return None
-        # Imported here: clustering needs scipy, which a worker reading its campaign does not.
-        from cornerfarm.common.opponents.clustering import load_clusters
-
         path = Path(data) if Path(data).is_absolute() else self.source.parent / data
         try:
             return load_clusters(path)

@@ -1,0 +1,229 @@
+"""The clusters file: the Clusterer's output, and what a campaign reads with `clusters_from:`.
+
+YAML, one team a line, distributions at full float precision. It always carries the
+partition, so a Selector can redo a distribution from a new log. Reading it reports
+every problem with the file, the line and the key. No scipy here: a worker or a
+campaign that reads a clusters file does not pay for the clustering.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from cornerfarm.common.errors import ConfigError
+from cornerfarm.common.opponents.distributions import PLAYERS, TeamDistribution, Unplaced
+from cornerfarm.common.opponents.partition import Partition, default_partition
+from cornerfarm.common.yamlsource import KeyPath, ProblemReader, load_with_lines
+
+METHODS = ("complete", "average", "single", "weighted")
+"""Linkages that need no Euclidean embedding (centroid, median and ward do)."""
+DEFAULT_METHOD = "complete"
+DEFAULT_THRESHOLD = 3.0
+"""Metres of mean EMD: two set-ups whose players stand 3 m apart on average are alike."""
+MASS_TOLERANCE = 1e-6
+CLUSTER_KEYS = {"threshold", "method", "partition", "clusters", "unplaced"}
+
+
+@dataclass(frozen=True)
+class Cluster:
+    """A named group of teams with similar defending set-ups."""
+
+    name: str
+    teams: tuple[TeamDistribution, ...]
+
+    @property
+    def team_names(self) -> tuple[str, ...]:
+        return tuple(team.name for team in self.teams)
+
+
+@dataclass(frozen=True)
+class ClusterSet:
+    """The clusters file: how it was made, the partition, the clusters, the unplaced."""
+
+    threshold: float
+    method: str
+    partition: Partition
+    clusters: tuple[Cluster, ...]
+    unplaced: tuple[Unplaced, ...] = ()
+
+    def cluster_of(self, team: str) -> Cluster | None:
+        for cluster in self.clusters:
+            if team in cluster.team_names:
+                return cluster
+        return None
+
+
+def clusters_to_dict(cluster_set: ClusterSet) -> dict[str, Any]:
+    partition = cluster_set.partition.to_dict()
+    return {
+        "threshold": cluster_set.threshold,
+        "method": cluster_set.method,
+        "partition": {
+            "blocks": [_Flow(block) for block in partition["blocks"]],
+            "rest": _Flow(partition["rest"]),
+        },
+        "clusters": [
+            {
+                "name": cluster.name,
+                "teams": [
+                    _Flow(name=t.name, corners=t.corners, distribution=list(t.distribution))
+                    for t in cluster.teams
+                ],
+            }
+            for cluster in cluster_set.clusters
+        ],
+        "unplaced": [_Flow(name=u.name, reason=u.reason) for u in cluster_set.unplaced],
+    }
+
+
+class _Flow(dict[str, Any]):
+    """A mapping written on one line ({name: ..., ...}) in the clusters file."""
+
+
+class _Dumper(yaml.SafeDumper):
+    pass
+
+
+_Dumper.add_representer(
+    _Flow, lambda dumper, data: dumper.represent_mapping("tag:yaml.org,2002:map", data, True)
+)
+
+
+def dump_clusters(cluster_set: ClusterSet, path: str | Path) -> None:
+    """Write the clusters file (YAML, distributions at full float precision)."""
+    text = yaml.dump(
+        clusters_to_dict(cluster_set),
+        Dumper=_Dumper,
+        sort_keys=False,
+        default_flow_style=False,
+        width=100,
+    )
+    Path(path).write_text(text, encoding="utf-8")
+
+
+def load_clusters(path: str | Path) -> ClusterSet:
+    """Read and validate a clusters file; ConfigError lists every problem with file and key."""
+    source = Path(path)
+    data, lines = load_with_lines(source)
+    return _Reader(source, lines).cluster_set(data)
+
+
+class _Reader(ProblemReader):
+    def cluster_set(self, data: Any) -> ClusterSet:
+        if not isinstance(data, dict):
+            raise ConfigError(f"{self.source}: expected a mapping with 'clusters'")
+        for key in sorted(set(data) - CLUSTER_KEYS):
+            self.problem((key,), f"unknown key; expected one of {sorted(CLUSTER_KEYS)}")
+        threshold = data.get("threshold", DEFAULT_THRESHOLD)
+        if not _number(threshold) or threshold < 0:
+            self.problem(("threshold",), f"expected a number >= 0, got {threshold!r}")
+            threshold = DEFAULT_THRESHOLD
+        method = data.get("method", DEFAULT_METHOD)
+        if method not in METHODS:
+            self.problem(("method",), f"expected one of {', '.join(METHODS)}, got {method!r}")
+            method = DEFAULT_METHOD
+        partition = default_partition()
+        if "partition" in data:
+            try:
+                partition = Partition.from_dict(data["partition"], f"{self.source}: partition")
+            except ConfigError as exc:
+                self.problems.extend(exc.problems)
+        clusters = self.clusters(data.get("clusters"), partition)
+        unplaced = self.unplaced(data.get("unplaced", []))
+        if self.problems:
+            raise ConfigError(self.problems)
+        return ClusterSet(float(threshold), method, partition, clusters, unplaced)
+
+    def clusters(self, raw: Any, partition: Partition) -> tuple[Cluster, ...]:
+        if not isinstance(raw, list):
+            self.problem(("clusters",), "expected a list of {name, teams}")
+            return ()
+        clusters: list[Cluster] = []
+        seen_teams: set[str] = set()
+        seen_clusters: set[str] = set()
+        for index, entry in enumerate(raw):
+            key: KeyPath = ("clusters", index)
+            if not isinstance(entry, dict) or set(entry) != {"name", "teams"}:
+                self.problem(key, "expected {name: TEXT, teams: [...]}")
+                continue
+            name = entry["name"]
+            if not isinstance(name, str) or not name or name in seen_clusters:
+                self.problem((*key, "name"), f"expected a new non-empty text, got {name!r}")
+                continue
+            seen_clusters.add(name)
+            teams = []
+            if not isinstance(entry["teams"], list) or not entry["teams"]:
+                self.problem((*key, "teams"), "expected a non-empty list of teams")
+                continue
+            for t_index, raw_team in enumerate(entry["teams"]):
+                team = self.team(raw_team, (*key, "teams", t_index), partition)
+                if team is None:
+                    continue
+                if team.name in seen_teams:
+                    self.problem((*key, "teams", t_index), f"team {team.name!r} is listed twice")
+                    continue
+                seen_teams.add(team.name)
+                teams.append(team)
+            clusters.append(Cluster(name, tuple(teams)))
+        return tuple(clusters)
+
+    def team(self, raw: Any, key: KeyPath, partition: Partition) -> TeamDistribution | None:
+        if not isinstance(raw, dict) or "name" not in raw:
+            self.problem(key, "expected {name: TEXT, corners: N, distribution: [...]}")
+            return None
+        for extra in sorted(set(raw) - {"name", "corners", "distribution"}):
+            self.problem((*key, extra), "unknown key; expected name, corners, distribution")
+        name = raw["name"]
+        if not isinstance(name, str) or not name:
+            self.problem((*key, "name"), f"expected a non-empty text, got {name!r}")
+            return None
+        corners = raw.get("corners", 0)
+        if not isinstance(corners, int) or isinstance(corners, bool) or corners < 0:
+            self.problem((*key, "corners"), f"expected a whole number >= 0, got {corners!r}")
+            corners = 0
+        distribution = raw.get("distribution")
+        values: tuple[float, ...] = ()
+        if distribution is not None:
+            if (
+                not isinstance(distribution, list)
+                or len(distribution) != partition.size
+                or not all(_number(v) and v >= 0 for v in distribution)
+            ):
+                self.problem(
+                    (*key, "distribution"),
+                    f"expected {partition.size} numbers >= 0 (one per block of the partition)",
+                )
+                return None
+            if abs(sum(distribution) - PLAYERS) > MASS_TOLERANCE * PLAYERS:
+                self.problem(
+                    (*key, "distribution"),
+                    f"expected numbers summing to {PLAYERS}, got {sum(distribution):.6g}",
+                )
+                return None
+            values = tuple(float(v) for v in distribution)
+        return TeamDistribution(name, corners, values)
+
+    def unplaced(self, raw: Any) -> tuple[Unplaced, ...]:
+        if not isinstance(raw, list):
+            self.problem(("unplaced",), "expected a list of {name, reason}")
+            return ()
+        out = []
+        for index, entry in enumerate(raw):
+            if (
+                not isinstance(entry, dict)
+                or not isinstance(entry.get("name"), str)
+                or not isinstance(entry.get("reason", ""), str)
+            ):
+                self.problem(("unplaced", index), "expected {name: TEXT, reason: TEXT}")
+                continue
+            out.append(Unplaced(entry["name"], entry.get("reason", "")))
+        return tuple(out)
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
