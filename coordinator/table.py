@@ -10,9 +10,12 @@ import csv
 import io
 import json
 from collections.abc import Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from cornerfarm.coordinator.store import Store
+
+if TYPE_CHECKING:
+    from cornerfarm.common.stats.beta import PosteriorSummary
 
 FORMATS = ("text", "csv", "json", "markdown")
 COLUMNS = ("cluster", "formation", "mean", "hdi_lo", "hdi_hi", "ratio", "games", "status", "reason")
@@ -39,10 +42,8 @@ def _prior(store: Store) -> tuple[float, float]:
 
 def association_table(store: Store, mass: float = 0.95) -> dict[str, Any]:
     """Rows for every cluster: its association when finished, its leader while running."""
-    from cornerfarm.common.stats.beta import beta_hdi  # scipy: only when a table is built
-
     finished = {row.cluster: row for row in store.association()}
-    a, b = _prior(store)
+    prior = _prior(store)
     posteriors = store.posteriors()
     rows: list[dict[str, Any]] = []
     for cluster in store.clusters():
@@ -62,20 +63,23 @@ def association_table(store: Store, mass: float = 0.95) -> dict[str, Any]:
                 }
             )
             continue
-        arms = [(f, g, n, k) for (c, f), (g, n, k) in posteriors.items() if c == cluster]
-        means = sorted(((a + k) / (a + b + n), f, g, n, k) for f, g, n, k in arms)[::-1]
-        mean, formation, _, n, k = means[0]
-        lo, hi = beta_hdi(a + k, b + n - k, mass)
-        ratio = mean / means[1][0] if len(means) > 1 and means[1][0] > 0 else None
+        arms = {
+            f: _summary(prior, counts, mass)
+            for (c, f), counts in posteriors.items()
+            if c == cluster
+        }
+        order = sorted(arms, key=lambda f: (arms[f].mean, f), reverse=True)
+        leader = arms[order[0]]
+        second = arms[order[1]].mean if len(order) > 1 else 0.0
         rows.append(
             {
                 "cluster": cluster,
-                "formation": formation,
-                "mean": mean,
-                "hdi_lo": lo,
-                "hdi_hi": hi,
-                "ratio": ratio,
-                "games": sum(x[2] for x in means),
+                "formation": order[0],
+                "mean": leader.mean,
+                "hdi_lo": leader.hdi[0],
+                "hdi_hi": leader.hdi[1],
+                "ratio": leader.mean / second if second > 0 else None,
+                "games": sum(p.games for p in arms.values()),
                 "status": "running",
                 "reason": "current leader",
             }
@@ -95,46 +99,50 @@ def per_team_table(store: Store, mass: float = 0.95) -> dict[str, Any]:
 
     Per-team posteriors come straight from the ledger (every game names its opponent).
     """
-    from cornerfarm.common.stats.beta import beta_hdi  # scipy: only when a table is built
-
-    a, b = _prior(store)
+    prior = _prior(store)
     selected = {row["cluster"]: row["formation"] for row in association_table(store, mass)["rows"]}
     sums = store.per_team_sums()
     rows: list[dict[str, Any]] = []
     for team, cluster in store.opponents():
-        arms = {f: (g, n, k) for (c, o, f), (g, n, k) in sums.items() if o == team and c == cluster}
+        arms = {
+            f: _summary(prior, counts, mass)
+            for (c, o, f), counts in sums.items()
+            if o == team and c == cluster
+        }
         if not arms or cluster not in selected:
             continue
-
-        def mean(f: str, arms: dict[str, tuple[int, int, int]] = arms) -> float:
-            _, n, k = arms.get(f, (0, 0, 0))
-            return (a + k) / (a + b + n)
-
-        best = max(arms, key=mean)
+        best = max(arms, key=lambda f, arms=arms: arms[f].mean)
         chosen = selected[cluster]
         if best == chosen:
             continue
-        _, n1, k1 = arms.get(chosen, (0, 0, 0))
-        _, n2, k2 = arms[best]
-        lo1, hi1 = beta_hdi(a + k1, b + n1 - k1, mass)
-        lo2, hi2 = beta_hdi(a + k2, b + n2 - k2, mass)
+        mine = arms.get(chosen) or _summary(prior, (0, 0, 0), mass)
+        theirs = arms[best]
         rows.append(
             {
                 "team": team,
                 "cluster": cluster,
                 "selected": chosen,
-                "selected_mean": mean(chosen),
-                "selected_hdi_lo": lo1,
-                "selected_hdi_hi": hi1,
+                "selected_mean": mine.mean,
+                "selected_hdi_lo": mine.hdi[0],
+                "selected_hdi_hi": mine.hdi[1],
                 "best": best,
-                "best_mean": mean(best),
-                "best_hdi_lo": lo2,
-                "best_hdi_hi": hi2,
-                "ratio": mean(best) / mean(chosen),
-                "games": sum(g for g, _, _ in arms.values()),
+                "best_mean": theirs.mean,
+                "best_hdi_lo": theirs.hdi[0],
+                "best_hdi_hi": theirs.hdi[1],
+                "ratio": theirs.mean / mine.mean,
+                "games": sum(p.games for p in arms.values()),
             }
         )
     return {"campaign": store.meta("campaign"), "rows": rows}
+
+
+def _summary(
+    prior: tuple[float, float], counts: tuple[int, int, int], mass: float
+) -> PosteriorSummary:
+    # scipy (for the HDI) only when a table is built: a worker imports this module's FORMATS.
+    from cornerfarm.common.stats.beta import PosteriorSummary
+
+    return PosteriorSummary.of(prior, *counts, mass)
 
 
 def render(table: dict[str, Any], fmt: str, columns: Sequence[str] = COLUMNS) -> str:

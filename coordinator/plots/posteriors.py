@@ -12,7 +12,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from scipy import stats
 
-from cornerfarm.common.stats.beta import beta_hdi
+from cornerfarm.common.stats.beta import PosteriorSummary
 from cornerfarm.coordinator.store import Store
 
 
@@ -59,11 +59,12 @@ def _draw_cluster(
         highs.append(stats.beta.ppf(1 - 1e-4, a0 + k, b0 + n - k))
     x = np.linspace(max(0.0, min(lows) - 0.02), min(1.0, max(highs) + 0.02), 800)
     for formation, n, k in arms:
-        a, b = a0 + k, b0 + n - k
+        posterior = PosteriorSummary.of((a0, b0), 0, n, k, mass)
+        a, b = posterior.alpha, posterior.beta
         density = stats.beta.pdf(x, a, b)
         label = f"{formation}: Beta({a:g}, {b:g})" + ("  best" if formation == best else "")
         (line,) = ax.plot(x, density, lw=2 if formation == best else 1.3, label=label)
-        lo, hi = beta_hdi(a, b, mass)
+        lo, hi = posterior.hdi
         inside = (x >= lo) & (x <= hi)
         ax.fill_between(x[inside], density[inside], alpha=0.15, color=line.get_color())
     ax.set_title(f"cluster {cluster}")
