@@ -1,8 +1,9 @@
 """The rcss backend's settings: `backend.params` and the team entries of a campaign.
 
-`check_spec` is what the campaign loader calls; it checks shape only (types, names,
-placeholders), because the campaign is read where the binaries need not be. Whether a
-machine can run a game is `missing()`'s question, asked on the worker.
+The shapes of these entries are the job specification's (`common/campaign/rcss_spec.py`,
+which the campaign loader checks); here they are resolved on the worker, with $ENV
+expanded and defaults filled in. Whether a machine can run a game is `missing()`'s
+question, asked on the worker.
 
 backend.params keys (all optional):
   rcssserver        path or name of the server binary (env CORNERFARM_RCSSSERVER wins)
