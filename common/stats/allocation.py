@@ -6,7 +6,8 @@ only between rounds, as in the paper's experiments (M = 10 or 60).
 top-two (Russo 2016, "Simple Bayesian algorithms for best arm identification"): draw a
 success rate for each active formation from its posterior; with probability beta play
 the formation whose draw is highest (the leader), otherwise play a challenger: the
-highest of a fresh draw that is not led by the same formation. Over time each formation
+highest of a fresh draw that is not led by the same formation (with two formations in,
+that is the other one). Over time each formation
 gets close to the share of games that identifies the best one fastest, instead of the
 equal share that blocks give. Randomness comes only from the generator passed in.
 """
@@ -79,7 +80,15 @@ def top_two_many(
     leader = np.argmax(masked, axis=1)
     choice = leader.copy()
     want = rng.random(a.shape[0]) >= beta
-    pending = want & (active.sum(axis=1) > 1)
+    count = active.sum(axis=1)
+    # With two formations in, re-drawing until the other one leads ends on the other one:
+    # take it at once (the same distribution, without the re-draws).
+    pair = np.flatnonzero(want & (count == 2))
+    if pair.size:
+        others = active[pair].copy()
+        others[np.arange(pair.size), leader[pair]] = False
+        choice[pair] = np.argmax(others, axis=1)
+    pending = want & (count > 2)
     for _ in range(CHALLENGER_REDRAWS):
         if not pending.any():
             break
