@@ -26,3 +26,17 @@ def transaction(conn: sqlite3.Connection, immediate: bool = False) -> Iterator[N
         conn.execute("ROLLBACK")
         raise
     conn.execute("COMMIT")
+
+
+@contextmanager
+def savepoint(conn: sqlite3.Connection, name: str = "event") -> Iterator[None]:
+    """A nested transaction inside the current one: an exception inside undoes only what
+    was written inside (ROLLBACK TO), then re-raises; the outer transaction goes on."""
+    conn.execute(f"SAVEPOINT {name}")
+    try:
+        yield
+    except BaseException:
+        conn.execute(f"ROLLBACK TO {name}")
+        conn.execute(f"RELEASE {name}")
+        raise
+    conn.execute(f"RELEASE {name}")

@@ -36,6 +36,8 @@ REPLAN_EVERY_S = 0.05
 """top-two: a cluster with new results is replanned at most this often (unless starved)."""
 STATUS_REFRESH_S = 1.0
 """blocks: a cluster with games in flight is replanned this often, for its statuses."""
+MAX_PROVENANCE_BYTES = 64 * 1024
+"""A result's provenance as stored (JSON): a real game's is about 5 KiB."""
 MAX_RENEWAL_ENTRIES = 1024
 """No worker plays more games at once than this; a longer renewal is refused."""
 RATE_WINDOW_S = 300.0
@@ -330,8 +332,9 @@ class Engine:
             return refuse("cluster, formation or opponent do not match the job")
         if not result.ok:
             return self._failed(job, result.reason or "game failed", now)
-        if result.n < 0 or result.k < 0 or result.k > result.n:
-            return refuse(f"impossible counts n={result.n}, k={result.k}")
+        problem = result_problem(result, self.campaign.games.corner_kicks)
+        if problem is not None:
+            return refuse(problem)
         self.store.fold(
             job, result.n, result.k, result.outcomes, result.worker, result.provenance, now
         )
@@ -386,3 +389,27 @@ class Engine:
     def slots_of(self, worker: str) -> int:
         """A worker's game slots (what it reports; else what it asks for at once)."""
         return self.worker_reported_slots.get(worker, self.worker_slots.get(worker, 0))
+
+
+def result_problem(result: Result, corner_kicks: int) -> str | None:
+    """Why a well-formed result of a successful game cannot be folded, or None.
+
+    Its counts must be possible for the job: at most the job's corner kicks, successes
+    among them, outcome counts non-negative and no more than the corner kicks; its
+    provenance must be JSON (what the ledger stores) of a bounded size.
+    """
+    n, k = result.n, result.k
+    if not 0 <= n <= corner_kicks:
+        return f"impossible counts n={n}: the job stages {corner_kicks} corner kicks"
+    if not 0 <= k <= n:
+        return f"impossible counts n={n}, k={k}"
+    counts = list(result.outcomes.values())
+    if any(c < 0 for c in counts) or sum(counts) > n:
+        return f"impossible outcome counts {result.outcomes} for n={n}"
+    try:
+        size = len(json.dumps(result.provenance, allow_nan=False))
+    except (TypeError, ValueError) as exc:
+        return f"provenance is not plain JSON: {exc}"
+    if size > MAX_PROVENANCE_BYTES:
+        return f"provenance of {size} bytes (at most {MAX_PROVENANCE_BYTES})"
+    return None

@@ -41,6 +41,13 @@ FINISH_GRACE_S = 30.0
 FINISHED_LINGER_S = 2 * LONG_POLL_S + 3.0
 """After the end, keep answering "finished" this long so workers waiting for it hear it."""
 MAX_BATCH = 512
+QUERY_EVENTS = frozenset({"jobs", "result", "table", "progress", "select"})
+"""Events that are Zenoh queries: a failure answers them with an error reply."""
+MAX_REQUEST_SLOTS = 4096
+"""No worker asks for more jobs at once (slots plus prefetch)."""
+MAX_REQUEST_RESULTS = 1024
+"""Results one job request may carry (a worker sends at most 64)."""
+MAX_REQUEST_BACKENDS = 16
 MAX_RENEWAL_BYTES = 64 * 1024
 """A renewal of MAX_RENEWAL_ENTRIES jobs takes about 16 KiB; anything much larger is junk."""
 
@@ -167,7 +174,7 @@ class CoordinatorNode:
             replies: list[Callable[[], None]] = []
             with self.store.transaction():
                 for kind, payload in batch:
-                    replies.extend(self._apply(kind, payload, now))
+                    replies.extend(self._contained(kind, payload, now))
                 self.engine.replan_dirty(now)
                 if not grace_done and now - self.started >= STARTUP_GRACE_S:
                     grace_done = True
@@ -222,6 +229,21 @@ class CoordinatorNode:
         return leased == 0 or now - self.finished_at > FINISH_GRACE_S
 
     # -- applying events ---------------------------------------------------------------
+    def _contained(self, kind: str, payload: Any, now: float) -> list[Callable[[], None]]:
+        """Apply one event in its own savepoint. Whatever goes wrong while handling it
+        undoes that event's writes alone, is counted as a rejection with its reason, and
+        answers the asker with an error; the loop and the other events go on."""
+        try:
+            with self.store.savepoint():
+                return self._apply(kind, payload, now)
+        except Exception as exc:  # one message must never end the coordinator
+            log.exception("coordinator: could not handle a %s event", kind)
+            reason = f"could not be handled: {type(exc).__name__}: {exc}"[:500]
+            self.engine.reject(kind, reason, now)
+            if kind in QUERY_EVENTS:
+                return [lambda: _reply_error(payload, f"rejected: {reason}")]
+            return []
+
     def _apply(self, kind: str, payload: Any, now: float) -> list[Callable[[], None]]:
         if kind == "jobs":
             return self._job_request(payload, now)
@@ -265,6 +287,7 @@ class CoordinatorNode:
     def _job_request(self, query: zenoh.Query, now: float) -> list[Callable[[], None]]:
         try:
             request = messages.decode(_payload(query), messages.JobRequest)
+            _check_request(request)
         except DecodeError as exc:
             return self._refuse(query, "jobs", exc, now)
         acks = []
@@ -274,7 +297,7 @@ class CoordinatorNode:
             except DecodeError as exc:
                 self.engine.reject("jobs", f"result inside a job request: {exc}", now)
                 continue
-            acks.append(self.engine.accept_result(result, now))
+            acks.append(self._accept(result, now))
         # Jobs are leased in _serve_waiting, after this batch's folds are planned.
         self.waiting.append(_Waiting(query, request, now + LONG_POLL_S, acks))
         return []
@@ -323,9 +346,21 @@ class CoordinatorNode:
             result = messages.decode(_payload(query), messages.Result)
         except DecodeError as exc:
             return self._refuse(query, "results", exc, now)
-        ack = self.engine.accept_result(result, now)
+        ack = self._accept(result, now)
         body = messages.encode(ack)
         return [lambda: _reply(query, self.keys.results, body, MSGPACK)]
+
+    def _accept(self, result: messages.Result, now: float) -> messages.Ack:
+        """Fold one result in its own savepoint; one that cannot be folded is refused with
+        a final REJECTED ack (the worker drops it from its spool), never retried forever."""
+        try:
+            with self.store.savepoint():
+                return self.engine.accept_result(result, now)
+        except Exception as exc:  # the store refused it: undo it alone, say why
+            log.exception("coordinator: could not fold %s", result.job_id)
+            reason = f"could not be folded: {type(exc).__name__}: {exc}"[:500]
+            self.engine.reject("results", f"job {result.job_id}: {reason}", now)
+            return messages.Ack(result.job_id, result.attempt, messages.AckStatus.REJECTED, reason)
 
     def _refuse(
         self, query: zenoh.Query, key: str, exc: DecodeError, now: float
@@ -417,3 +452,17 @@ def _reply_error(query: zenoh.Query, text: str) -> None:
         log.info("coordinator: error reply not delivered: %s", exc)
     finally:
         query.drop()
+
+
+def _check_request(request: messages.JobRequest) -> None:
+    """Bounds of a decoded job request, against what any real worker sends."""
+    if not 0 <= request.slots <= MAX_REQUEST_SLOTS:
+        raise DecodeError(f"job-request slots must be 0..{MAX_REQUEST_SLOTS}, got {request.slots}")
+    if len(request.results) > MAX_REQUEST_RESULTS:
+        raise DecodeError(
+            f"job-request carries {len(request.results)} results (at most {MAX_REQUEST_RESULTS})"
+        )
+    if len(request.backends) > MAX_REQUEST_BACKENDS:
+        raise DecodeError(
+            f"job-request names {len(request.backends)} backends (at most {MAX_REQUEST_BACKENDS})"
+        )

@@ -12,12 +12,15 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Any
 
+from cornerfarm.common.campaign.fingerprint import fingerprint_body
 from cornerfarm.common.campaign.model import Campaign
 
 SCHEMA_VERSION = 2
 """1: a job dropped when its cluster finished was state 'failed' with last_error
-'cluster finished'; 2: it is state 'cancelled'. A version-1 database is upgraded in place
-when a coordinator resumes it (`upgrade`)."""
+'cluster finished', and the fingerprint covered names and corner kicks only; 2: such a
+job is 'cancelled', and meta 'fingerprint_body' holds every decisive setting
+(`common/campaign/fingerprint.py`). A version-1 database is upgraded in place when a
+coordinator resumes it with the campaign that made it (`upgrade`, `Store._upgrade`)."""
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT);
@@ -169,6 +172,7 @@ def write_campaign(conn: sqlite3.Connection, campaign: Campaign, created: float)
     set_meta("schema", str(SCHEMA_VERSION))
     set_meta("campaign", campaign.name)
     set_meta("fingerprint", campaign.fingerprint)
+    set_meta("fingerprint_body", json.dumps(fingerprint_body(campaign)))
     set_meta("created", str(created))
     set_meta("prior", json.dumps(list(campaign.decision.prior)))
     set_meta("mass", json.dumps(campaign.decision.mass))

@@ -21,6 +21,7 @@ from pathlib import Path
 from typing import Any
 
 from cornerfarm.common import sqlite
+from cornerfarm.common.campaign.fingerprint import changes, fingerprint_body, legacy_digest
 from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.common.errors import StoreError
 from cornerfarm.common.stats.association import Association, AssociationReason
@@ -83,14 +84,31 @@ class Store:
         if existing is None:
             store._initialise(campaign)
             return store
-        if existing != campaign.fingerprint:
-            raise StoreError(
-                f"{path} holds campaign {store.meta('campaign')!r} "
-                f"(fingerprint {existing}), not this campaign {campaign.name!r} "
-                f"(fingerprint {campaign.fingerprint}): use another store path or remove it"
-            )
-        store._upgrade()
+        if existing != campaign.fingerprint and not store._legacy_match(existing, campaign):
+            raise StoreError(store._refusal(existing, campaign))
+        store._upgrade(campaign)
         return store
+
+    def _legacy_match(self, existing: str, campaign: Campaign) -> bool:
+        """A schema-1 database carries the older, narrower fingerprint."""
+        return self.meta("fingerprint_body") is None and existing == legacy_digest(campaign)
+
+    def _refusal(self, existing: str, campaign: Campaign) -> str:
+        """Why this database is not this campaign's: each changed key, or the names."""
+        stored = self.meta("fingerprint_body")
+        if stored is not None and self.meta("campaign") == campaign.name:
+            changed = changes(json.loads(stored), fingerprint_body(campaign))
+            return (
+                f"{self.path} holds campaign {campaign.name!r} with other settings; resuming "
+                "it would mix games of two campaigns. Changed since it was created:\n  "
+                + "\n  ".join(changed)
+                + "\nPut the settings back, or use another store path for the new campaign."
+            )
+        return (
+            f"{self.path} holds campaign {self.meta('campaign')!r} "
+            f"(fingerprint {existing}), not this campaign {campaign.name!r} "
+            f"(fingerprint {campaign.fingerprint}): use another store path or remove it"
+        )
 
     @classmethod
     def read_only(cls, path: Path) -> Store:
@@ -105,7 +123,7 @@ class Store:
             raise StoreError(f"{path}: not a campaign database: {exc}") from exc
         return cls(conn, Path(path))
 
-    def _upgrade(self) -> None:
+    def _upgrade(self, campaign: Campaign) -> None:
         """Refuse a database of a newer cornerfarm; upgrade one of an older schema."""
         raw = self.meta("schema") or "1"
         found = int(raw) if raw.isdigit() else -1
@@ -119,6 +137,12 @@ class Store:
         with self.transaction():
             for step in upgrade(self.conn, found):
                 log.warning("store: %s: upgraded, %s", self.path, step)
+            if self.meta("fingerprint_body") is None:
+                self.set_meta("fingerprint", campaign.fingerprint)
+                self.set_meta("fingerprint_body", json.dumps(fingerprint_body(campaign)))
+                log.warning(
+                    "store: %s: upgraded, the campaign's full fingerprint stored", self.path
+                )
         self.recount()
 
     def close(self) -> None:
@@ -127,6 +151,16 @@ class Store:
     def _initialise(self, campaign: Campaign) -> None:
         with self.transaction():
             write_campaign(self.conn, campaign, created=time.time())
+
+    @contextmanager
+    def savepoint(self) -> Iterator[None]:
+        """One event's writes inside the batch's transaction: undone alone if it fails."""
+        try:
+            with sqlite.savepoint(self.conn):
+                yield
+        except BaseException:
+            self.recount()  # the counts followed writes that were rolled back
+            raise
 
     @contextmanager
     def transaction(self) -> Iterator[None]:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from cornerfarm.common.campaign.fingerprint import legacy_digest
 from cornerfarm.common.campaign.loader import example_path, load_campaign
 from cornerfarm.common.errors import StoreError
 from cornerfarm.coordinator.store import JobCounts, Store
@@ -140,8 +141,9 @@ def test_in_memory_job_counts_follow_every_write(tmp_path: Path, campaign) -> No
     assert again.in_flight("A") == in_flight
 
 
-def _as_schema_1(path: Path) -> None:
-    """Rewrite a database as schema 1 wrote it: a cancelled job was 'failed'."""
+def _as_schema_1(path: Path, campaign) -> None:
+    """Rewrite a database as schema 1 wrote it: a cancelled job was 'failed', and the
+    fingerprint was the narrower one."""
     conn = sqlite3.connect(path)
     with conn:
         conn.execute(
@@ -149,6 +151,10 @@ def _as_schema_1(path: Path) -> None:
             " AND last_error = 'cluster finished'"
         )
         conn.execute("UPDATE meta SET value = '1' WHERE key = 'schema'")
+        conn.execute("DELETE FROM meta WHERE key = 'fingerprint_body'")
+        conn.execute(
+            "UPDATE meta SET value = ? WHERE key = 'fingerprint'", (legacy_digest(campaign),)
+        )
     conn.close()
 
 
@@ -162,11 +168,12 @@ def test_a_schema_1_database_is_upgraded_on_resume(tmp_path: Path, campaign, cap
         store.add_job("A", "F2", "a2", 7, False, 1.0)
         assert store.cancel_queued("A", 2.0) == 2
     store.close()
-    _as_schema_1(path)
+    _as_schema_1(path, campaign)
     with caplog.at_level("WARNING"):
         store = Store.create_or_resume(path, campaign)
     assert "schema 1 -> 2: 2 jobs" in caplog.text
     assert store.meta("schema") == "2"
+    assert store.meta("fingerprint") == campaign.fingerprint
     assert store.counts_by_state() == {"cancelled": 2, "failed": 1}
     assert store.given_up_by_team("A") == {("F1", "a1"): 1}  # the cancelled ones are not
     store.close()
@@ -181,3 +188,33 @@ def test_a_database_of_a_newer_schema_is_refused(tmp_path: Path, campaign) -> No
     conn.close()
     with pytest.raises(StoreError, match=r"schema '99'.*schemas 1 to 2"):
         Store.create_or_resume(path, campaign)
+
+
+def test_a_resume_with_changed_settings_is_refused_naming_each_change(tmp_path: Path) -> None:
+    source = write_campaign(tmp_path, 7447, decision={"rope": [-0.015, 0.015]})
+    path = tmp_path / "s.db"
+    Store.create_or_resume(path, load_campaign(source)).close()
+    changed = write_campaign(
+        tmp_path, 7447, decision={"rope": [-0.02, 0.02]}, backend_params={"fail_rate": 0.1}
+    )
+    with pytest.raises(StoreError) as refused:
+        Store.create_or_resume(path, load_campaign(changed))
+    message = str(refused.value)
+    assert "decision.rope: [-0.015, 0.015] -> [-0.02, 0.02]" in message
+    assert 'backend.params: {"duration_s": 0.0} -> {"duration_s": 0.0, "fail_rate": 0.1}' in message
+    assert message.count(" -> ") == 2
+    # The bus is not part of what a campaign finds: another port resumes.
+    moved = load_campaign(write_campaign(tmp_path, 7448, decision={"rope": [-0.015, 0.015]}))
+    Store.create_or_resume(path, moved).close()
+
+
+def test_a_schema_1_database_of_another_campaign_is_still_refused(tmp_path: Path, campaign) -> None:
+    path = tmp_path / "s.db"
+    Store.create_or_resume(path, campaign).close()
+    _as_schema_1(path, campaign)
+    other = load_campaign(write_campaign(tmp_path, 7447, decision={"block_games": 3}))
+    assert legacy_digest(other) == legacy_digest(campaign)  # the old fingerprint cannot tell
+    Store.create_or_resume(path, other).close()  # ... so schema 1 resumes it, as it did
+    third = load_campaign(write_campaign(tmp_path, 7447, rates={"a1": {"F1": 0.2, "F2": 0.3}}))
+    with pytest.raises(StoreError, match="holds campaign 'farmtest' with other settings"):
+        Store.create_or_resume(path, third)

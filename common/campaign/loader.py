@@ -5,13 +5,13 @@ Each problem names the file, the line and the key, so a user fixes them all in o
 
 from __future__ import annotations
 
-import hashlib
-import json
+import dataclasses
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from cornerfarm.common.campaign import rcss_spec
+from cornerfarm.common.campaign.fingerprint import digest, fingerprint_body
 from cornerfarm.common.campaign.model import (
     BACKENDS,
     BUS_KEYS,
@@ -401,13 +401,4 @@ class _Reader(ProblemReader):
 
 
 def _with_fingerprint(campaign: Campaign) -> Campaign:
-    body = {
-        "name": campaign.name,
-        "seed": campaign.seed,
-        "formations": [f.name for f in campaign.formations],
-        "opponents": [[o.name, o.cluster] for o in campaign.opponents],
-        "games": [campaign.games.corner_kicks, list(campaign.games.success)],
-        "backend": campaign.backend,
-    }
-    digest = hashlib.sha256(json.dumps(body, sort_keys=True).encode()).hexdigest()[:16]
-    return Campaign(**{**campaign.__dict__, "fingerprint": digest})
+    return dataclasses.replace(campaign, fingerprint=digest(fingerprint_body(campaign)))

@@ -1,0 +1,150 @@
+"""Well-typed messages with absurd values: refused and counted, never folded, never fatal.
+
+A real coordinator process (or, for the containment test, a coordinator node in this
+process) on real Zenoh over loopback, with a real SQLite store.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import threading
+from pathlib import Path
+
+import zenoh
+
+from cornerfarm.common import messages as m
+from cornerfarm.common.bus import BusConfig, open_session, reply_payload
+from cornerfarm.common.campaign.loader import load_campaign
+from cornerfarm.common.keys import Keys
+from cornerfarm.coordinator import progress
+from cornerfarm.coordinator.engine import result_problem
+from cornerfarm.coordinator.node import CoordinatorNode, CoordinatorOptions
+from cornerfarm.coordinator.service import open_store
+
+from .farmkit import (
+    db_value,
+    free_port,
+    ledger_matches_posteriors,
+    result_for,
+    start_coordinator,
+    stop,
+    write_campaign,
+)
+
+
+def _ask(session: zenoh.Session, key: str, payload: bytes) -> list[bytes | None]:
+    return [reply_payload(r) for r in session.get(key, payload=payload, timeout=10)]
+
+
+def _lease_one(session: zenoh.Session, keys: Keys, worker: str) -> m.Job:
+    (body,) = _ask(session, keys.jobs, m.encode(m.JobRequest(worker, 1, ["synthetic"])))
+    assert body is not None
+    return m.job_from_dict(m.decode(body, m.JobBatch).jobs[0])
+
+
+def _ack(session: zenoh.Session, keys: Keys, result: m.Result) -> m.Ack:
+    (reply,) = _ask(session, keys.results, m.encode(result))
+    assert reply is not None
+    return m.decode(reply, m.Ack)
+
+
+def test_out_of_range_values_are_refused_and_the_coordinator_goes_on(tmp_path: Path) -> None:
+    port = free_port()
+    campaign = write_campaign(tmp_path, port)
+    db = tmp_path / "farm.db"
+    coordinator = start_coordinator(campaign, tmp_path)
+    keys = Keys()
+    bus = BusConfig(mode="client", connect=(f"tcp/127.0.0.1:{port}",))
+    try:
+        with open_session(bus) as session:
+            token = session.liveliness().declare_token(keys.worker_token("tester"))
+            for slots in (2**62, 2**63 + 5, -1, 4097):
+                request = m.encode(m.JobRequest("tester", slots, ["synthetic"]))
+                assert _ask(session, keys.jobs, request) == [None], slots
+            many = m.encode(m.JobRequest("tester", 1, ["synthetic"] * 17))
+            assert _ask(session, keys.jobs, many) == [None]
+            job = _lease_one(session, keys, "tester")
+            good = result_for(job, "tester")
+            absurd = {
+                "n far beyond the job": dataclasses.replace(good, n=2**63 - 1),
+                "n one beyond the job": dataclasses.replace(good, n=38, k=9),
+                "negative outcome": dataclasses.replace(good, outcomes={"goal": -1}),
+                "more outcomes than kicks": dataclasses.replace(good, outcomes={"goal": 38}),
+                "provenance not JSON": dataclasses.replace(good, provenance={"raw": b"\x00"}),
+                "provenance too big": dataclasses.replace(good, provenance={"x": "y" * 70_000}),
+                "provenance NaN": dataclasses.replace(good, provenance={"x": float("nan")}),
+            }
+            for what, result in absurd.items():
+                answer = _ack(session, keys, result)
+                assert answer.status == m.AckStatus.REJECTED, what
+            # The same results inside a job request: each refused with its own ack.
+            inside = m.JobRequest(
+                "tester", 0, ["synthetic"], results=[m.to_dict(r) for r in absurd.values()]
+            )
+            (body,) = _ask(session, keys.jobs, m.encode(inside))
+            acks = [m.ack_from_dict(a) for a in m.decode(body, m.JobBatch).acks]
+            assert [a.status for a in acks] == [m.AckStatus.REJECTED] * len(absurd)
+            assert db_value(db, "SELECT COUNT(*) FROM ledger") == 0
+            assert _ack(session, keys, good).status == m.AckStatus.FOLDED
+            assert db_value(db, "SELECT COUNT(*) FROM ledger") == 1
+            rejected = db_value(db, "SELECT COUNT(*) FROM rejections")
+            assert rejected == 5 + 2 * len(absurd)
+            token.undeclare()
+        assert ledger_matches_posteriors(db)
+        assert coordinator.poll() is None
+    finally:
+        assert stop(coordinator) == 0
+
+
+def test_result_problem_names_each_bound() -> None:
+    job = m.Job("j1", 1, "c", "A", "F1", "a1", 3, 37, ["goal"], "synthetic", 30.0)
+    good = result_for(job, "w")
+    assert result_problem(good, 37) is None
+    assert "stages 37 corner kicks" in (result_problem(dataclasses.replace(good, n=40), 37) or "")
+    assert "n=37, k=38" in (result_problem(dataclasses.replace(good, k=38), 37) or "")
+    assert "outcome counts" in (
+        result_problem(dataclasses.replace(good, outcomes={"goal": 9, "out": 29}), 37) or ""
+    )
+
+
+def test_an_event_that_fails_is_undone_alone_and_refused(tmp_path: Path, monkeypatch) -> None:
+    """Whatever raises while one result is folded undoes that result's writes only; the
+    worker gets a final REJECTED ack (it drops the result), and the node goes on."""
+    port = free_port()
+    campaign = load_campaign(write_campaign(tmp_path, port))
+    store = open_store(campaign, tmp_path / "farm.db")
+    endpoint = f"tcp/127.0.0.1:{port}"
+    node = CoordinatorNode(
+        campaign, store, BusConfig(mode="router", listen=(endpoint,)), CoordinatorOptions()
+    )
+    fold = store.fold
+
+    def fold_then_fail(job, n, k, outcomes, worker, provenance, now):  # fault injection
+        fold(job, n, k, outcomes, worker, provenance, now)
+        if provenance.get("poison"):
+            raise OverflowError("Python int too large to convert to SQLite INTEGER")
+
+    monkeypatch.setattr(store, "fold", fold_then_fail)
+    thread = threading.Thread(target=node.run, daemon=True)
+    thread.start()
+    assert node.ready.wait(30)
+    keys = Keys()
+    try:
+        with open_session(BusConfig(mode="client", connect=(endpoint,))) as session:
+            first = _lease_one(session, keys, "tester")
+            second = _lease_one(session, keys, "tester")
+            poisoned = dataclasses.replace(result_for(first, "tester"), provenance={"poison": 1})
+            answer = _ack(session, keys, poisoned)
+            assert answer.status == m.AckStatus.REJECTED
+            assert "could not be folded: OverflowError" in answer.reason
+            assert _ack(session, keys, result_for(second, "tester")).status == m.AckStatus.FOLDED
+            # The poisoned fold left nothing behind: only the second game is in the books.
+            assert db_value(tmp_path / "farm.db", "SELECT job_id FROM ledger") == second.job_id
+            assert store.counts.by_state["done"] == 1
+            summary = progress.summary(node.engine, 0.0, 0)
+            assert summary["games_done"] == 1 and summary["rejected"] == 1
+    finally:
+        node.stop()
+        thread.join(30)
+    assert not thread.is_alive()
+    assert ledger_matches_posteriors(tmp_path / "farm.db")
