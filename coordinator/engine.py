@@ -126,6 +126,8 @@ class Engine:
             self.campaign.decision,
             rng,
             self._capacity(cluster, in_flight),
+            blocked=self._blocked(cluster),
+            failed=self.store.failed_attempts(cluster),
         )
         known = {(d.better, d.worse) for d in decided}
         self.store.add_decided(
@@ -182,23 +184,46 @@ class Engine:
         wanted = self.campaign.per_team_min_games
         folded = self.store.per_team_sums()
         flying = self.store.in_flight_by_team(cluster)
-        given_up = self.store.given_up_by_team(cluster)
+        flagged = self.store.flagged_pairings(cluster)
         fixed = self.campaign.games.seed_policy == "fixed"
         pending = 0
         for opponent in self.campaign.opponents_of(cluster):
             for formation in (f.name for f in self.campaign.formations):
+                pairing = (formation, opponent.name)
                 games = folded.get((cluster, opponent.name, formation), (0, 0, 0))[0]
-                flight = flying.get((formation, opponent.name), 0)
+                flight = flying.get(pairing, 0)
+                if pairing in flagged:  # settled: its games fail; never issued again
+                    pending += flight
+                    continue
                 for _ in range(max(0, wanted - games - flight)):
                     self.store.add_job(
                         cluster, formation, opponent.name, self.campaign.seed, fixed, now
                     )
-                pending += max(0, wanted - games - given_up.get((formation, opponent.name), 0))
+                pending += max(0, wanted - games)
         return pending
 
     def cluster_finished(self, cluster: str) -> bool:
         """Its association is stored and its validation games (if any) are folded."""
         return cluster in self.associations and self.validation_pending.get(cluster, 0) == 0
+
+    def _blocked(self, cluster: str) -> set[str]:
+        """Formations whose every pairing in the cluster failed too often."""
+        flagged = self.store.flagged_pairings(cluster)
+        opponents = [o.name for o in self.campaign.opponents_of(cluster)]
+        return {
+            f.name
+            for f in self.campaign.formations
+            if all((f.name, o) in flagged for o in opponents)
+        }
+
+    def _playable(self, cluster: str, formation: str) -> list[str]:
+        """The cluster's opponents this formation's games do not fail against."""
+        flagged = self.store.flagged_pairings(cluster)
+        return [
+            o.name
+            for o in self.campaign.opponents_of(cluster)
+            if (formation, o.name) not in flagged
+        ]
 
     def _capacity(self, cluster: str, in_flight: dict[str, int]) -> int:
         """How many more games to queue for a cluster (top-two keeps the queue short)."""
@@ -208,12 +233,17 @@ class Engine:
         return max(0, target - sum(in_flight.values()))
 
     def _schedule(self, cluster: str, formations: tuple[str, ...], now: float) -> None:
-        opponents = self.campaign.opponents_of(cluster)
+        """Queue one game per entry; the cluster's opponents take turns, except those the
+        formation's games fail against (a flagged pairing is never issued again)."""
         fixed = self.campaign.games.seed_policy == "fixed"
+        playable = {f: self._playable(cluster, f) for f in set(formations)}
         for formation in formations:
+            opponents = playable[formation]
+            if not opponents:  # blocked: the planner schedules it no more once it knows
+                continue
             turn = self.store.next_opponent_index(cluster, formation)
             opponent = opponents[turn % len(opponents)]
-            self.store.add_job(cluster, formation, opponent.name, self.campaign.seed, fixed, now)
+            self.store.add_job(cluster, formation, opponent, self.campaign.seed, fixed, now)
 
     @property
     def finished(self) -> bool:
@@ -358,7 +388,7 @@ class Engine:
             )
             self.dirty.add(job.cluster)
             return Ack(job.job_id, job.attempt, AckStatus.FAILED, reason)
-        self.store.requeue(job.job_id, now, error=reason, failed_attempt=True)
+        self.store.retry(job, reason, now)
         self.reissued += 1
         log.warning(
             "coordinator: job %s attempt %d failed (%s); retrying", job.job_id, job.attempt, reason

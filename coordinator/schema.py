@@ -124,6 +124,8 @@ class JobCounts:
     created: Counter[tuple[str, str, str]] = field(default_factory=Counter)
     """(cluster, formation, opponent) -> jobs ever created, in any state."""
     created_by_formation: Counter[tuple[str, str]] = field(default_factory=Counter)
+    failed_attempts: Counter[tuple[str, str]] = field(default_factory=Counter)
+    """(cluster, formation) -> games played that failed (each attempt counts once)."""
     next_seq: int = 0
 
     def add(self, cluster: str, formation: str, opponent: str, state: str, count: int = 1) -> None:

@@ -58,12 +58,13 @@ class Store:
         """Rebuild the in-memory job counts from the table."""
         counts = JobCounts()
         rows = self.conn.execute(
-            "SELECT cluster, formation, opponent, state, COUNT(*), MAX(seq) FROM jobs"
-            " GROUP BY cluster, formation, opponent, state"
+            "SELECT cluster, formation, opponent, state, COUNT(*), MAX(seq), SUM(failures)"
+            " FROM jobs GROUP BY cluster, formation, opponent, state"
         )
-        for cluster, formation, opponent, state, count, top in rows:
+        for cluster, formation, opponent, state, count, top, failures in rows:
             counts.add(cluster, formation, opponent, state, count)
             counts.next_seq = max(counts.next_seq, int(top) + 1)
+            counts.failed_attempts[(cluster, formation)] += int(failures or 0)
         self.counts = counts
 
     # -- opening ---------------------------------------------------------------------
@@ -290,19 +291,30 @@ class Store:
         )
         return cur.rowcount == 1
 
-    def requeue(
-        self, job_id: str, now: float, error: str | None = None, failed_attempt: bool = False
-    ) -> None:
-        """Put a leased job back in the queue (lease lost, worker gone, or a failed game)."""
+    def requeue(self, job_id: str, now: float, error: str | None = None) -> None:
+        """Put a leased job back in the queue (lease lost, worker gone)."""
         cur = self.conn.execute(
             "UPDATE jobs SET state = 'queued', worker = NULL, lease_expires = NULL,"
-            " failures = failures + ?, last_error = COALESCE(?, last_error), updated = ?"
+            " last_error = COALESCE(?, last_error), updated = ?"
             " WHERE job_id = ? AND state = 'leased'",
-            (1 if failed_attempt else 0, error, now, job_id),
+            (error, now, job_id),
         )
         if cur.rowcount == 1:  # leased -> queued: still in flight, only the state moves
             self.counts.by_state[JobState.LEASED] -= 1
             self.counts.by_state[JobState.QUEUED] += 1
+
+    def retry(self, job: JobRow, error: str, now: float) -> None:
+        """A game that failed: the job goes back in the queue, its failure counted."""
+        cur = self.conn.execute(
+            "UPDATE jobs SET state = 'queued', worker = NULL, lease_expires = NULL,"
+            " failures = failures + 1, last_error = ?, updated = ?"
+            " WHERE job_id = ? AND state = 'leased'",
+            (error, now, job.job_id),
+        )
+        if cur.rowcount == 1:
+            self.counts.by_state[JobState.LEASED] -= 1
+            self.counts.by_state[JobState.QUEUED] += 1
+            self.counts.failed_attempts[(job.cluster, job.formation)] += 1
 
     def give_up(self, job: JobRow, reason: str, now: float) -> None:
         """A job that failed too often: mark it failed and flag its pairing."""
@@ -313,6 +325,7 @@ class Store:
         )
         if cur.rowcount == 1:
             self.counts.move(job, JobState.FAILED)
+            self.counts.failed_attempts[(job.cluster, job.formation)] += 1
         self.conn.execute(
             "INSERT OR REPLACE INTO flagged VALUES (?, ?, ?, ?, ?)",
             (job.cluster, job.formation, job.opponent, reason, now),
@@ -389,6 +402,17 @@ class Store:
             (cluster,),
         )
         return {(f, o): c for f, o, c in rows}
+
+    def failed_attempts(self, cluster: str) -> dict[str, int]:
+        """formation -> games of the cluster that were played and failed."""
+        return {f: c for (cl, f), c in self.counts.failed_attempts.items() if cl == cluster}
+
+    def flagged_pairings(self, cluster: str) -> dict[tuple[str, str], str]:
+        """(formation, opponent) -> why: pairings whose games failed too often."""
+        rows = self.conn.execute(
+            "SELECT formation, opponent, reason FROM flagged WHERE cluster = ?", (cluster,)
+        )
+        return {(f, o): r for f, o, r in rows}
 
     def next_opponent_index(self, cluster: str, formation: str) -> int:
         return self.counts.created_by_formation[(cluster, formation)]

@@ -157,3 +157,84 @@ def test_a_worker_shows_its_own_slots_not_its_prefetch(tmp_path: Path) -> None:
     assert progress.worker_progress(engine, "w", True, 1.0)["slots"] == 1
     assert progress.summary(engine, 1.0, 1)["slots"] == 1
     assert engine.worker_slots["w"] == 9
+
+
+def _run_with_failures(engine: Engine, failing: set[tuple[str, str]], limit: int = 2000) -> list:
+    """Lease and answer until the campaign ends; games of `failing` pairings always fail.
+    Returns every job handed out."""
+    handed: list[m.Job] = []
+    now = 1.0
+    for _ in range(limit):
+        if engine.finished:
+            return handed
+        with engine.store.transaction():
+            for job in engine.lease_jobs("w", 8, ["synthetic"], now):
+                handed.append(job)
+                ok = (job.formation, job.opponent) not in failing
+                engine.accept_result(play(job, ok=ok, reason="" if ok else "player crashed"), now)
+            engine.replan_dirty(now)
+        now += 1.0
+    raise AssertionError("campaign did not finish")
+
+
+def test_a_pairing_that_always_fails_is_settled_and_the_campaign_ends(tmp_path: Path) -> None:
+    engine = engine_for(tmp_path, decision={"block_games": 2, "max_games": 200})
+    handed = _run_with_failures(engine, {("F2", "a1")})
+    flagged = engine.store.flagged_pairings("A")
+    assert flagged == {("F2", "a1"): "player crashed"}
+    # Issued until its first job failed retry_limit (3) times, then never again.
+    a1_f2 = [j for j in handed if (j.formation, j.opponent) == ("F2", "a1")]
+    assert len({j.job_id for j in a1_f2}) <= 3 and len(a1_f2) <= 9
+    assert engine.store.failed_attempts("A")["F2"] == len(a1_f2)
+    # F2 still plays a2 in cluster A, and wins there (the campaign's clear winner).
+    assert {r.cluster: r.formation for r in engine.store.association()} == {"A": "F2", "B": "F1"}
+
+
+def test_a_formation_failing_against_every_opponent_is_blocked(tmp_path: Path) -> None:
+    engine = engine_for(tmp_path, decision={"block_games": 2, "max_games": 200})
+    _run_with_failures(engine, {("F2", "a1"), ("F2", "a2")})
+    plan = engine.plans["A"]
+    assert {f.formation: f.status for f in plan.formations}["F2"] == "blocked"
+    association = {r.cluster: r for r in engine.store.association()}
+    assert association["A"].formation == "F1" and association["A"].reason == "decided"
+
+
+def test_a_cluster_no_formation_can_play_ends_blocked(tmp_path: Path) -> None:
+    engine = engine_for(tmp_path, decision={"block_games": 2, "max_games": 200})
+    failing = {(f, "b1") for f in ("F1", "F2")}
+    _run_with_failures(engine, failing)
+    association = {r.cluster: r for r in engine.store.association()}
+    assert association["B"].reason == "blocked" and association["B"].games == 0
+    assert association["A"].formation == "F2"
+    assert engine.finished
+
+
+def test_failed_games_count_against_the_budget(tmp_path: Path) -> None:
+    """A budget of 12 games: with one opponent of three failing, fewer games fold."""
+    engine = engine_for(
+        tmp_path,
+        rates={"a1": {"F1": 0.3, "F2": 0.3}, "a2": {"F1": 0.3, "F2": 0.3}},
+        decision={"block_games": 1, "max_games": 12, "mass": 0.999},
+    )
+    _run_with_failures(engine, {("F1", "a1")})
+    failed = engine.store.failed_attempts("A").get("F1", 0)
+    association = {r.cluster: r for r in engine.store.association()}["A"]
+    assert association.reason == "budget reached"
+    assert failed >= 3 and association.games + failed <= 12 + 2  # a round may finish
+
+
+def test_per_team_games_skip_a_settled_pairing(tmp_path: Path) -> None:
+    engine = engine_for(
+        tmp_path, decision={"block_games": 2, "max_games": 200}, extra={"per_team": True}
+    )
+    handed = _run_with_failures(engine, {("F1", "a2")})
+    assert engine.finished
+    after = [j for j in handed if (j.formation, j.opponent) == ("F1", "a2")]
+    assert len(after) <= 3 * 3  # one job at most per retry, then settled
+    sums = engine.store.per_team_sums()
+    assert all(
+        sums[("A", o, f)][0] >= 10
+        for o in ("a1", "a2")
+        for f in ("F1", "F2")
+        if (f, o) != ("F1", "a2")
+    )

@@ -13,6 +13,7 @@ import sqlite3
 from pathlib import Path
 
 import pytest
+import yaml
 import zenoh
 
 from cornerfarm.common import messages as m
@@ -265,3 +266,29 @@ def _spooled(path: Path) -> int:
         return int(conn.execute("SELECT COUNT(*) FROM results").fetchone()[0])
     finally:
         conn.close()
+
+
+def test_a_cluster_whose_games_always_fail_ends_blocked(tmp_path: Path) -> None:
+    """Every game against b1 fails (its team crashes): cluster B ends 'blocked', the rest
+    of the campaign is decided, and the coordinator exits 0 instead of running forever."""
+    port = free_port()
+    campaign = write_campaign(tmp_path, port)
+    body = yaml.safe_load(campaign.read_text())
+    for opponent in body["opponents"]:
+        if opponent["name"] == "b1":
+            opponent["fail_rate"] = 1.0
+    campaign.write_text(yaml.safe_dump(body, sort_keys=False))
+    coordinator = start_coordinator(campaign, tmp_path)
+    workers = [
+        start_worker(port, tmp_path, f"w{i}", "--slots", "2", "--exit-when-done") for i in range(2)
+    ]
+    assert coordinator.wait(timeout=120) == 0, logs(tmp_path)
+    assert all(w.wait(timeout=60) == 0 for w in workers), logs(tmp_path)
+    db = tmp_path / "farm.db"
+    reasons = dict(sqlite3.connect(db).execute("SELECT cluster, reason FROM association"))
+    assert reasons == {"A": "decided", "B": "blocked"}
+    assert association(db)["A"] == "F2"
+    flagged = db_value(db, "SELECT COUNT(*) FROM flagged WHERE cluster = 'B'")
+    assert flagged == 2  # F1 and F2 against b1
+    assert db_value(db, "SELECT COUNT(*) FROM ledger WHERE opponent = 'b1'") == 0
+    assert ledger_matches_posteriors(db)

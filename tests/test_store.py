@@ -75,9 +75,10 @@ def test_read_only_of_missing_or_foreign_file(tmp_path: Path) -> None:
 def _sql_counts(store: Store) -> JobCounts:
     """The counts straight from the table, the way the counters must see them."""
     fresh = JobCounts()
-    for cluster, formation, opponent, state, seq in store.conn.execute(
-        "SELECT cluster, formation, opponent, state, seq FROM jobs"
+    for cluster, formation, opponent, state, seq, failures in store.conn.execute(
+        "SELECT cluster, formation, opponent, state, seq, failures FROM jobs"
     ):
+        fresh.failed_attempts[(cluster, formation)] += failures
         fresh.by_state[state] += 1
         fresh.created[(cluster, formation, opponent)] += 1
         fresh.created_by_formation[(cluster, formation)] += 1
@@ -95,6 +96,7 @@ def _nonzero(c: JobCounts) -> tuple[object, ...]:
         +c.live_by_team,
         +c.created,
         +c.created_by_formation,
+        +c.failed_attempts,
         c.next_seq,
     )
 
@@ -118,8 +120,10 @@ def test_in_memory_job_counts_follow_every_write(tmp_path: Path, campaign) -> No
                     store.lease(rng.choice(queued), "w1", step + 60.0, float(step))
                 elif op < 0.8 and leased:
                     store.fold(rng.choice(leased), 37, 4, {}, "w1", {}, float(step))
-                elif op < 0.9 and leased:
+                elif op < 0.85 and leased:
                     store.requeue(rng.choice(leased).job_id, float(step), "lost")
+                elif op < 0.9 and leased:
+                    store.retry(rng.choice(leased), "game failed", float(step))
                 elif op < 0.95 and leased:
                     store.give_up(rng.choice(leased), "broken", float(step))
                 else:

@@ -24,6 +24,8 @@ class FormationState(StrEnum):
     """Decided worse than another (goal best) or settled against every other (ranking)."""
     BEST = "best"
     """The formation the finished cluster is associated with."""
+    BLOCKED = "blocked"
+    """Its games fail against every opponent of the cluster (each pairing flagged)."""
 
 
 class AssociationReason(StrEnum):
@@ -31,6 +33,9 @@ class AssociationReason(StrEnum):
 
     DECIDED = "decided"
     BUDGET = "budget reached"
+    BLOCKED = "blocked"
+    """No formation can be played against the cluster: the association is the posterior
+    leader of what was folded, if anything was."""
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ in flight, the budget, the schedule of the next games, and the association.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -82,30 +82,35 @@ def plan_cluster(
     policy: DecisionPolicy,
     rng: np.random.Generator,
     capacity: int,
+    blocked: Collection[str] = (),
+    failed: Mapping[str, int] | None = None,
 ) -> ClusterPlan:
-    """Decide what can be decided, then schedule the next games or finish the cluster."""
+    """Decide what can be decided, then schedule the next games or finish the cluster.
+
+    `blocked`: formations whose games fail against every opponent of the cluster; the
+    cluster decides without them, and is finished as BLOCKED when none is left.
+    `failed`: games played per formation that failed; they count against the budget.
+    """
     _validate(arms, in_flight, decided, capacity)
     names = sorted(arms)
-    column = {f: i for i, f in enumerate(names)}
-    n = np.array([[arms[f].n for f in names]], dtype=np.int64)
-    k = np.array([[arms[f].k for f in names]], dtype=np.int64)
-    board = judge.Board.empty(1, len(names))
-    for v in decided:
-        board.better[0, column[v.better], column[v.worse]] = True
-        board.equal[0, column[v.better], column[v.worse]] = v.verdict == Verdict.EQUAL
+    playable = [f for f in names if f not in blocked]
     folded = sum(arms[f].games for f in names)
     flying = sum(in_flight.values())
-    remaining = max(policy.max_games - folded - flying, 0)
+    spent = folded + sum((failed or {}).values())
+    remaining = max(policy.max_games - spent - flying, 0)
 
     verdicts = list(decided)
     may_decide = policy.allocation == Allocation.TOP_TWO or flying == 0
+    board, n, k = _board(playable, arms, decided)
     if may_decide:
         new = judge.decide(board, n, k, policy, exact=True)
-        verdicts += [_pair_verdict(names, arms, policy, d) for d in new]
-    active = [f for f, on in zip(names, board.active(policy.goal)[0], strict=True) if on]
+        verdicts += [_pair_verdict(playable, arms, policy, d) for d in new]
+    active = [f for f, on in zip(playable, board.active(policy.goal)[0], strict=True) if on]
 
     reason: AssociationReason | None = None
-    if board.finished(policy.goal)[0]:
+    if not playable:
+        reason = AssociationReason.BLOCKED
+    elif board.finished(policy.goal)[0]:
         reason = AssociationReason.DECIDED
     elif flying == 0 and remaining == 0:
         reason = AssociationReason.BUDGET
@@ -125,13 +130,45 @@ def plan_cluster(
         f: PosteriorSummary.of(policy.prior, arms[f].games, arms[f].n, arms[f].k, policy.mass)
         for f in names
     }
-    ranking = tuple(names[i] for i in judge.ranking(board, n, k, policy)[0])
+    ranking = _ranking(names, playable, board, n, k, posts, policy)
     association = None
     if reason is not None:
         association = _association(cluster, ranking, posts, folded, reason)
-    statuses = tuple(FormationStatus(f, _state(f, active, association), posts[f]) for f in names)
+    statuses = tuple(
+        FormationStatus(f, _state(f, active, blocked, association), posts[f]) for f in names
+    )
     finished = reason is not None
     return ClusterPlan(cluster, statuses, tuple(verdicts), schedule, finished, association)
+
+
+def _board(
+    names: list[str], arms: Mapping[str, ArmCounts], decided: Sequence[PairVerdict]
+) -> tuple[judge.Board, np.ndarray, np.ndarray]:
+    """One run of `judge` over `names`: their counts and the decisions among them."""
+    column = {f: i for i, f in enumerate(names)}
+    n = np.array([[arms[f].n for f in names]], dtype=np.int64).reshape(1, len(names))
+    k = np.array([[arms[f].k for f in names]], dtype=np.int64).reshape(1, len(names))
+    board = judge.Board.empty(1, len(names))
+    for v in decided:
+        if v.better in column and v.worse in column:
+            board.better[0, column[v.better], column[v.worse]] = True
+            board.equal[0, column[v.better], column[v.worse]] = v.verdict == Verdict.EQUAL
+    return board, n, k
+
+
+def _ranking(
+    names: list[str],
+    playable: list[str],
+    board: judge.Board,
+    n: np.ndarray,
+    k: np.ndarray,
+    posts: Mapping[str, PosteriorSummary],
+    policy: DecisionPolicy,
+) -> tuple[str, ...]:
+    """The playable formations in the judge's order, then the blocked ones by mean."""
+    ranked = [playable[i] for i in judge.ranking(board, n, k, policy)[0]] if playable else []
+    rest = sorted((f for f in names if f not in playable), key=lambda f: (-posts[f].mean, f))
+    return (*ranked, *rest)
 
 
 def _pair_verdict(
@@ -144,7 +181,7 @@ def _pair_verdict(
     _, better, worse, code = decision
     first, second = sorted((names[better], names[worse]))
     posts = {f: BetaPosterior(*policy.prior, n=arms[f].n, k=arms[f].k) for f in (first, second)}
-    kicks = sum(c.n for c in arms.values())
+    kicks = sum(arms[f].n for f in names)  # as judge.decide counts them
     detail = compare(policy, posts[first], posts[second], kicks).detail
     verdict = Verdict.EQUAL if code == EQUAL else Verdict.GREATER
     return PairVerdict(names[better], names[worse], verdict, detail)
@@ -171,7 +208,14 @@ def _association(
     )
 
 
-def _state(formation: str, active: list[str], association: Association | None) -> FormationState:
+def _state(
+    formation: str,
+    active: list[str],
+    blocked: Collection[str],
+    association: Association | None,
+) -> FormationState:
+    if formation in blocked:
+        return FormationState.BLOCKED
     if association is not None and association.formation == formation:
         return FormationState.BEST
     return FormationState.ACTIVE if formation in active else FormationState.RETIRED

@@ -36,7 +36,8 @@ class SyntheticBackend:
                 f"job {job.job_id}: synthetic games need a true_rate in [0, 1], got {rate!r}"
             )
         duration = float(job.params.get("duration_s", 0.0))
-        fail_rate = float(job.params.get("fail_rate", 0.0))
+        # An opponent entry's own fail_rate (a team that crashes) overrides the backend's.
+        fail_rate = float(job.opponent_spec.get("fail_rate", job.params.get("fail_rate", 0.0)))
         rng = np.random.default_rng([job.seed, job.attempt])
         if duration > 0:
             time.sleep(duration)
