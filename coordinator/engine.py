@@ -377,6 +377,7 @@ class Engine:
     def _failed(self, job: JobRow, reason: str, now: float) -> Ack:
         if job.failures + 1 >= self.campaign.games.retry_limit:
             self.store.give_up(job, reason, now)
+            self.store.cancel_queued(job.cluster, now, pairing=(job.formation, job.opponent))
             log.error(
                 "coordinator: job %s failed %d times (%s); pairing %s/%s/%s flagged",
                 job.job_id,

@@ -369,13 +369,24 @@ class Store:
         )
         self.counts.move(job, JobState.DONE)
 
-    def cancel_queued(self, cluster: str, now: float) -> int:
-        """Queued jobs of a finished cluster are no longer needed."""
-        cur = self.conn.execute(
-            "UPDATE jobs SET state = 'cancelled', last_error = 'cluster finished', updated = ?"
-            " WHERE cluster = ? AND state = 'queued'",
-            (now, cluster),
-        )
+    def cancel_queued(
+        self, cluster: str, now: float, pairing: tuple[str, str] | None = None
+    ) -> int:
+        """Queued jobs no longer needed: all of a finished cluster's, or those of one
+        (formation, opponent) pairing whose games fail."""
+        if pairing is None:
+            cur = self.conn.execute(
+                "UPDATE jobs SET state = 'cancelled', last_error = 'cluster finished',"
+                " updated = ? WHERE cluster = ? AND state = 'queued'",
+                (now, cluster),
+            )
+        else:
+            cur = self.conn.execute(
+                "UPDATE jobs SET state = 'cancelled', last_error = 'pairing flagged',"
+                " updated = ? WHERE cluster = ? AND formation = ? AND opponent = ?"
+                " AND state = 'queued'",
+                (now, cluster, *pairing),
+            )
         if cur.rowcount:  # rare (a cluster's end): recounting is simpler than tracking
             self.recount()
         return cur.rowcount
