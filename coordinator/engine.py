@@ -11,6 +11,7 @@ import json
 import logging
 import math
 from collections import deque
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -362,12 +363,10 @@ class Engine:
             return refuse("cluster, formation or opponent do not match the job")
         if not result.ok:
             return self._failed(job, result.reason or "game failed", now)
-        problem = result_problem(result, self.campaign.games.corner_kicks)
-        if problem is not None:
-            return refuse(problem)
-        self.store.fold(
-            job, result.n, result.k, result.outcomes, result.worker, result.provenance, now
-        )
+        checked = checked_provenance(result, self.campaign.games.corner_kicks)
+        if isinstance(checked, Refusal):
+            return refuse(checked.reason)
+        self.store.fold(job, result.n, result.k, result.outcomes, result.worker, checked, now)
         self.fold_times.append(now)
         self.worker_done[result.worker] = self.worker_done.get(result.worker, 0) + 1
         self.worker_seen[result.worker] = now
@@ -422,25 +421,36 @@ class Engine:
         return self.worker_reported_slots.get(worker, self.worker_slots.get(worker, 0))
 
 
+@dataclass(frozen=True)
+class Refusal:
+    reason: str
+
+
 def result_problem(result: Result, corner_kicks: int) -> str | None:
-    """Why a well-formed result of a successful game cannot be folded, or None.
+    """Why a well-formed result of a successful game cannot be folded, or None."""
+    checked = checked_provenance(result, corner_kicks)
+    return checked.reason if isinstance(checked, Refusal) else None
+
+
+def checked_provenance(result: Result, corner_kicks: int) -> str | Refusal:
+    """The result's provenance as the JSON the ledger stores, or why it cannot be folded.
 
     Its counts must be possible for the job: at most the job's corner kicks, successes
     among them, outcome counts non-negative and no more than the corner kicks; its
-    provenance must be JSON (what the ledger stores) of a bounded size.
+    provenance must be JSON of a bounded size.
     """
     n, k = result.n, result.k
     if not 0 <= n <= corner_kicks:
-        return f"impossible counts n={n}: the job stages {corner_kicks} corner kicks"
+        return Refusal(f"impossible counts n={n}: the job stages {corner_kicks} corner kicks")
     if not 0 <= k <= n:
-        return f"impossible counts n={n}, k={k}"
+        return Refusal(f"impossible counts n={n}, k={k}")
     counts = list(result.outcomes.values())
     if any(c < 0 for c in counts) or sum(counts) > n:
-        return f"impossible outcome counts {result.outcomes} for n={n}"
+        return Refusal(f"impossible outcome counts {result.outcomes} for n={n}")
     try:
-        size = len(json.dumps(result.provenance, allow_nan=False))
+        text = json.dumps(result.provenance, allow_nan=False)
     except (TypeError, ValueError) as exc:
-        return f"provenance is not plain JSON: {exc}"
-    if size > MAX_PROVENANCE_BYTES:
-        return f"provenance of {size} bytes (at most {MAX_PROVENANCE_BYTES})"
-    return None
+        return Refusal(f"provenance is not plain JSON: {exc}")
+    if len(text) > MAX_PROVENANCE_BYTES:
+        return Refusal(f"provenance of {len(text)} bytes (at most {MAX_PROVENANCE_BYTES})")
+    return text

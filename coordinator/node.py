@@ -42,6 +42,8 @@ FINISHED_LINGER_S = 2 * LONG_POLL_S + 3.0
 """After the end, keep answering "finished" this long so workers waiting for it hear it."""
 MAX_BATCH = 512
 QUERY_EVENTS = frozenset({"jobs", "result", "table", "progress", "select"})
+OWN_SAVEPOINTS = frozenset({"jobs", "result"})
+"""Events that write only through `_accept`, which holds each result in a savepoint."""
 """Events that are Zenoh queries: a failure answers them with an error reply."""
 MAX_REQUEST_SLOTS = 4096
 """No worker asks for more jobs at once (slots plus prefetch)."""
@@ -234,6 +236,8 @@ class CoordinatorNode:
         undoes that event's writes alone, is counted as a rejection with its reason, and
         answers the asker with an error; the loop and the other events go on."""
         try:
+            if kind in OWN_SAVEPOINTS:  # their writes are all in `_accept`'s savepoints
+                return self._apply(kind, payload, now)
             with self.store.savepoint():
                 return self._apply(kind, payload, now)
         except Exception as exc:  # one message must never end the coordinator

@@ -126,6 +126,8 @@ class JobCounts:
     created_by_formation: Counter[tuple[str, str]] = field(default_factory=Counter)
     failed_attempts: Counter[tuple[str, str]] = field(default_factory=Counter)
     """(cluster, formation) -> games played that failed (each attempt counts once)."""
+    flagged: dict[str, dict[tuple[str, str], str]] = field(default_factory=dict)
+    """cluster -> (formation, opponent) -> why: pairings whose games failed too often."""
     next_seq: int = 0
 
     def add(self, cluster: str, formation: str, opponent: str, state: str, count: int = 1) -> None:

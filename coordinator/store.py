@@ -65,6 +65,10 @@ class Store:
             counts.add(cluster, formation, opponent, state, count)
             counts.next_seq = max(counts.next_seq, int(top) + 1)
             counts.failed_attempts[(cluster, formation)] += int(failures or 0)
+        for cluster, formation, opponent, reason in self.conn.execute(
+            "SELECT cluster, formation, opponent, reason FROM flagged"
+        ):
+            counts.flagged.setdefault(cluster, {})[(formation, opponent)] = reason
         self.counts = counts
 
     # -- opening ---------------------------------------------------------------------
@@ -330,6 +334,7 @@ class Store:
             "INSERT OR REPLACE INTO flagged VALUES (?, ?, ?, ?, ?)",
             (job.cluster, job.formation, job.opponent, reason, now),
         )
+        self.counts.flagged.setdefault(job.cluster, {})[(job.formation, job.opponent)] = reason
 
     def fold(
         self,
@@ -338,10 +343,11 @@ class Store:
         k: int,
         outcomes: dict[str, int],
         worker: str,
-        provenance: dict[str, Any],
+        provenance: dict[str, Any] | str,
         now: float,
     ) -> None:
-        """Record one job's result in the ledger and its posterior, exactly once."""
+        """Record one job's result in the ledger and its posterior, exactly once.
+        `provenance` may come already as its JSON text."""
         self.conn.execute(
             "INSERT INTO ledger VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
             (
@@ -354,7 +360,7 @@ class Store:
                 k,
                 json.dumps(outcomes),
                 worker,
-                json.dumps(provenance),
+                provenance if isinstance(provenance, str) else json.dumps(provenance),
                 now,
             ),
         )
@@ -420,10 +426,7 @@ class Store:
 
     def flagged_pairings(self, cluster: str) -> dict[tuple[str, str], str]:
         """(formation, opponent) -> why: pairings whose games failed too often."""
-        rows = self.conn.execute(
-            "SELECT formation, opponent, reason FROM flagged WHERE cluster = ?", (cluster,)
-        )
-        return {(f, o): r for f, o, r in rows}
+        return dict(self.counts.flagged.get(cluster, {}))
 
     def next_opponent_index(self, cluster: str, formation: str) -> int:
         return self.counts.created_by_formation[(cluster, formation)]
@@ -551,5 +554,9 @@ class Store:
         return [r[0] for r in rows]
 
 
+_STATE_OF = {state.value: state for state in JobState}
+"""A dict lookup: Enum's own call costs ten times more, and this is the hot path."""
+
+
 def _job_row(r: tuple[Any, ...]) -> JobRow:
-    return JobRow(r[0], r[1], r[2], r[3], r[4], r[5], r[6], JobState(r[7]), r[8], r[9], r[10])
+    return JobRow(r[0], r[1], r[2], r[3], r[4], r[5], r[6], _STATE_OF[r[7]], r[8], r[9], r[10])

@@ -121,7 +121,7 @@ def test_an_event_that_fails_is_undone_alone_and_refused(tmp_path: Path, monkeyp
 
     def fold_then_fail(job, n, k, outcomes, worker, provenance, now):  # fault injection
         fold(job, n, k, outcomes, worker, provenance, now)
-        if provenance.get("poison"):
+        if "poison" in provenance:  # the JSON text the ledger stores
             raise OverflowError("Python int too large to convert to SQLite INTEGER")
 
     monkeypatch.setattr(store, "fold", fold_then_fail)

@@ -86,6 +86,9 @@ def _sql_counts(store: Store) -> JobCounts:
             fresh.live[(cluster, formation)] += 1
             fresh.live_by_team[(cluster, formation, opponent)] += 1
         fresh.next_seq = max(fresh.next_seq, seq + 1)
+    flagged = store.conn.execute("SELECT cluster, formation, opponent, reason FROM flagged")
+    for cluster, formation, opponent, reason in flagged:
+        fresh.flagged.setdefault(cluster, {})[(formation, opponent)] = reason
     return fresh
 
 
@@ -97,6 +100,7 @@ def _nonzero(c: JobCounts) -> tuple[object, ...]:
         +c.created,
         +c.created_by_formation,
         +c.failed_attempts,
+        c.flagged,
         c.next_seq,
     )
 
