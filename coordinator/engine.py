@@ -11,7 +11,6 @@ import json
 import logging
 import math
 from collections import deque
-from dataclasses import dataclass
 
 import numpy as np
 
@@ -28,6 +27,7 @@ from cornerfarm.common.stats.planner import (
     plan_cluster,
 )
 from cornerfarm.common.stats.policy import Allocation
+from cornerfarm.coordinator.admission import Refusal, checked_provenance
 from cornerfarm.coordinator.store import JobRow, JobState, Store
 
 log = logging.getLogger(__name__)
@@ -37,8 +37,6 @@ REPLAN_EVERY_S = 0.05
 """top-two: a cluster with new results is replanned at most this often (unless starved)."""
 STATUS_REFRESH_S = 1.0
 """blocks: a cluster with games in flight is replanned this often, for its statuses."""
-MAX_PROVENANCE_BYTES = 64 * 1024
-"""A result's provenance as stored (JSON): a real game's is about 5 KiB."""
 MAX_RENEWAL_ENTRIES = 1024
 """No worker plays more games at once than this; a longer renewal is refused."""
 RATE_WINDOW_S = 300.0
@@ -419,38 +417,3 @@ class Engine:
     def slots_of(self, worker: str) -> int:
         """A worker's game slots (what it reports; else what it asks for at once)."""
         return self.worker_reported_slots.get(worker, self.worker_slots.get(worker, 0))
-
-
-@dataclass(frozen=True)
-class Refusal:
-    reason: str
-
-
-def result_problem(result: Result, corner_kicks: int) -> str | None:
-    """Why a well-formed result of a successful game cannot be folded, or None."""
-    checked = checked_provenance(result, corner_kicks)
-    return checked.reason if isinstance(checked, Refusal) else None
-
-
-def checked_provenance(result: Result, corner_kicks: int) -> str | Refusal:
-    """The result's provenance as the JSON the ledger stores, or why it cannot be folded.
-
-    Its counts must be possible for the job: at most the job's corner kicks, successes
-    among them, outcome counts non-negative and no more than the corner kicks; its
-    provenance must be JSON of a bounded size.
-    """
-    n, k = result.n, result.k
-    if not 0 <= n <= corner_kicks:
-        return Refusal(f"impossible counts n={n}: the job stages {corner_kicks} corner kicks")
-    if not 0 <= k <= n:
-        return Refusal(f"impossible counts n={n}, k={k}")
-    counts = list(result.outcomes.values())
-    if any(c < 0 for c in counts) or sum(counts) > n:
-        return Refusal(f"impossible outcome counts {result.outcomes} for n={n}")
-    try:
-        text = json.dumps(result.provenance, allow_nan=False)
-    except (TypeError, ValueError) as exc:
-        return Refusal(f"provenance is not plain JSON: {exc}")
-    if len(text) > MAX_PROVENANCE_BYTES:
-        return Refusal(f"provenance of {len(text)} bytes (at most {MAX_PROVENANCE_BYTES})")
-    return text

@@ -24,6 +24,7 @@ from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.common.errors import DecodeError
 from cornerfarm.common.keys import Keys, worker_of_token
 from cornerfarm.coordinator import progress
+from cornerfarm.coordinator.admission import check_request
 from cornerfarm.coordinator.engine import Engine
 from cornerfarm.coordinator.store import Store
 
@@ -45,11 +46,6 @@ QUERY_EVENTS = frozenset({"jobs", "result", "table", "progress", "select"})
 OWN_SAVEPOINTS = frozenset({"jobs", "result"})
 """Events that write only through `_accept`, which holds each result in a savepoint."""
 """Events that are Zenoh queries: a failure answers them with an error reply."""
-MAX_REQUEST_SLOTS = 4096
-"""No worker asks for more jobs at once (slots plus prefetch)."""
-MAX_REQUEST_RESULTS = 1024
-"""Results one job request may carry (a worker sends at most 64)."""
-MAX_REQUEST_BACKENDS = 16
 MAX_RENEWAL_BYTES = 64 * 1024
 """A renewal of MAX_RENEWAL_ENTRIES jobs takes about 16 KiB; anything much larger is junk."""
 
@@ -291,7 +287,7 @@ class CoordinatorNode:
     def _job_request(self, query: zenoh.Query, now: float) -> list[Callable[[], None]]:
         try:
             request = messages.decode(_payload(query), messages.JobRequest)
-            _check_request(request)
+            check_request(request)
         except DecodeError as exc:
             return self._refuse(query, "jobs", exc, now)
         acks = []
@@ -456,17 +452,3 @@ def _reply_error(query: zenoh.Query, text: str) -> None:
         log.info("coordinator: error reply not delivered: %s", exc)
     finally:
         query.drop()
-
-
-def _check_request(request: messages.JobRequest) -> None:
-    """Bounds of a decoded job request, against what any real worker sends."""
-    if not 0 <= request.slots <= MAX_REQUEST_SLOTS:
-        raise DecodeError(f"job-request slots must be 0..{MAX_REQUEST_SLOTS}, got {request.slots}")
-    if len(request.results) > MAX_REQUEST_RESULTS:
-        raise DecodeError(
-            f"job-request carries {len(request.results)} results (at most {MAX_REQUEST_RESULTS})"
-        )
-    if len(request.backends) > MAX_REQUEST_BACKENDS:
-        raise DecodeError(
-            f"job-request names {len(request.backends)} backends (at most {MAX_REQUEST_BACKENDS})"
-        )

@@ -17,7 +17,7 @@ from cornerfarm.common.bus import BusConfig, open_session, reply_payload
 from cornerfarm.common.campaign.loader import load_campaign
 from cornerfarm.common.keys import Keys
 from cornerfarm.coordinator import progress
-from cornerfarm.coordinator.engine import result_problem
+from cornerfarm.coordinator.admission import result_problem
 from cornerfarm.coordinator.node import CoordinatorNode, CoordinatorOptions
 from cornerfarm.coordinator.service import open_store
 
