@@ -233,14 +233,15 @@ def test_hostile_messages_leave_the_table_as_an_undisturbed_run(lab, tmp_path: P
         tmp = tmp_path / run
         tmp.mkdir()
         # Equal formations, a strict HDI and a budget: the campaign lasts a known number of
-        # games (longer than the attack), whatever the seeds.
+        # games, whatever the seeds: 48 one-second games a cluster on 6 slots, about 30 s,
+        # twice what the attack takes (15-19 s measured), so it cannot end first.
         campaign = lab_campaign(
             tmp,
             lab,
             duration_s=1.0,
             job_lease_s=3.0,
             rates=EQUAL_RATES,
-            decision={"mass": 0.999, "max_games": 24},
+            decision={"mass": 0.999, "max_games": 48},
         )
         coordinator = start_coordinator(lab, campaign, tmp)
         workers = [
