@@ -41,12 +41,6 @@ class Refusal:
     reason: str
 
 
-def result_problem(result: Result, corner_kicks: int) -> str | None:
-    """Why a well-formed result of a successful game cannot be folded, or None."""
-    checked = checked_provenance(result, corner_kicks)
-    return checked.reason if isinstance(checked, Refusal) else None
-
-
 def checked_provenance(result: Result, corner_kicks: int) -> str | Refusal:
     """The result's provenance as the JSON the ledger stores, or why it cannot be folded.
 

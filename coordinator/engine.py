@@ -17,15 +17,10 @@ import numpy as np
 from cornerfarm.common.campaign.jobs import job_for
 from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.common.messages import Ack, AckStatus, Job, Result, WorkerState
+from cornerfarm.common.stats.association import Association
 from cornerfarm.common.stats.beta import PosteriorSummary
 from cornerfarm.common.stats.compare import Verdict
-from cornerfarm.common.stats.planner import (
-    ArmCounts,
-    Association,
-    ClusterPlan,
-    PairVerdict,
-    plan_cluster,
-)
+from cornerfarm.common.stats.planner import ArmCounts, ClusterPlan, PairVerdict, plan_cluster
 from cornerfarm.common.stats.policy import Allocation
 from cornerfarm.coordinator.admission import Refusal, checked_provenance
 from cornerfarm.coordinator.store import JobRow, JobState, Store
@@ -207,13 +202,7 @@ class Engine:
 
     def _blocked(self, cluster: str) -> set[str]:
         """Formations whose every pairing in the cluster failed too often."""
-        flagged = self.store.flagged_pairings(cluster)
-        opponents = [o.name for o in self.campaign.opponents_of(cluster)]
-        return {
-            f.name
-            for f in self.campaign.formations
-            if all((f.name, o) in flagged for o in opponents)
-        }
+        return {f.name for f in self.campaign.formations if not self._playable(cluster, f.name)}
 
     def _playable(self, cluster: str, formation: str) -> list[str]:
         """The cluster's opponents this formation's games do not fail against."""

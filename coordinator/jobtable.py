@@ -226,15 +226,6 @@ class JobTable:
             if cl == cluster and c > 0
         }
 
-    def given_up_by_team(self, cluster: str) -> dict[tuple[str, str], int]:
-        """Jobs that failed too often (not those cancelled when their cluster finished)."""
-        rows = self.conn.execute(
-            "SELECT formation, opponent, COUNT(*) FROM jobs WHERE cluster = ? AND state = 'failed'"
-            " GROUP BY formation, opponent",
-            (cluster,),
-        )
-        return {(f, o): c for f, o, c in rows}
-
     def failed_attempts(self, cluster: str) -> dict[str, int]:
         """formation -> games of the cluster that were played and failed."""
         return {f: c for (cl, f), c in self.counts.failed_attempts.items() if cl == cluster}

@@ -16,11 +16,7 @@ def summary(engine: Engine, now: float, workers: int) -> dict[str, object]:
     states = engine.store.counts_by_state()
     rate = engine.games_per_hour(now)
     budget_left = sum(
-        max(
-            0,
-            engine.campaign.decision.max_games
-            - sum(f.posterior.games for f in engine.plans[c].formations),
-        )
+        max(0, engine.campaign.decision.max_games - engine.plans[c].spent)
         for c in engine.campaign.clusters
         if c in engine.plans and c not in engine.associations
     )

@@ -162,24 +162,29 @@ def upgrade(conn: sqlite3.Connection, found: int) -> list[str]:
             " WHERE state = 'failed' AND last_error = 'cluster finished'"
         )
         done.append(f"schema 1 -> 2: {cur.rowcount} jobs of finished clusters now 'cancelled'")
-    conn.execute("INSERT OR REPLACE INTO meta VALUES ('schema', ?)", (str(SCHEMA_VERSION),))
+    set_meta(conn, "schema", str(SCHEMA_VERSION))
     return done
+
+
+def set_meta(conn: sqlite3.Connection, key: str, value: str) -> None:
+    conn.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, value))
+
+
+def write_fingerprint(conn: sqlite3.Connection, campaign: Campaign) -> None:
+    """What binds the database to its campaign: the hash and the settings it hashes."""
+    set_meta(conn, "fingerprint", campaign.fingerprint)
+    set_meta(conn, "fingerprint_body", json.dumps(fingerprint_body(campaign)))
 
 
 def write_campaign(conn: sqlite3.Connection, campaign: Campaign, created: float) -> None:
     """A new database's first rows: the campaign's meta, formations, opponents and empty
     posteriors (inside the caller's transaction)."""
-
-    def set_meta(key: str, value: str) -> None:
-        conn.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, value))
-
-    set_meta("schema", str(SCHEMA_VERSION))
-    set_meta("campaign", campaign.name)
-    set_meta("fingerprint", campaign.fingerprint)
-    set_meta("fingerprint_body", json.dumps(fingerprint_body(campaign)))
-    set_meta("created", str(created))
-    set_meta("prior", json.dumps(list(campaign.decision.prior)))
-    set_meta("mass", json.dumps(campaign.decision.mass))
+    set_meta(conn, "schema", str(SCHEMA_VERSION))
+    set_meta(conn, "campaign", campaign.name)
+    write_fingerprint(conn, campaign)
+    set_meta(conn, "created", str(created))
+    set_meta(conn, "prior", json.dumps(list(campaign.decision.prior)))
+    set_meta(conn, "mass", json.dumps(campaign.decision.mass))
     for i, f in enumerate(campaign.formations):
         conn.execute("INSERT INTO formations VALUES (?, ?, ?)", (f.name, i, json.dumps(f.spec)))
     for i, o in enumerate((*campaign.opponents, *campaign.members)):
@@ -196,9 +201,9 @@ def write_campaign(conn: sqlite3.Connection, campaign: Campaign, created: float)
             ),
         )
     if campaign.partition is not None:
-        set_meta("partition", json.dumps(campaign.partition))
+        set_meta(conn, "partition", json.dumps(campaign.partition))
     if campaign.threshold is not None:
-        set_meta("threshold", json.dumps(campaign.threshold))
+        set_meta(conn, "threshold", json.dumps(campaign.threshold))
     for cluster in campaign.clusters:
         for f in campaign.formations:
             conn.execute("INSERT INTO posteriors VALUES (?, ?, 0, 0, 0)", (cluster, f.name))

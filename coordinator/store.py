@@ -34,8 +34,10 @@ from cornerfarm.coordinator.schema import (  # noqa: F401 (the store's API)
     JobRow,
     JobState,
     LedgerEntry,
+    set_meta,
     upgrade,
     write_campaign,
+    write_fingerprint,
 )
 
 log = logging.getLogger(__name__)
@@ -125,8 +127,7 @@ class Store(JobTable):
             for step in upgrade(self.conn, found):
                 log.warning("store: %s: upgraded, %s", self.path, step)
             if self.meta("fingerprint_body") is None:
-                self.set_meta("fingerprint", campaign.fingerprint)
-                self.set_meta("fingerprint_body", json.dumps(fingerprint_body(campaign)))
+                write_fingerprint(self.conn, campaign)
                 log.warning(
                     "store: %s: upgraded, the campaign's full fingerprint stored", self.path
                 )
@@ -165,7 +166,7 @@ class Store(JobTable):
         return None if row is None else row[0]
 
     def set_meta(self, key: str, value: str) -> None:
-        self.conn.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, value))
+        set_meta(self.conn, key, value)
 
     # -- folding ------------------------------------------------------------------
     def fold(

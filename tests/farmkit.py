@@ -13,8 +13,10 @@ from collections.abc import Callable
 from pathlib import Path
 
 import yaml
+import zenoh
 
 from cornerfarm.common import messages as m
+from cornerfarm.common.bus import reply_payload
 from cornerfarm.coordinator.store import Store
 
 
@@ -190,3 +192,18 @@ def logs(tmp: Path) -> str:
 def result_for(job: m.Job, worker: str, k: int = 9) -> m.Result:
     """A successful result for a job, as its worker would report it: k of its corners."""
     return m.result_of(job, ok=True, n=job.corner_kicks, k=k, outcomes={"goal": k}, worker=worker)
+
+
+def ask(session: zenoh.Session, key: str, payload: bytes) -> list[bytes | None]:
+    """The replies to one query: their payloads, None for an error reply."""
+    return [reply_payload(r) for r in session.get(key, payload=payload, timeout=10)]
+
+
+def run_to_the_end(campaign: Path, tmp: Path, port: int, workers: int = 2) -> None:
+    """A coordinator and `workers` two-slot workers play the campaign; all exit 0."""
+    coordinator = start_coordinator(campaign, tmp)
+    started = [
+        start_worker(port, tmp, f"w{i}", "--slots", "2", "--exit-when-done") for i in range(workers)
+    ]
+    assert coordinator.wait(timeout=120) == 0, logs(tmp)
+    assert all(w.wait(timeout=60) == 0 for w in started), logs(tmp)

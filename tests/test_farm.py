@@ -14,19 +14,20 @@ from pathlib import Path
 
 import pytest
 import yaml
-import zenoh
 
 from cornerfarm.common import messages as m
 from cornerfarm.common.bus import BusConfig, open_session, reply_payload
 from cornerfarm.common.keys import Keys
 
 from .farmkit import (
+    ask,
     association,
     db_value,
     free_port,
     ledger_matches_posteriors,
     logs,
     result_for,
+    run_to_the_end,
     start_coordinator,
     start_worker,
     stop,
@@ -40,12 +41,7 @@ EXPECTED = {"A": "F2", "B": "F1"}
 def test_campaign_runs_to_the_end(tmp_path: Path) -> None:
     port = free_port()
     campaign = write_campaign(tmp_path, port)
-    coordinator = start_coordinator(campaign, tmp_path)
-    workers = [
-        start_worker(port, tmp_path, f"w{i}", "--slots", "2", "--exit-when-done") for i in range(2)
-    ]
-    assert coordinator.wait(timeout=120) == 0, logs(tmp_path)
-    assert all(w.wait(timeout=60) == 0 for w in workers), logs(tmp_path)
+    run_to_the_end(campaign, tmp_path, port)
     db = tmp_path / "farm.db"
     assert association(db) == EXPECTED
     assert ledger_matches_posteriors(db)
@@ -114,10 +110,6 @@ def test_coordinator_killed_and_restarted_loses_and_doubles_nothing(tmp_path: Pa
     assert set(association(db)) == {"A", "B"}
 
 
-def _ask(session: zenoh.Session, key: str, payload: bytes) -> list[bytes | None]:
-    return [reply_payload(r) for r in session.get(key, payload=payload, timeout=10)]
-
-
 def test_malformed_and_duplicate_messages_are_rejected_never_folded(tmp_path: Path) -> None:
     port = free_port()
     campaign = write_campaign(tmp_path, port)
@@ -128,14 +120,14 @@ def test_malformed_and_duplicate_messages_are_rejected_never_folded(tmp_path: Pa
     try:
         with open_session(bus) as session:
             token = session.liveliness().declare_token(keys.worker_token("tester"))
-            assert _ask(session, keys.jobs, b"\xc1 not msgpack") == [None]
+            assert ask(session, keys.jobs, b"\xc1 not msgpack") == [None]
             request = m.encode(m.JobRequest("tester", 1, ["synthetic"]))
-            (body,) = _ask(session, keys.jobs, request)
+            (body,) = ask(session, keys.jobs, request)
             job = m.job_from_dict(m.decode(body, m.JobBatch).jobs[0])
             good = result_for(job, "tester")
 
             def ack(result: m.Result) -> m.Ack:
-                (reply,) = _ask(session, keys.results, m.encode(result))
+                (reply,) = ask(session, keys.results, m.encode(result))
                 return m.decode(reply, m.Ack)
 
             import dataclasses
@@ -150,9 +142,9 @@ def test_malformed_and_duplicate_messages_are_rejected_never_folded(tmp_path: Pa
             for reason, result in bad.items():
                 answer = ack(result)
                 assert answer.status == "rejected" and reason.split()[0] in answer.reason
-            assert _ask(session, keys.results, b"garbage") == [None]
+            assert ask(session, keys.results, b"garbage") == [None]
             wrong_schema = m.encode(good).replace(b"\xa6schema\x01", b"\xa6schema\x02")
-            assert _ask(session, keys.results, wrong_schema) == [None]
+            assert ask(session, keys.results, wrong_schema) == [None]
             assert db_value(db, "SELECT COUNT(*) FROM ledger") == 0
             assert ack(good).status == "folded"
             assert ack(good).status == "duplicate"
@@ -278,12 +270,7 @@ def test_a_cluster_whose_games_always_fail_ends_blocked(tmp_path: Path) -> None:
         if opponent["name"] == "b1":
             opponent["fail_rate"] = 1.0
     campaign.write_text(yaml.safe_dump(body, sort_keys=False))
-    coordinator = start_coordinator(campaign, tmp_path)
-    workers = [
-        start_worker(port, tmp_path, f"w{i}", "--slots", "2", "--exit-when-done") for i in range(2)
-    ]
-    assert coordinator.wait(timeout=120) == 0, logs(tmp_path)
-    assert all(w.wait(timeout=60) == 0 for w in workers), logs(tmp_path)
+    run_to_the_end(campaign, tmp_path, port)
     db = tmp_path / "farm.db"
     reasons = dict(sqlite3.connect(db).execute("SELECT cluster, reason FROM association"))
     assert reasons == {"A": "decided", "B": "blocked"}

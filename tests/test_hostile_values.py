@@ -13,15 +13,16 @@ from pathlib import Path
 import zenoh
 
 from cornerfarm.common import messages as m
-from cornerfarm.common.bus import BusConfig, open_session, reply_payload
+from cornerfarm.common.bus import BusConfig, open_session
 from cornerfarm.common.campaign.loader import load_campaign
 from cornerfarm.common.keys import Keys
 from cornerfarm.coordinator import progress
-from cornerfarm.coordinator.admission import result_problem
+from cornerfarm.coordinator.admission import Refusal, checked_provenance
 from cornerfarm.coordinator.node import CoordinatorNode, CoordinatorOptions
 from cornerfarm.coordinator.service import open_store
 
 from .farmkit import (
+    ask,
     db_value,
     free_port,
     ledger_matches_posteriors,
@@ -32,18 +33,14 @@ from .farmkit import (
 )
 
 
-def _ask(session: zenoh.Session, key: str, payload: bytes) -> list[bytes | None]:
-    return [reply_payload(r) for r in session.get(key, payload=payload, timeout=10)]
-
-
 def _lease_one(session: zenoh.Session, keys: Keys, worker: str) -> m.Job:
-    (body,) = _ask(session, keys.jobs, m.encode(m.JobRequest(worker, 1, ["synthetic"])))
+    (body,) = ask(session, keys.jobs, m.encode(m.JobRequest(worker, 1, ["synthetic"])))
     assert body is not None
     return m.job_from_dict(m.decode(body, m.JobBatch).jobs[0])
 
 
 def _ack(session: zenoh.Session, keys: Keys, result: m.Result) -> m.Ack:
-    (reply,) = _ask(session, keys.results, m.encode(result))
+    (reply,) = ask(session, keys.results, m.encode(result))
     assert reply is not None
     return m.decode(reply, m.Ack)
 
@@ -60,9 +57,9 @@ def test_out_of_range_values_are_refused_and_the_coordinator_goes_on(tmp_path: P
             token = session.liveliness().declare_token(keys.worker_token("tester"))
             for slots in (2**62, 2**63 + 5, -1, 4097):
                 request = m.encode(m.JobRequest("tester", slots, ["synthetic"]))
-                assert _ask(session, keys.jobs, request) == [None], slots
+                assert ask(session, keys.jobs, request) == [None], slots
             many = m.encode(m.JobRequest("tester", 1, ["synthetic"] * 17))
-            assert _ask(session, keys.jobs, many) == [None]
+            assert ask(session, keys.jobs, many) == [None]
             job = _lease_one(session, keys, "tester")
             good = result_for(job, "tester")
             absurd = {
@@ -81,7 +78,7 @@ def test_out_of_range_values_are_refused_and_the_coordinator_goes_on(tmp_path: P
             inside = m.JobRequest(
                 "tester", 0, ["synthetic"], results=[m.to_dict(r) for r in absurd.values()]
             )
-            (body,) = _ask(session, keys.jobs, m.encode(inside))
+            (body,) = ask(session, keys.jobs, m.encode(inside))
             acks = [m.ack_from_dict(a) for a in m.decode(body, m.JobBatch).acks]
             assert [a.status for a in acks] == [m.AckStatus.REJECTED] * len(absurd)
             assert db_value(db, "SELECT COUNT(*) FROM ledger") == 0
@@ -96,14 +93,20 @@ def test_out_of_range_values_are_refused_and_the_coordinator_goes_on(tmp_path: P
         assert stop(coordinator) == 0
 
 
-def test_result_problem_names_each_bound() -> None:
+def _refusal(result: m.Result) -> str | None:
+    checked = checked_provenance(result, 37)
+    return checked.reason if isinstance(checked, Refusal) else None
+
+
+def test_checked_provenance_names_each_bound() -> None:
     job = m.Job("j1", 1, "c", "A", "F1", "a1", 3, 37, ["goal"], "synthetic", 30.0)
     good = result_for(job, "w")
-    assert result_problem(good, 37) is None
-    assert "stages 37 corner kicks" in (result_problem(dataclasses.replace(good, n=40), 37) or "")
-    assert "n=37, k=38" in (result_problem(dataclasses.replace(good, k=38), 37) or "")
+    assert _refusal(good) is None
+    assert checked_provenance(good, 37) == "{}"  # the JSON the ledger stores
+    assert "stages 37 corner kicks" in (_refusal(dataclasses.replace(good, n=40)) or "")
+    assert "n=37, k=38" in (_refusal(dataclasses.replace(good, k=38)) or "")
     assert "outcome counts" in (
-        result_problem(dataclasses.replace(good, outcomes={"goal": 9, "out": 29}), 37) or ""
+        _refusal(dataclasses.replace(good, outcomes={"goal": 9, "out": 29})) or ""
     )
 
 

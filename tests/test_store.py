@@ -183,7 +183,11 @@ def test_a_schema_1_database_is_upgraded_on_resume(tmp_path: Path, campaign, cap
     assert store.meta("schema") == "2"
     assert store.meta("fingerprint") == campaign.fingerprint
     assert store.counts_by_state() == {"cancelled": 2, "failed": 1}
-    assert store.given_up_by_team("A") == {("F1", "a1"): 1}  # the cancelled ones are not
+    given_up = store.conn.execute(
+        "SELECT formation, opponent, COUNT(*) FROM jobs WHERE cluster = 'A' AND state = 'failed'"
+        " GROUP BY formation, opponent"
+    ).fetchall()
+    assert given_up == [("F1", "a1", 1)]  # the cancelled ones are not
     store.close()
 
 

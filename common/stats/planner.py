@@ -72,6 +72,8 @@ class ClusterPlan:
     finished: bool
     association: Association | None
     """Set iff finished."""
+    spent: int = 0
+    """Games played against the budget: folded and failed."""
 
 
 def plan_cluster(
@@ -138,7 +140,7 @@ def plan_cluster(
         FormationStatus(f, _state(f, active, blocked, association), posts[f]) for f in names
     )
     finished = reason is not None
-    return ClusterPlan(cluster, statuses, tuple(verdicts), schedule, finished, association)
+    return ClusterPlan(cluster, statuses, tuple(verdicts), schedule, finished, association, spent)
 
 
 def _board(
@@ -146,8 +148,8 @@ def _board(
 ) -> tuple[judge.Board, np.ndarray, np.ndarray]:
     """One run of `judge` over `names`: their counts and the decisions among them."""
     column = {f: i for i, f in enumerate(names)}
-    n = np.array([[arms[f].n for f in names]], dtype=np.int64).reshape(1, len(names))
-    k = np.array([[arms[f].k for f in names]], dtype=np.int64).reshape(1, len(names))
+    n = np.array([[arms[f].n for f in names]], dtype=np.int64)
+    k = np.array([[arms[f].k for f in names]], dtype=np.int64)
     board = judge.Board.empty(1, len(names))
     for v in decided:
         if v.better in column and v.worse in column:

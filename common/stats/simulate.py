@@ -82,6 +82,8 @@ def simulate(
     for step in range(1, max_steps + 1):
         live = np.flatnonzero((steps == 0) & ~over)
         if live.size == 0:
+            if progress:
+                progress(max_steps, max_steps)  # every run ended early: the work is done
             break
         active = board.active(policy.goal)[live]
         plays = _plays(policy, rng, n[live], k[live], active, per_step, growth)

@@ -146,8 +146,6 @@ def run_validation(
         settings.max_steps,
         progress=progress,
     )
-    if progress and runs.steps.size and runs.steps.max() < settings.max_steps:
-        progress(settings.max_steps, settings.max_steps)
     first_better = runs.board.better[:, 0, 1]
     decided = first_better | runs.board.better[:, 1, 0]
     equal = runs.board.equal[:, 0, 1] | runs.board.equal[:, 1, 0]
