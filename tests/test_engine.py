@@ -221,6 +221,7 @@ def test_failed_games_count_against_the_budget(tmp_path: Path) -> None:
     association = {r.cluster: r for r in engine.store.association()}["A"]
     assert association.reason == "budget reached"
     assert failed >= 3 and association.games + failed <= 12 + 2  # a round may finish
+    assert engine.plans["A"].spent == association.games + failed  # what progress reads
 
 
 def test_per_team_games_skip_a_settled_pairing(tmp_path: Path) -> None:
