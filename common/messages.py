@@ -1,22 +1,21 @@
-"""Wire messages: frozen dataclasses of plain values, msgpack-encoded, schema-versioned.
+"""Wire messages: one typed declaration per message, with the bounds of every field.
 
-Every message travels as a msgpack map ``{"schema": SCHEMA, "type": NAME, **fields}``.
-Decoding checks the schema, the type tag and the type of every field, and raises
-DecodeError rather than return half a message.
+Every message travels as a msgpack map ``{"type": TAG, "schema": SCHEMA, **fields}``
+(the worker's own state as JSON). Decoding (msgspec) checks the tag, the schema, and
+each field's type and bounds: string and list lengths, integer ranges, enum members.
+It raises DecodeError naming the field (``at `$.results[3]```) rather than return half a
+message. Bounds that depend on a job, such as a result's counts within the job's corner
+kicks, are the coordinator's (`coordinator/admission.py`); the campaign loader keeps a
+campaign within these bounds, so every job it makes can travel.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import functools
-import types
-import typing
-from collections.abc import Callable
-from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Any, ClassVar, TypeVar
+from typing import Annotated, Any, Literal, TypeVar
 
-import msgpack
+import msgspec
+from msgspec import Meta
 
 from cornerfarm.common.errors import DecodeError
 
@@ -24,80 +23,47 @@ SCHEMA = 1
 MAX_MESSAGE_BYTES = 1 << 20
 """Messages larger than this are rejected before decoding (1 MiB)."""
 
+MAX_NAME = 128
+"""Job ids, campaign, cluster, formation, opponent, backend, outcome and worker names."""
+MAX_TEXT = 2000
+"""A failure's reason, as a worker reports it or a coordinator answers it."""
+MAX_CORNER_KICKS = 10_000
+"""Corner kicks in one job: counts in a result are at most this (and the job's own)."""
+MAX_ATTEMPT = 1_000_000
+MAX_SLOTS = 4096
+"""No worker asks for more jobs at once (slots plus prefetch)."""
+MAX_BACKENDS = 16
+MAX_CARRIED_RESULTS = 1024
+"""Results one job request may carry (a worker sends at most 64)."""
+MAX_RENEWAL_JOBS = 1024
+"""No worker plays more games at once than this."""
+MAX_OUTCOMES = 64
+"""Outcome kinds in one result (a real game knows about ten)."""
+MAX_SPEC_KEYS = 256
+"""Keys of a formation's, an opponent's or a backend's settings, and of a provenance."""
+MAX_LEASE_S = 7 * 86_400.0
+MAX_COUNTER = 2**53
+"""Counters a worker reports of itself (games taken): exact in a JSON number."""
 
-@dataclass(frozen=True)
-class JobRequest:
-    """A worker asks for up to `slots` jobs it can run with one of `backends`.
-
-    It may carry results too (Result maps): then one round trip delivers the games
-    just played and fetches the next ones; the JobBatch answer holds their Acks.
-    """
-
-    TYPE: ClassVar[str] = "job-request"
-    worker: str
-    slots: int
-    backends: list[str]
-    results: list[dict[str, Any]] = field(default_factory=list)
-    hold: bool = True
-    """The coordinator may hold the request until a job is queued (long poll). A worker
-    whose games are still running says False: it must not wait to deliver their results."""
-
-
-@dataclass(frozen=True)
-class Job:
-    """One corner-kick-only game: `formation` of ours against `opponent` of `cluster`."""
-
-    TYPE: ClassVar[str] = "job"
-    job_id: str
-    attempt: int
-    campaign: str
-    cluster: str
-    formation: str
-    opponent: str
-    seed: int
-    corner_kicks: int
-    success: list[str]
-    """Outcome names that count as a success (e.g. ["goal"])."""
-    backend: str
-    lease_s: float
-    formation_spec: dict[str, Any] = field(default_factory=dict)
-    """How our team is launched with this formation (from the campaign)."""
-    opponent_spec: dict[str, Any] = field(default_factory=dict)
-    """How the opponent team is launched (from the campaign)."""
-    params: dict[str, Any] = field(default_factory=dict)
-    """Backend settings from the campaign (e.g. the synthetic backend's true rate)."""
+Name = Annotated[str, Meta(min_length=1, max_length=MAX_NAME)]
+WorkerId = Annotated[str, Meta(min_length=1, max_length=MAX_NAME, pattern=r"^[^/*$#?\s]+$")]
+"""A worker's id is one chunk of a key expression: no '/', wildcards or spaces."""
+Text = Annotated[str, Meta(max_length=MAX_TEXT)]
+Attempt = Annotated[int, Meta(ge=1, le=MAX_ATTEMPT)]
+Count = Annotated[int, Meta(ge=0, le=MAX_CORNER_KICKS)]
+Slots = Annotated[int, Meta(ge=0, le=MAX_SLOTS)]
+Seed = Annotated[int, Meta(ge=-(2**63), le=2**63 - 1)]
+Settings = Annotated[dict[str, Any], Meta(max_length=MAX_SPEC_KEYS)]
+Entries = Annotated[list[dict[str, Any]], Meta(max_length=MAX_CARRIED_RESULTS)]
+"""Result or Ack maps inside another message: each is decoded on its own, so that one
+bad entry is refused alone."""
 
 
-@dataclass(frozen=True)
-class JobBatch:
-    """The reply to a JobRequest: zero or more jobs, and whether the campaign is over."""
-
-    TYPE: ClassVar[str] = "job-batch"
-    jobs: list[dict[str, Any]]
-    finished: bool = False
-    acks: list[dict[str, Any]] = field(default_factory=list)
-    """One Ack map per result the request carried, sent once their folds are durable."""
-
-
-@dataclass(frozen=True)
-class Result:
-    """What a worker reports for one attempt at one job."""
-
-    TYPE: ClassVar[str] = "result"
-    job_id: str
-    attempt: int
-    campaign: str
-    cluster: str
-    formation: str
-    opponent: str
-    ok: bool
-    """False when the game did not count; `reason` says why and n = k = 0."""
-    n: int
-    k: int
-    outcomes: dict[str, int]
-    worker: str
-    reason: str = ""
-    provenance: dict[str, Any] = field(default_factory=dict)
+class _Message(
+    msgspec.Struct, frozen=True, forbid_unknown_fields=True, tag_field="type", kw_only=True
+):
+    schema: Literal[1] = SCHEMA
+    """A message of another schema version is refused (its value is not 1)."""
 
 
 class WorkerState(StrEnum):
@@ -123,41 +89,125 @@ class AckStatus(StrEnum):
     FAILED = "failed"
     """The game failed too often: the job is given up and its pairing flagged."""
     REJECTED = "rejected"
+    """Final: the result can never be folded; the worker drops it from its spool."""
 
 
-@dataclass(frozen=True)
-class Ack:
+class JobRequest(_Message, tag="job-request"):
+    """A worker asks for up to `slots` jobs it can run with one of `backends`.
+
+    It may carry results too (Result maps): then one round trip delivers the games
+    just played and fetches the next ones; the JobBatch answer holds their Acks.
+    """
+
+    worker: WorkerId
+    slots: Slots
+    backends: Annotated[list[Name], Meta(max_length=MAX_BACKENDS)]
+    results: Entries = []
+    hold: bool = True
+    """The coordinator may hold the request until a job is queued (long poll). A worker
+    whose games are still running says False: it must not wait to deliver their results."""
+
+
+class Job(_Message, tag="job"):
+    """One corner-kick-only game: `formation` of ours against `opponent` of `cluster`."""
+
+    job_id: Name
+    attempt: Attempt
+    campaign: Name
+    cluster: Name
+    formation: Name
+    opponent: Name
+    seed: Seed
+    corner_kicks: Annotated[int, Meta(ge=1, le=MAX_CORNER_KICKS)]
+    success: Annotated[list[Name], Meta(min_length=1, max_length=MAX_OUTCOMES)]
+    """Outcome names that count as a success (e.g. ["goal"])."""
+    backend: Name
+    lease_s: Annotated[float, Meta(gt=0, le=MAX_LEASE_S)]
+    formation_spec: Settings = {}
+    """How our team is launched with this formation (from the campaign)."""
+    opponent_spec: Settings = {}
+    """How the opponent team is launched (from the campaign)."""
+    params: Settings = {}
+    """Backend settings from the campaign (e.g. the synthetic backend's true rate)."""
+
+
+class JobBatch(_Message, tag="job-batch"):
+    """The reply to a JobRequest: zero or more jobs, and whether the campaign is over."""
+
+    jobs: Annotated[list[dict[str, Any]], Meta(max_length=MAX_SLOTS)]
+    finished: bool = False
+    acks: Entries = []
+    """One Ack map per result the request carried, sent once their folds are durable."""
+
+
+class Result(_Message, tag="result"):
+    """What a worker reports for one attempt at one job."""
+
+    job_id: Name
+    attempt: Attempt
+    campaign: Name
+    cluster: Name
+    formation: Name
+    opponent: Name
+    ok: bool
+    """False when the game did not count; `reason` says why and n = k = 0."""
+    n: Count
+    k: Count
+    outcomes: Annotated[dict[Name, Count], Meta(max_length=MAX_OUTCOMES)]
+    worker: WorkerId
+    reason: Text = ""
+    provenance: Settings = {}
+
+
+class Ack(_Message, tag="ack"):
     """The coordinator's reply to a Result, sent only once the fold is durable."""
 
-    TYPE: ClassVar[str] = "ack"
-    job_id: str
-    attempt: int
+    job_id: Name
+    attempt: Attempt
     status: AckStatus
     """On the wire as its string."""
-    reason: str = ""
+    reason: Text = ""
 
 
-@dataclass(frozen=True)
-class LeaseRenewal:
+class LeaseRenewal(_Message, tag="lease-renewal"):
     """A worker says it is still playing these jobs, so their leases are extended."""
 
-    TYPE: ClassVar[str] = "lease-renewal"
-    worker: str
-    jobs: list[list[Any]]
+    worker: WorkerId
+    jobs: Annotated[list[tuple[Name, Attempt]], Meta(max_length=MAX_RENEWAL_JOBS)]
     """[job_id, attempt] pairs."""
+
+
+class WorkerStatus(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """What a worker publishes of itself on `progress/worker-state/ID`, as JSON."""
+
+    worker: WorkerId
+    state: WorkerState
+    slots: Slots
+    running: Annotated[int, Meta(ge=0, le=MAX_SLOTS)] = 0
+    spooled: Annotated[int, Meta(ge=0, le=MAX_COUNTER)] = 0
+    jobs_taken: Annotated[int, Meta(ge=0, le=MAX_COUNTER)] = 0
+    host: Annotated[str, Meta(max_length=255)] = ""
 
 
 Message = JobRequest | Job | JobBatch | Result | Ack | LeaseRenewal
 M = TypeVar("M", JobRequest, Job, JobBatch, Result, Ack, LeaseRenewal)
-_BY_TYPE: dict[str, type] = {
-    cls.TYPE: cls for cls in (JobRequest, Job, JobBatch, Result, Ack, LeaseRenewal)
-}
+MESSAGE_TYPES: tuple[type[_Message], ...] = (JobRequest, Job, JobBatch, Result, Ack, LeaseRenewal)
+
+_encoder = msgspec.msgpack.Encoder()
+_decoders = {cls: msgspec.msgpack.Decoder(cls) for cls in MESSAGE_TYPES}
+_status_decoder = msgspec.json.Decoder(WorkerStatus)
+
+
+def tag_of(cls: type[_Message]) -> str:
+    """The message's name on the wire (its "type")."""
+    tag = cls.__struct_config__.tag
+    assert isinstance(tag, str)
+    return tag
 
 
 def encode(message: Message) -> bytes:
-    """The msgpack bytes of `message`, with schema and type tag."""
-    body = {"schema": SCHEMA, "type": message.TYPE, **to_dict(message)}
-    return msgpack.packb(body, use_bin_type=True)
+    """The msgpack bytes of `message`, with its type tag and schema."""
+    return _encoder.encode(message)
 
 
 def decode(data: bytes, expected: type[M]) -> M:
@@ -167,137 +217,72 @@ def decode(data: bytes, expected: type[M]) -> M:
             f"message of {len(data)} bytes exceeds the {MAX_MESSAGE_BYTES}-byte limit"
         )
     try:
-        body = msgpack.unpackb(data, raw=False, strict_map_key=True)
-    except Exception as exc:  # msgpack raises several unrelated types for bad input
+        return _decoders[expected].decode(data)
+    except msgspec.ValidationError as exc:
+        raise DecodeError(f"{tag_of(expected)} message: {exc}") from exc
+    except msgspec.DecodeError as exc:
         raise DecodeError(f"not msgpack: {exc}") from exc
+
+
+def peek(data: bytes) -> Any:
+    """Whatever msgpack `data` holds, unchecked (None if it is not msgpack): what a
+    refusal may quote of a message that did not decode."""
+    if len(data) > MAX_MESSAGE_BYTES:
+        return None
+    try:
+        return msgspec.msgpack.decode(data)
+    except msgspec.DecodeError:
+        return None
+
+
+def _from_entry(body: Any, cls: type[M]) -> M:
+    """A message from one map inside another, checked like any decoded message."""
     if not isinstance(body, dict):
-        raise DecodeError(f"expected a msgpack map, got {type(body).__name__}")
-    if body.get("schema") != SCHEMA:
-        raise DecodeError(f"expected schema {SCHEMA}, got {body.get('schema')!r}")
-    if body.get("type") != expected.TYPE:
-        raise DecodeError(f"expected a {expected.TYPE!r} message, got {body.get('type')!r}")
-    return _build(expected, body)
+        raise DecodeError(f"{tag_of(cls)} entry should be a map, got {type(body).__name__}")
+    try:
+        return msgspec.convert(body, cls)
+    except msgspec.ValidationError as exc:
+        raise DecodeError(f"{tag_of(cls)} entry: {exc}") from exc
 
 
-Check = Callable[[Any], bool]
+def job_from_dict(body: Any) -> Job:
+    """A Job from one entry of JobBatch.jobs."""
+    return _from_entry(body, Job)
 
 
-@dataclass(frozen=True)
-class _FieldSpec:
-    name: str
-    hint: Any
-    check: Check
-    optional: bool
-    convert: Callable[[Any], Any] | None = None
-    """Enum fields: from the wire's string to the member."""
+def result_from_dict(body: Any) -> Result:
+    """A Result from one entry of JobRequest.results."""
+    return _from_entry(body, Result)
 
 
-@functools.cache
-def _schema_of(
-    cls: type,
-) -> tuple[tuple[_FieldSpec, ...], tuple[dataclasses.Field, ...], frozenset[str]]:
-    """Field checks, fields and known keys of a message class (computed once: hot path)."""
-    fields = dataclasses.fields(cls)
-    hints = typing.get_type_hints(cls)
-    specs = tuple(
-        _FieldSpec(
-            f.name,
-            hints[f.name],
-            _checker(hints[f.name]),
-            f.default is not dataclasses.MISSING or f.default_factory is not dataclasses.MISSING,
-            _enum_of(hints[f.name]),
-        )
-        for f in fields
-    )
-    known = frozenset({"schema", "type", *(f.name for f in fields)})
-    return specs, fields, known
+def ack_from_dict(body: Any) -> Ack:
+    """An Ack from one entry of JobBatch.acks."""
+    return _from_entry(body, Ack)
 
 
-def _build(cls: type[M], body: dict[str, Any]) -> M:
-    specs, _, known = _schema_of(cls)
-    values: dict[str, Any] = {}
-    for spec in specs:
-        if spec.name not in body:
-            if spec.optional:
-                continue
-            raise DecodeError(f"{cls.TYPE} message lacks field {spec.name!r}")
-        value = body[spec.name]
-        if not spec.check(value):
-            raise DecodeError(
-                f"{cls.TYPE} field {spec.name!r} should be {_describe(spec.hint)}, "
-                f"got {type(value).__name__}"
-            )
-        values[spec.name] = value if spec.convert is None else spec.convert(value)
-    unknown = body.keys() - known
-    if unknown:
-        raise DecodeError(f"{cls.TYPE} message has unknown fields {sorted(unknown)}")
-    return cls(**values)
-
-
-@functools.cache
-def _checker(hint: Any) -> Check:
-    """A predicate for values of one type hint, built once per hint (the hot path checks
-    every field of every message without asking `typing` again)."""
-    origin = typing.get_origin(hint)
-    if hint is Any:
-        return lambda value: True
-    if origin in (typing.Union, types.UnionType):
-        options = tuple(_checker(arg) for arg in typing.get_args(hint))
-        return lambda value: any(check(value) for check in options)
-    if hint is float:
-        return lambda value: (
-            type(value) is float or (isinstance(value, int | float) and not isinstance(value, bool))
-        )
-    if hint is int:
-        return lambda value: (
-            type(value) is int or (isinstance(value, int) and not isinstance(value, bool))
-        )
-    if _enum_of(hint) is not None:
-        members = frozenset(m.value for m in hint)
-        return lambda value: isinstance(value, str) and value in members
-    if hint is str:
-        return lambda value: isinstance(value, str)
-    if origin is list:
-        (item,) = typing.get_args(hint)
-        check_item = _checker(item)
-        if item is Any:
-            return lambda value: isinstance(value, list)
-        return lambda value: isinstance(value, list) and all(check_item(v) for v in value)
-    if origin is dict:
-        key_t, val_t = typing.get_args(hint)
-        check_key, check_val = _checker(key_t), _checker(val_t)
-        if val_t is Any:
-            return lambda value: isinstance(value, dict) and all(check_key(k) for k in value)
-        return lambda value: (
-            isinstance(value, dict) and all(check_key(k) and check_val(v) for k, v in value.items())
-        )
-    return lambda value: isinstance(value, hint)
-
-
-def _enum_of(hint: Any) -> type[StrEnum] | None:
-    return hint if isinstance(hint, type) and issubclass(hint, StrEnum) else None
-
-
-def _describe(hint: Any) -> str:
-    return getattr(hint, "__name__", None) or str(hint).replace("typing.", "")
-
-
-def job_from_dict(body: dict[str, Any]) -> Job:
-    """A Job from one entry of JobBatch.jobs (checked like any decoded message)."""
-    if not isinstance(body, dict):
-        raise DecodeError(f"job entry should be a map, got {type(body).__name__}")
-    return _build(Job, body)
+def to_dict(message: Message) -> dict[str, Any]:
+    """Field name -> value (an entry of another message). Values are plain data already."""
+    return msgspec.structs.asdict(message)
 
 
 def job_to_dict(job: Job) -> dict[str, Any]:
     return to_dict(job)
 
 
-def result_from_dict(body: Any) -> Result:
-    """A Result from one entry of JobRequest.results (checked like any decoded message)."""
-    if not isinstance(body, dict):
-        raise DecodeError(f"result entry should be a map, got {type(body).__name__}")
-    return _build(Result, body)
+def encode_status(status: WorkerStatus) -> bytes:
+    return msgspec.json.encode(status)
+
+
+def decode_status(data: bytes) -> WorkerStatus:
+    """A worker's published state, or DecodeError saying why not."""
+    if len(data) > MAX_MESSAGE_BYTES:
+        raise DecodeError(f"worker state of {len(data)} bytes exceeds {MAX_MESSAGE_BYTES}")
+    try:
+        return _status_decoder.decode(data)
+    except msgspec.ValidationError as exc:
+        raise DecodeError(f"worker state: {exc}") from exc
+    except msgspec.DecodeError as exc:
+        raise DecodeError(f"worker state is not JSON: {exc}") from exc
 
 
 def result_of(
@@ -311,7 +296,11 @@ def result_of(
     reason: str = "",
     provenance: dict[str, Any] | None = None,
 ) -> Result:
-    """The Result of one attempt at `job`: the job's identity, the game's counts."""
+    """The Result of one attempt at `job`: the job's identity, the game's counts.
+
+    A long reason (a program's last words) is cut to what the wire carries."""
+    if len(reason) > MAX_TEXT:
+        reason = reason[: MAX_TEXT - 1] + "…"
     return Result(
         job_id=job.job_id,
         attempt=job.attempt,
@@ -327,15 +316,3 @@ def result_of(
         reason=reason,
         provenance=provenance or {},
     )
-
-
-def ack_from_dict(body: Any) -> Ack:
-    if not isinstance(body, dict):
-        raise DecodeError(f"ack entry should be a map, got {type(body).__name__}")
-    return _build(Ack, body)
-
-
-def to_dict(message: Message) -> dict[str, Any]:
-    """Field name -> value. Values are plain msgpack-able data already: no deep copy."""
-    _, fields, _ = _schema_of(type(message))
-    return {f.name: getattr(message, f.name) for f in fields}

@@ -1,8 +1,8 @@
-"""What the coordinator admits from the bus: bounds that well-typed messages must keep.
+"""What the coordinator admits from the bus beyond the wire's own bounds.
 
-Decoding (`common/messages.py`) checks types; these check values against what the
-coordinator knows: what any real worker sends, and the job a result is for. A message
-outside them is refused and counted, never folded.
+Decoding (`common/messages.py`) checks every field's type and bounds; what is checked
+here needs the job a result is for (its corner kicks) or the store (JSON it can keep).
+A result outside them is refused with a final status and counted, never folded.
 """
 
 from __future__ import annotations
@@ -10,30 +10,10 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass
 
-from cornerfarm.common.errors import DecodeError
-from cornerfarm.common.messages import JobRequest, Result
+from cornerfarm.common.messages import Result
 
-MAX_REQUEST_SLOTS = 4096
-"""No worker asks for more jobs at once (slots plus prefetch)."""
-MAX_REQUEST_RESULTS = 1024
-"""Results one job request may carry (a worker sends at most 64)."""
-MAX_REQUEST_BACKENDS = 16
 MAX_PROVENANCE_BYTES = 64 * 1024
 """A result's provenance as stored (JSON): a real game's is about 5 KiB."""
-
-
-def check_request(request: JobRequest) -> None:
-    """Bounds of a decoded job request, against what any real worker sends."""
-    if not 0 <= request.slots <= MAX_REQUEST_SLOTS:
-        raise DecodeError(f"job-request slots must be 0..{MAX_REQUEST_SLOTS}, got {request.slots}")
-    if len(request.results) > MAX_REQUEST_RESULTS:
-        raise DecodeError(
-            f"job-request carries {len(request.results)} results (at most {MAX_REQUEST_RESULTS})"
-        )
-    if len(request.backends) > MAX_REQUEST_BACKENDS:
-        raise DecodeError(
-            f"job-request names {len(request.backends)} backends (at most {MAX_REQUEST_BACKENDS})"
-        )
 
 
 @dataclass(frozen=True)
@@ -41,21 +21,27 @@ class Refusal:
     reason: str
 
 
-def checked_provenance(result: Result, corner_kicks: int) -> str | Refusal:
+def checked_provenance(
+    result: Result, corner_kicks: int, success: tuple[str, ...]
+) -> str | Refusal:
     """The result's provenance as the JSON the ledger stores, or why it cannot be folded.
 
-    Its counts must be possible for the job: at most the job's corner kicks, successes
-    among them, outcome counts non-negative and no more than the corner kicks; its
-    provenance must be JSON of a bounded size.
+    Its counts must be possible for the job: at most the job's corner kicks, every kick
+    given one outcome (the outcome counts sum to n), and the successes exactly the kicks
+    whose outcome the campaign calls a success. Its provenance must be JSON of a bounded
+    size.
     """
     n, k = result.n, result.k
     if not 0 <= n <= corner_kicks:
         return Refusal(f"impossible counts n={n}: the job stages {corner_kicks} corner kicks")
     if not 0 <= k <= n:
         return Refusal(f"impossible counts n={n}, k={k}")
-    counts = list(result.outcomes.values())
-    if any(c < 0 for c in counts) or sum(counts) > n:
-        return Refusal(f"impossible outcome counts {result.outcomes} for n={n}")
+    outcomes = result.outcomes
+    if any(c < 0 for c in outcomes.values()) or sum(outcomes.values()) != n:
+        return Refusal(f"outcome counts {outcomes} do not add up to n={n}")
+    successes = sum(outcomes.get(name, 0) for name in set(success))
+    if successes != k:
+        return Refusal(f"k={k}, but the outcomes {outcomes} hold {successes} successes")
     try:
         text = json.dumps(result.provenance, allow_nan=False)
     except (TypeError, ValueError) as exc:

@@ -7,7 +7,6 @@ before any reply leaves (group commit). Time comes in as an argument.
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 from collections import deque
@@ -16,24 +15,24 @@ import numpy as np
 
 from cornerfarm.common.campaign.jobs import job_for
 from cornerfarm.common.campaign.model import Campaign
-from cornerfarm.common.messages import Ack, AckStatus, Job, Result, WorkerState
+from cornerfarm.common.messages import Ack, AckStatus, Job, Result, WorkerStatus
 from cornerfarm.common.stats.association import Association
 from cornerfarm.common.stats.beta import PosteriorSummary
 from cornerfarm.common.stats.compare import Verdict
 from cornerfarm.common.stats.planner import ArmCounts, ClusterPlan, PairVerdict, plan_cluster
 from cornerfarm.common.stats.policy import Allocation
 from cornerfarm.coordinator.admission import Refusal, checked_provenance
+from cornerfarm.coordinator.rejections import RejectionLog
 from cornerfarm.coordinator.store import JobRow, JobState, Store
+from cornerfarm.coordinator.workers import WorkerBook
 
 log = logging.getLogger(__name__)
 
-WORKER_STATES = frozenset(s.value for s in WorkerState)
 REPLAN_EVERY_S = 0.05
 """top-two: a cluster with new results is replanned at most this often (unless starved)."""
 STATUS_REFRESH_S = 1.0
 """blocks: a cluster with games in flight is replanned this often, for its statuses."""
-MAX_RENEWAL_ENTRIES = 1024
-"""No worker plays more games at once than this; a longer renewal is refused."""
+HOUSEKEEPING_S = 60.0
 RATE_WINDOW_S = 300.0
 """Throughput (games/hour) is measured over the folds of the last five minutes."""
 
@@ -45,19 +44,17 @@ class Engine:
         self.campaign = campaign
         self.store = store
         self.plans: dict[str, ClusterPlan] = {}
-        self.worker_slots: dict[str, int] = {}
-        """Most jobs a worker asked for at once: its slots plus any prefetch."""
-        self.worker_reported_slots: dict[str, int] = {}
-        """Game slots, as the worker says of itself (worker-state)."""
-        self.worker_done: dict[str, int] = {}
-        self.worker_seen: dict[str, float] = {}
+        self.workers = WorkerBook()
+        self.alive: set[str] = set()
+        """Workers whose liveliness token is up (the node keeps it)."""
+        self.rejections = RejectionLog()
+        self.last_housekeeping = 0.0
         self.fold_times: deque[float] = deque()
         self.rejected = store.rejection_count()
         self.reissued = 0
         self.associations: dict[str, Association] = {r.cluster: r for r in store.association()}
         """Decided clusters: sticky, whatever later games do to the posteriors."""
         self.validation_pending: dict[str, int] = {}
-        self.worker_states: dict[str, str] = {}
         self.dirty: set[str] = set()
         self.last_replan: dict[str, float] = {}
         """Clusters with new folds, replanned once per batch (replan_dirty)."""
@@ -90,7 +87,7 @@ class Engine:
         in_flight = sum(self.store.in_flight(cluster).values())
         if by_round:
             return in_flight == 0
-        return in_flight <= max(sum(self.worker_slots.values()), 1)
+        return in_flight <= max(self.workers.total_asked(), 1)
 
     @property
     def replan_soon(self) -> bool:
@@ -216,7 +213,7 @@ class Engine:
     def _capacity(self, cluster: str, in_flight: dict[str, int]) -> int:
         """How many more games to queue for a cluster (top-two keeps the queue short)."""
         open_clusters = [c for c in self.campaign.clusters if c not in self.associations]
-        slots = max(sum(self.worker_slots.values()), 1)
+        slots = max(self.workers.total_asked(), 1)
         target = math.ceil(1.5 * slots / max(len(open_clusters), 1)) + 1
         return max(0, target - sum(in_flight.values()))
 
@@ -240,8 +237,11 @@ class Engine:
     # -- handing out jobs ------------------------------------------------------------
     def lease_jobs(self, worker: str, slots: int, backends: list[str], now: float) -> list[Job]:
         """Up to `slots` queued jobs for `worker`, oldest first, each a new attempt."""
-        self.worker_slots[worker] = max(self.worker_slots.get(worker, 0), slots)
-        self.worker_seen[worker] = now
+        record = self.workers.note(worker, now, self._unforgettable)
+        if record is None:
+            self.reject("jobs", f"worker {worker!r}: {self.workers.cap} workers are known", now)
+            return []
+        record.asked = max(record.asked, slots)
         if self.campaign.backend not in backends or slots <= 0:
             return []
         lease_s = self.campaign.bus.job_lease_s
@@ -264,33 +264,24 @@ class Engine:
             row.seed,
         )
 
-    def renew(self, worker: str, jobs: list[list[object]], now: float) -> int:
+    def renew(self, worker: str, jobs: list[tuple[str, int]], now: float) -> int:
         """Extend the leases a worker says it is still playing; only its own count.
 
-        Costs at most the worker's own leases, whatever the message holds: a renewal
-        naming more jobs than MAX_RENEWAL_ENTRIES is refused whole (and counted).
-        """
-        if len(jobs) > MAX_RENEWAL_ENTRIES:
-            self.reject(
-                "renew",
-                f"renewal from {worker!r} names {len(jobs)} jobs (at most {MAX_RENEWAL_ENTRIES})",
-                now,
-            )
-            return 0
-        self.worker_seen[worker] = now
+        Costs at most the worker's own leases, whatever the message holds (the wire caps
+        a renewal at MAX_RENEWAL_JOBS entries)."""
         mine = {(j.job_id, j.attempt) for j in self.store.leased_to(worker)}
-        claimed = {
-            (e[0], e[1])
-            for e in jobs
-            if len(e) == 2
-            and isinstance(e[0], str)
-            and isinstance(e[1], int)
-            and not isinstance(e[1], bool)
-        }
+        if mine:
+            self.workers.note(worker, now, self._unforgettable)
         expires = now + self.campaign.bus.job_lease_s
         return sum(
-            self.store.renew(job_id, attempt, worker, expires) for job_id, attempt in mine & claimed
+            self.store.renew(job_id, attempt, worker, expires)
+            for job_id, attempt in mine.intersection(jobs)
         )
+
+    def resume_leases(self, now: float) -> int:
+        """Give the leases a previous run left a full term from `now` (its clock is not
+        this run's: see `coordinator/clock.py`)."""
+        return self.store.extend_leases(now + self.campaign.bus.job_lease_s)
 
     def worker_lost(self, worker: str, now: float) -> list[str]:
         """Re-issue every job leased to a worker whose liveliness token went away."""
@@ -298,7 +289,7 @@ class Engine:
         for job_id in lost:
             self.store.requeue(job_id, now, error=f"worker {worker} went away")
         self.reissued += len(lost)
-        self.worker_slots.pop(worker, None)
+        self.workers.forget(worker)
         if lost:
             log.warning("coordinator: worker %s went away; re-issuing %s", worker, lost)
         return lost
@@ -318,9 +309,27 @@ class Engine:
 
     # -- folding results -------------------------------------------------------------
     def reject(self, key: str, reason: str, now: float) -> None:
+        """Count one refused message; the store keeps it whole or in a summary row."""
         self.rejected += 1
-        self.store.add_rejections([(now, key, reason[:500])])
-        log.info("coordinator: rejected a message on %s: %s", key, reason)
+        rows, kept = self.rejections.add(key, reason[:500], now)
+        if rows:
+            self.store.add_rejections(rows)
+        if kept:
+            log.info("coordinator: rejected a message on %s: %s", key, reason)
+
+    def housekeeping(self, now: float, final: bool = False) -> None:
+        """Once a minute (and at the end): summary rows of refusals, stale worker records."""
+        if not final and now - self.last_housekeeping < HOUSEKEEPING_S:
+            return
+        self.last_housekeeping = now
+        rows = self.rejections.flush() if final else self.rejections.roll(now)
+        if rows:
+            self.store.add_rejections(rows)
+        self.workers.expire(now, self._unforgettable())
+
+    def _unforgettable(self) -> set[str]:
+        """Workers whose record stays: they hold a lease or a liveliness token."""
+        return self.alive | self.store.lease_holders()
 
     def accept_result(self, result: Result, now: float) -> Ack:
         """Fold a result exactly once, or say why not. The caller commits, then acks."""
@@ -350,13 +359,16 @@ class Engine:
             return refuse("cluster, formation or opponent do not match the job")
         if not result.ok:
             return self._failed(job, result.reason or "game failed", now)
-        checked = checked_provenance(result, self.campaign.games.corner_kicks)
+        checked = checked_provenance(
+            result, self.campaign.games.corner_kicks, self.campaign.games.success
+        )
         if isinstance(checked, Refusal):
             return refuse(checked.reason)
         self.store.fold(job, result.n, result.k, result.outcomes, result.worker, checked, now)
         self.fold_times.append(now)
-        self.worker_done[result.worker] = self.worker_done.get(result.worker, 0) + 1
-        self.worker_seen[result.worker] = now
+        record = self.workers.note(result.worker, now, self._unforgettable)
+        if record is not None:  # the lease holder's: kept, unless the book was cleared
+            record.done += 1
         self.dirty.add(job.cluster)
         return Ack(result.job_id, result.attempt, AckStatus.FOLDED)
 
@@ -391,18 +403,11 @@ class Engine:
         span = max(now - self.fold_times[0], 1e-3)
         return 3600.0 * len(self.fold_times) / span
 
-    def note_worker_state(self, worker: str, body: bytes) -> None:
-        """What a worker says of itself (running, draining, stopped); junk is ignored."""
-        try:
-            said = json.loads(body[:4096])
-            state, slots = said.get("state"), said.get("slots")
-        except (ValueError, AttributeError):
-            return
-        if isinstance(state, str) and state in WORKER_STATES:
-            self.worker_states[worker] = WorkerState(state)
-        if isinstance(slots, int) and not isinstance(slots, bool) and 0 <= slots <= 4096:
-            self.worker_reported_slots[worker] = slots
-
-    def slots_of(self, worker: str) -> int:
-        """A worker's game slots (what it reports; else what it asks for at once)."""
-        return self.worker_reported_slots.get(worker, self.worker_slots.get(worker, 0))
+    def note_worker_state(self, status: WorkerStatus, now: float) -> None:
+        """What a known worker says of itself (running, draining, stopped, its slots)."""
+        record = self.workers.get(status.worker)
+        if record is None and status.worker in self.alive:
+            record = self.workers.note(status.worker, now, self._unforgettable)
+        if record is not None:
+            record.state = status.state
+            record.reported = status.slots

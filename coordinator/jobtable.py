@@ -141,6 +141,11 @@ class JobTable:
         )
         return [_job_row(r) for r in rows]
 
+    def lease_holders(self) -> set[str]:
+        """Workers that hold at least one lease."""
+        rows = self.conn.execute("SELECT DISTINCT worker FROM jobs WHERE state = 'leased'")
+        return {worker for (worker,) in rows}
+
     def renew(self, job_id: str, attempt: int, worker: str, expires: float) -> bool:
         cur = self.conn.execute(
             "UPDATE jobs SET lease_expires = ? WHERE job_id = ? AND attempt = ? AND worker = ?"
@@ -148,6 +153,12 @@ class JobTable:
             (expires, job_id, attempt, worker),
         )
         return cur.rowcount == 1
+
+    def extend_leases(self, expires: float) -> int:
+        """Every leased job's lease now runs to `expires` (a coordinator's restart)."""
+        return self.conn.execute(
+            "UPDATE jobs SET lease_expires = ? WHERE state = 'leased'", (expires,)
+        ).rowcount
 
     def requeue(self, job_id: str, now: float, error: str | None = None) -> None:
         """Put a leased job back in the queue (lease lost, worker gone)."""

@@ -11,7 +11,6 @@ import json
 import logging
 import queue
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
@@ -24,7 +23,7 @@ from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.common.errors import DecodeError
 from cornerfarm.common.keys import Keys, worker_of_token
 from cornerfarm.coordinator import progress
-from cornerfarm.coordinator.admission import check_request
+from cornerfarm.coordinator.clock import SteadyClock
 from cornerfarm.coordinator.engine import Engine
 from cornerfarm.coordinator.store import Store
 
@@ -46,8 +45,10 @@ QUERY_EVENTS = frozenset({"jobs", "result", "table", "progress", "select"})
 OWN_SAVEPOINTS = frozenset({"jobs", "result"})
 """Events that write only through `_accept`, which holds each result in a savepoint."""
 """Events that are Zenoh queries: a failure answers them with an error reply."""
+MAX_ALIVE = 4096
+"""Liveliness tokens followed at most; more are refused (and counted)."""
 MAX_RENEWAL_BYTES = 64 * 1024
-"""A renewal of MAX_RENEWAL_ENTRIES jobs takes about 16 KiB; anything much larger is junk."""
+"""A renewal of MAX_RENEWAL_JOBS jobs takes about 16 KiB; anything much larger is junk."""
 
 
 @dataclass
@@ -65,7 +66,8 @@ class CoordinatorOptions:
     """Keep serving the table (and the Selector) after the campaign finished."""
     on_finished: Callable[[Engine], None] | None = None
     selector: Callable[[str], dict[str, Any]] | None = None
-    clock: Callable[[], float] = field(default=time.time)
+    clock: Callable[[], float] = field(default_factory=SteadyClock)
+    """Epoch seconds that never step (`coordinator/clock.py`): leases are durations."""
 
 
 class CoordinatorNode:
@@ -86,7 +88,8 @@ class CoordinatorNode:
         self.engine = Engine(campaign, store)
         self.events: queue.Queue[tuple[str, Any]] = queue.Queue()
         self.stop_event = threading.Event()
-        self.alive: set[str] = set()
+        self.alive = self.engine.alive
+        """Workers whose liveliness token is up: the engine keeps their records."""
         self.waiting: list[_Waiting] = []
         self.started = 0.0
         self.finished_at: float | None = None
@@ -131,6 +134,9 @@ class CoordinatorNode:
         now = self.options.clock()
         self.started = now
         with self.store.transaction():
+            # Leases held over from a previous run start a fresh term on this run's clock;
+            # the startup grace re-issues those whose worker does not come back.
+            self.engine.resume_leases(now)
             self.engine.replan_all(now)
         with open_session(self.bus) as session:
             entities = [
@@ -159,6 +165,8 @@ class CoordinatorNode:
             finally:
                 for entity in entities:
                     entity.undeclare()
+                with self.store.transaction():  # the refusals counted, not yet written
+                    self.engine.housekeeping(self.options.clock(), final=True)
         return 0
 
     def _loop(self, session: zenoh.Session) -> None:
@@ -174,6 +182,7 @@ class CoordinatorNode:
                 for kind, payload in batch:
                     replies.extend(self._contained(kind, payload, now))
                 self.engine.replan_dirty(now)
+                self.engine.housekeeping(now)
                 if not grace_done and now - self.started >= STARTUP_GRACE_S:
                     grace_done = True
                     if self.engine.expire_leases(now, alive=set(self.alive)):
@@ -264,9 +273,20 @@ class CoordinatorNode:
             return []
         if kind == "worker-state":
             key, body = payload
-            self.engine.note_worker_state(key.rsplit("/", 1)[-1], body)
+            try:
+                status = messages.decode_status(body)
+            except DecodeError as exc:
+                self.engine.reject("worker-state", str(exc), now)
+                return []
+            if status.worker != key.rsplit("/", 1)[-1]:
+                self.engine.reject("worker-state", f"{status.worker!r} published on {key}", now)
+                return []
+            self.engine.note_worker_state(status, now)
             return []
         if kind == "worker-up":
+            if payload not in self.alive and len(self.alive) >= MAX_ALIVE:
+                self.engine.reject("worker-up", f"{payload!r}: {MAX_ALIVE} workers are up", now)
+                return []
             self.alive.add(payload)
             log.info("coordinator: worker %s is up", payload)
             return []
@@ -287,7 +307,6 @@ class CoordinatorNode:
     def _job_request(self, query: zenoh.Query, now: float) -> list[Callable[[], None]]:
         try:
             request = messages.decode(_payload(query), messages.JobRequest)
-            check_request(request)
         except DecodeError as exc:
             return self._refuse(query, "jobs", exc, now)
         acks = []
@@ -295,7 +314,11 @@ class CoordinatorNode:
             try:
                 result = messages.result_from_dict(entry)
             except DecodeError as exc:
-                self.engine.reject("jobs", f"result inside a job request: {exc}", now)
+                reason = f"result inside a job request: {exc}"
+                self.engine.reject("jobs", reason, now)
+                final = _refused_entry(entry, reason)  # so that its spool forgets it
+                if final is not None:
+                    acks.append(final)
                 continue
             acks.append(self._accept(result, now))
         # Jobs are leased in _serve_waiting, after this batch's folds are planned.
@@ -309,7 +332,8 @@ class CoordinatorNode:
         for waiting in self.waiting:
             r = waiting.request
             if self.engine.finished:
-                self.told_finished.add(r.worker)
+                if r.worker in self.alive:  # bounded like `alive`
+                    self.told_finished.add(r.worker)
                 replies.append(self._batch_reply(waiting.query, [], waiting.acks, finished=True))
                 continue
             # A request that found the queue empty is tried again only once it is not.
@@ -342,10 +366,16 @@ class CoordinatorNode:
         return lambda: _reply(query, self.keys.jobs, body, MSGPACK)
 
     def _result(self, query: zenoh.Query, now: float) -> list[Callable[[], None]]:
+        data = _payload(query)
         try:
-            result = messages.decode(_payload(query), messages.Result)
+            result = messages.decode(data, messages.Result)
         except DecodeError as exc:
-            return self._refuse(query, "results", exc, now)
+            final = _refused_entry(messages.peek(data), f"rejected: {exc}")
+            if final is None:
+                return self._refuse(query, "results", exc, now)
+            self.engine.reject("results", str(exc), now)
+            body = messages.encode(final)
+            return [lambda: _reply(query, self.keys.results, body, MSGPACK)]
         ack = self._accept(result, now)
         body = messages.encode(ack)
         return [lambda: _reply(query, self.keys.results, body, MSGPACK)]
@@ -386,7 +416,7 @@ class CoordinatorNode:
                         progress.cluster_progress(self.engine, cluster),
                     )
                 )
-        for worker in sorted(self.alive | set(self.engine.worker_slots)):
+        for worker in sorted(self.alive | set(self.engine.workers)):
             items.append(
                 (
                     self.keys.progress_worker(worker),
@@ -430,6 +460,26 @@ class CoordinatorNode:
             message = f"{type(exc).__name__}: {exc}"
             return lambda: _reply_error(query, message)
         return self._reply_json(query, self.keys.select, answer)
+
+
+def _refused_entry(entry: Any, reason: str) -> messages.Ack | None:
+    """A final REJECTED ack for a result entry that could not be decoded, when it names
+    a job and attempt that an ack can carry; else None (no worker could have sent it).
+    A result of another schema version is not refused for good: the worker keeps it for
+    a coordinator of its own version."""
+    if not isinstance(entry, dict) or entry.get("schema", messages.SCHEMA) != messages.SCHEMA:
+        return None
+    try:
+        return messages.ack_from_dict(
+            {
+                "job_id": entry.get("job_id"),
+                "attempt": entry.get("attempt"),
+                "status": messages.AckStatus.REJECTED,
+                "reason": reason[: messages.MAX_TEXT],
+            }
+        )
+    except DecodeError:
+        return None
 
 
 def _payload(query: zenoh.Query) -> bytes:

@@ -30,7 +30,7 @@ def summary(engine: Engine, now: float, workers: int) -> dict[str, object]:
         "rejected": engine.rejected,
         "reissued": engine.reissued,
         "workers": workers,
-        "slots": sum(engine.slots_of(w) for w in engine.worker_slots),
+        "slots": engine.workers.total_slots(),
         "games_per_hour": round(rate, 1),
         "eta_s": round(3600.0 * pending / rate, 1) if rate > 0 else None,
         "eta_budget_s": round(3600.0 * budget_left / rate, 1) if rate > 0 else None,
@@ -77,14 +77,13 @@ def cluster_progress(engine: Engine, cluster: str) -> dict[str, object]:
 def worker_progress(engine: Engine, worker: str, alive: bool, now: float) -> dict[str, object]:
     """One worker: what it says of itself and what the coordinator leased to it."""
     running = [j.job_id for j in engine.store.leased_to(worker)]
+    record = engine.workers.get(worker)
     return {
         "worker": worker,
         "alive": alive,
-        "state": engine.worker_states.get(worker),
-        "slots": engine.slots_of(worker),
+        "state": None if record is None else record.state,
+        "slots": 0 if record is None else record.slots,
         "running": running,
-        "done": engine.worker_done.get(worker, 0),
-        "last_seen_s": round(now - engine.worker_seen[worker], 1)
-        if worker in engine.worker_seen
-        else None,
+        "done": 0 if record is None else record.done,
+        "last_seen_s": None if record is None else round(now - record.seen, 1),
     }

@@ -15,12 +15,14 @@ from typing import Any
 from cornerfarm.common.campaign.fingerprint import fingerprint_body
 from cornerfarm.common.campaign.model import Campaign
 
-SCHEMA_VERSION = 2
+SCHEMA_VERSION = 3
 """1: a job dropped when its cluster finished was state 'failed' with last_error
 'cluster finished', and the fingerprint covered names and corner kicks only; 2: such a
 job is 'cancelled', and meta 'fingerprint_body' holds every decisive setting
-(`common/campaign/fingerprint.py`). A version-1 database is upgraded in place when a
-coordinator resumes it with the campaign that made it (`upgrade`, `Store._upgrade`)."""
+(`common/campaign/fingerprint.py`); 3: a rejections row has a `count` (a summary row
+stands for many refusals, `coordinator/rejections.py`). An older database is upgraded
+in place when a coordinator resumes it with the campaign that made it (`upgrade`,
+`Store._upgrade`)."""
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT);
@@ -52,7 +54,8 @@ CREATE TABLE IF NOT EXISTS association (
 CREATE TABLE IF NOT EXISTS flagged (
     cluster TEXT, formation TEXT, opponent TEXT, reason TEXT, at REAL,
     PRIMARY KEY (cluster, formation, opponent));
-CREATE TABLE IF NOT EXISTS rejections (at REAL, key TEXT, reason TEXT);
+CREATE TABLE IF NOT EXISTS rejections (
+    at REAL, key TEXT, reason TEXT, count INTEGER NOT NULL DEFAULT 1);
 """
 
 
@@ -162,6 +165,10 @@ def upgrade(conn: sqlite3.Connection, found: int) -> list[str]:
             " WHERE state = 'failed' AND last_error = 'cluster finished'"
         )
         done.append(f"schema 1 -> 2: {cur.rowcount} jobs of finished clusters now 'cancelled'")
+    columns = {row[1] for row in conn.execute("PRAGMA table_info(rejections)")}
+    if found < 3 and "count" not in columns:
+        conn.execute("ALTER TABLE rejections ADD COLUMN count INTEGER NOT NULL DEFAULT 1")
+        done.append("schema 2 -> 3: rejections are counted per row")
     set_meta(conn, "schema", str(SCHEMA_VERSION))
     return done
 

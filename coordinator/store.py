@@ -309,11 +309,17 @@ class Store(JobTable):
         )
 
     # -- rejections ------------------------------------------------------------------
-    def add_rejections(self, rows: Iterable[tuple[float, str, str]]) -> None:
-        self.conn.executemany("INSERT INTO rejections VALUES (?, ?, ?)", rows)
+    def add_rejections(self, rows: Iterable[tuple[float, str, str, int]]) -> None:
+        """(at, key, reason, count) rows: a refusal kept whole, or a summary of many."""
+        self.conn.executemany(
+            "INSERT INTO rejections (at, key, reason, count) VALUES (?, ?, ?, ?)", rows
+        )
 
     def rejection_count(self) -> int:
-        return int(self.conn.execute("SELECT COUNT(*) FROM rejections").fetchone()[0])
+        """Messages refused, summaries included."""
+        return int(
+            self.conn.execute("SELECT COALESCE(SUM(count), 0) FROM rejections").fetchone()[0]
+        )
 
     # -- the campaign as stored ------------------------------------------------------
     def opponents(self) -> list[tuple[str, str]]:

@@ -191,7 +191,10 @@ def logs(tmp: Path) -> str:
 
 def result_for(job: m.Job, worker: str, k: int = 9) -> m.Result:
     """A successful result for a job, as its worker would report it: k of its corners."""
-    return m.result_of(job, ok=True, n=job.corner_kicks, k=k, outcomes={"goal": k}, worker=worker)
+    n = job.corner_kicks
+    return m.result_of(
+        job, ok=True, n=n, k=k, outcomes={"goal": k, "captured": n - k}, worker=worker
+    )
 
 
 def ask(session: zenoh.Session, key: str, payload: bytes) -> list[bytes | None]:

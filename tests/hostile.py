@@ -49,7 +49,7 @@ def _pack(body: Any) -> bytes:
 def _result(rng: random.Random, **changes: Any) -> dict[str, Any]:
     body: dict[str, Any] = {
         "schema": m.SCHEMA,
-        "type": m.Result.TYPE,
+        "type": m.tag_of(m.Result),
         "job_id": f"j{rng.randrange(0, 200):07d}",
         "attempt": rng.randrange(1, 4),
         "campaign": "farmtest",

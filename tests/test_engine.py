@@ -34,7 +34,13 @@ def play(job: m.Job, worker: str = "w", ok: bool = True, reason: str = "") -> m.
     n = job.corner_kicks
     k = int(np.random.default_rng(job.seed).binomial(n, job.params["true_rate"])) if ok else 0
     return m.result_of(
-        job, ok=ok, n=n if ok else 0, k=k, outcomes={"goal": k}, worker=worker, reason=reason
+        job,
+        ok=ok,
+        n=n if ok else 0,
+        k=k,
+        outcomes={"goal": k, "captured": n - k} if ok else {},
+        worker=worker,
+        reason=reason,
     )
 
 
@@ -95,11 +101,9 @@ def test_renewal_keeps_a_long_game_and_ignores_other_workers_jobs(tmp_path: Path
     with engine.store.transaction():
         (mine,) = engine.lease_jobs("w1", 1, ["synthetic"], 0.0)
         (theirs,) = engine.lease_jobs("w2", 1, ["synthetic"], 0.0)
-        claims = [[mine.job_id, mine.attempt], [theirs.job_id, theirs.attempt], ["x", 1]]
+        claims = [(mine.job_id, mine.attempt), (theirs.job_id, theirs.attempt), ("x", 1)]
         assert engine.renew("w1", claims, 8.0) == 1
         assert engine.expire_leases(12.0) == [theirs.job_id]
-        assert engine.renew("w1", [["j", 1]] * 5000, 9.0) == 0
-    assert engine.rejected == 1
 
 
 def test_worker_lost_requeues_only_its_jobs(tmp_path: Path) -> None:
@@ -152,11 +156,11 @@ def test_a_worker_shows_its_own_slots_not_its_prefetch(tmp_path: Path) -> None:
     with engine.store.transaction():
         engine.lease_jobs("w", 9, ["synthetic"], 1.0)
     assert progress.worker_progress(engine, "w", True, 1.0)["slots"] == 9  # nothing reported yet
-    engine.note_worker_state("w", b'{"state": "running", "slots": 1}')
-    engine.note_worker_state("w", b'{"state": "running", "slots": "many"}')  # junk: ignored
+    engine.note_worker_state(m.WorkerStatus("w", m.WorkerState.RUNNING, 1), 1.0)
+    engine.note_worker_state(m.WorkerStatus("stranger", m.WorkerState.RUNNING, 99), 1.0)
     assert progress.worker_progress(engine, "w", True, 1.0)["slots"] == 1
-    assert progress.summary(engine, 1.0, 1)["slots"] == 1
-    assert engine.worker_slots["w"] == 9
+    assert progress.summary(engine, 1.0, 1)["slots"] == 1  # the stranger has no record
+    assert engine.workers.total_asked() == 9
 
 
 def _run_with_failures(engine: Engine, failing: set[tuple[str, str]], limit: int = 2000) -> list:

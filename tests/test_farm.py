@@ -12,6 +12,7 @@ import signal
 import sqlite3
 from pathlib import Path
 
+import msgspec
 import pytest
 import yaml
 
@@ -130,14 +131,12 @@ def test_malformed_and_duplicate_messages_are_rejected_never_folded(tmp_path: Pa
                 (reply,) = ask(session, keys.results, m.encode(result))
                 return m.decode(reply, m.Ack)
 
-            import dataclasses
-
             bad = {
-                "unknown job": dataclasses.replace(good, job_id="j9999999"),
-                "impossible counts": dataclasses.replace(good, k=38),
-                "stale attempt": dataclasses.replace(good, attempt=job.attempt - 1),
-                "not tester2": dataclasses.replace(good, worker="tester2"),
-                "campaign": dataclasses.replace(good, campaign="other"),
+                "unknown job": msgspec.structs.replace(good, job_id="j9999999"),
+                "impossible counts": msgspec.structs.replace(good, k=38),
+                "stale attempt": msgspec.structs.replace(good, attempt=job.attempt + 1),
+                "not tester2": msgspec.structs.replace(good, worker="tester2"),
+                "campaign": msgspec.structs.replace(good, campaign="other"),
             }
             for reason, result in bad.items():
                 answer = ack(result)

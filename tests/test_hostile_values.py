@@ -6,10 +6,10 @@ process) on real Zenoh over loopback, with a real SQLite store.
 
 from __future__ import annotations
 
-import dataclasses
 import threading
 from pathlib import Path
 
+import msgspec
 import zenoh
 
 from cornerfarm.common import messages as m
@@ -63,13 +63,15 @@ def test_out_of_range_values_are_refused_and_the_coordinator_goes_on(tmp_path: P
             job = _lease_one(session, keys, "tester")
             good = result_for(job, "tester")
             absurd = {
-                "n far beyond the job": dataclasses.replace(good, n=2**63 - 1),
-                "n one beyond the job": dataclasses.replace(good, n=38, k=9),
-                "negative outcome": dataclasses.replace(good, outcomes={"goal": -1}),
-                "more outcomes than kicks": dataclasses.replace(good, outcomes={"goal": 38}),
-                "provenance not JSON": dataclasses.replace(good, provenance={"raw": b"\x00"}),
-                "provenance too big": dataclasses.replace(good, provenance={"x": "y" * 70_000}),
-                "provenance NaN": dataclasses.replace(good, provenance={"x": float("nan")}),
+                "n far beyond the job": msgspec.structs.replace(good, n=2**63 - 1),
+                "n one beyond the job": msgspec.structs.replace(good, n=38, k=9),
+                "negative outcome": msgspec.structs.replace(good, outcomes={"goal": -1}),
+                "more outcomes than kicks": msgspec.structs.replace(good, outcomes={"goal": 38}),
+                "k not the successes": msgspec.structs.replace(good, k=good.k + 1),
+                "a cluster name too long": msgspec.structs.replace(good, cluster="x" * 200),
+                "provenance not JSON": msgspec.structs.replace(good, provenance={"raw": b"\x00"}),
+                "provenance too big": msgspec.structs.replace(good, provenance={"x": "y" * 70_000}),
+                "provenance NaN": msgspec.structs.replace(good, provenance={"x": float("nan")}),
             }
             for what, result in absurd.items():
                 answer = _ack(session, keys, result)
@@ -84,7 +86,7 @@ def test_out_of_range_values_are_refused_and_the_coordinator_goes_on(tmp_path: P
             assert db_value(db, "SELECT COUNT(*) FROM ledger") == 0
             assert _ack(session, keys, good).status == m.AckStatus.FOLDED
             assert db_value(db, "SELECT COUNT(*) FROM ledger") == 1
-            rejected = db_value(db, "SELECT COUNT(*) FROM rejections")
+            rejected = db_value(db, "SELECT SUM(count) FROM rejections")
             assert rejected == 5 + 2 * len(absurd)
             token.undeclare()
         assert ledger_matches_posteriors(db)
@@ -94,7 +96,7 @@ def test_out_of_range_values_are_refused_and_the_coordinator_goes_on(tmp_path: P
 
 
 def _refusal(result: m.Result) -> str | None:
-    checked = checked_provenance(result, 37)
+    checked = checked_provenance(result, 37, ("goal",))
     return checked.reason if isinstance(checked, Refusal) else None
 
 
@@ -102,12 +104,14 @@ def test_checked_provenance_names_each_bound() -> None:
     job = m.Job("j1", 1, "c", "A", "F1", "a1", 3, 37, ["goal"], "synthetic", 30.0)
     good = result_for(job, "w")
     assert _refusal(good) is None
-    assert checked_provenance(good, 37) == "{}"  # the JSON the ledger stores
-    assert "stages 37 corner kicks" in (_refusal(dataclasses.replace(good, n=40)) or "")
-    assert "n=37, k=38" in (_refusal(dataclasses.replace(good, k=38)) or "")
-    assert "outcome counts" in (
-        _refusal(dataclasses.replace(good, outcomes={"goal": 9, "out": 29})) or ""
+    assert checked_provenance(good, 37, ("goal",)) == "{}"  # the JSON the ledger stores
+    assert "stages 37 corner kicks" in (_refusal(msgspec.structs.replace(good, n=40)) or "")
+    assert "n=37, k=38" in (_refusal(msgspec.structs.replace(good, k=38)) or "")
+    assert "do not add up to n=37" in (
+        _refusal(msgspec.structs.replace(good, outcomes={"goal": 9, "out": 29})) or ""
     )
+    wrong_k = msgspec.structs.replace(good, k=good.k + 1)
+    assert f"the outcomes {good.outcomes} hold {good.k} successes" in (_refusal(wrong_k) or "")
 
 
 def test_an_event_that_fails_is_undone_alone_and_refused(tmp_path: Path, monkeypatch) -> None:
@@ -136,7 +140,9 @@ def test_an_event_that_fails_is_undone_alone_and_refused(tmp_path: Path, monkeyp
         with open_session(BusConfig(mode="client", connect=(endpoint,))) as session:
             first = _lease_one(session, keys, "tester")
             second = _lease_one(session, keys, "tester")
-            poisoned = dataclasses.replace(result_for(first, "tester"), provenance={"poison": 1})
+            poisoned = msgspec.structs.replace(
+                result_for(first, "tester"), provenance={"poison": 1}
+            )
             answer = _ack(session, keys, poisoned)
             assert answer.status == m.AckStatus.REJECTED
             assert "could not be folded: OverflowError" in answer.reason

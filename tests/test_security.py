@@ -7,7 +7,6 @@ is a real process; the clients are real Zenoh sessions.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import shutil
 import subprocess
@@ -15,6 +14,7 @@ import sys
 import time
 from pathlib import Path
 
+import msgspec
 import pytest
 import zenoh
 
@@ -278,7 +278,7 @@ def test_result_for_a_job_leased_to_another_worker_is_rejected_and_counted(
             job = take_job(s, "honest")
             forged = {
                 "another worker's name": result_for(job, "intruder", k=37),
-                "the next attempt": dataclasses.replace(
+                "the next attempt": msgspec.structs.replace(
                     result_for(job, "honest", k=37), attempt=job.attempt + 1
                 ),
             }
@@ -309,7 +309,7 @@ def test_results_after_the_campaign_finished_are_rejected_and_counted(tmp_path: 
             rejected = summary(s)["rejected"]
             done_job = db_value(db, "SELECT job_id FROM ledger LIMIT 1")
             done_attempt = db_value(db, "SELECT attempt FROM ledger LIMIT 1")
-            replay = dataclasses.replace(
+            replay = msgspec.structs.replace(
                 result_for(late_job, "w0"), job_id=done_job, attempt=done_attempt
             )
             acks = [deliver(s, result_for(late_job, "late")), deliver(s, replay)]

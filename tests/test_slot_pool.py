@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from cornerfarm.common import messages
-from cornerfarm.worker.slot_pool import SlotPool
+from cornerfarm.worker.slot_pool import SlotAnswer, SlotPool
 
 
 def _job(job_id: str) -> messages.Job:
@@ -29,9 +29,9 @@ def _job(job_id: str) -> messages.Job:
     )
 
 
-def _next(events: queue.Queue[tuple[str, Any]]) -> tuple[int, dict[str, Any]]:
+def _next(events: queue.Queue[tuple[str, Any]]) -> SlotAnswer:
     kind, payload = events.get(timeout=30)
-    assert kind == "slot"
+    assert kind == "slot" and isinstance(payload, SlotAnswer)
     return payload
 
 
@@ -43,9 +43,12 @@ def test_a_slot_plays_its_job_and_is_free_again(tmp_path: Path) -> None:
         slot = pool.free()[0]
         pool.dispatch(slot, _job("j1"), tmp_path / "j1")
         assert pool.running() == 1 and [j.job_id for j in pool.jobs()] == ["j1"]
-        index, answer = _next(events)
-        assert index == slot.index and answer["ok"] and answer["n"] == 37
-        job, started = pool.finish(index, restart=False)
+        event = _next(events)
+        assert event.index == slot.index and event.serial == slot.serial
+        assert event.answer["ok"] and event.answer["n"] == 37
+        played = pool.take(event)
+        assert played is not None
+        job, started = played
         assert job is not None and job.job_id == "j1" and started > 0
         assert pool.running() == 0 and len(pool.free()) == 2
     finally:
@@ -60,12 +63,39 @@ def test_a_slot_whose_process_dies_is_started_again(tmp_path: Path) -> None:
     try:
         first = pool.slots[0].process
         os.killpg(first.pid, signal.SIGKILL)
-        index, answer = _next(events)
-        assert answer["died"] and "exited with code" in answer["reason"]
-        assert pool.finish(index, restart=True) == (None, 0.0)  # it played nothing
+        event = _next(events)
+        assert event.died and "exited with code" in event.answer["reason"]
+        assert pool.take(event) == (None, 0.0)  # it played nothing
         assert pool.slots[0].process is not first and pool.slots[0].process.poll() is None
         pool.dispatch(pool.slots[0], _job("j2"), tmp_path / "j2")
-        _, answer = _next(events)
-        assert answer["ok"]
+        assert _next(events).answer["ok"]
     finally:
         pool.stop()
+
+
+def test_a_death_reported_twice_restarts_the_slot_once(tmp_path: Path) -> None:
+    """A job handed to a process that just died: the failed write and the reader both
+    report the death. The first answer fails the job and starts one new process; the
+    second names the dead process and is ignored, so no process is orphaned."""
+    events: queue.Queue[tuple[str, Any]] = queue.Queue()
+    pool = SlotPool(events)
+    pool.start(1)
+    try:
+        dead = pool.slots[0]
+        os.killpg(dead.process.pid, signal.SIGKILL)
+        dead.process.wait()
+        pool.dispatch(dead, _job("j3"), tmp_path / "j3")
+        first, second = _next(events), _next(events)
+        assert {first.serial, second.serial} == {dead.serial} and first.died and second.died
+        played = pool.take(first)
+        assert played is not None and played[0] is not None and played[0].job_id == "j3"
+        replacement = pool.slots[0]
+        assert replacement.serial != dead.serial and replacement.process.poll() is None
+        assert pool.take(second) is None and pool.ignored == 1
+        assert pool.slots[0] is replacement and pool.started == 2
+        pool.dispatch(replacement, _job("j4"), tmp_path / "j4")
+        event = _next(events)
+        assert event.serial == replacement.serial and event.answer["ok"]
+    finally:
+        pool.stop()
+    assert all(s.process.poll() is not None for s in pool.slots)

@@ -180,7 +180,7 @@ def test_a_schema_1_database_is_upgraded_on_resume(tmp_path: Path, campaign, cap
     with caplog.at_level("WARNING"):
         store = Store.create_or_resume(path, campaign)
     assert "schema 1 -> 2: 2 jobs" in caplog.text
-    assert store.meta("schema") == "2"
+    assert store.meta("schema") == "3"
     assert store.meta("fingerprint") == campaign.fingerprint
     assert store.counts_by_state() == {"cancelled": 2, "failed": 1}
     given_up = store.conn.execute(
@@ -191,6 +191,26 @@ def test_a_schema_1_database_is_upgraded_on_resume(tmp_path: Path, campaign, cap
     store.close()
 
 
+def test_a_schema_2_database_counts_its_rejections_after_the_upgrade(
+    tmp_path: Path, campaign, caplog
+) -> None:
+    path = tmp_path / "s.db"
+    Store.create_or_resume(path, campaign).close()
+    conn = sqlite3.connect(path)
+    with conn:
+        conn.execute("ALTER TABLE rejections DROP COLUMN count")
+        conn.execute("INSERT INTO rejections VALUES (1.0, 'jobs', 'junk')")
+        conn.execute("UPDATE meta SET value = '2' WHERE key = 'schema'")
+    conn.close()
+    with caplog.at_level("WARNING"):
+        store = Store.create_or_resume(path, campaign)
+    assert "schema 2 -> 3" in caplog.text and store.meta("schema") == "3"
+    with store.transaction():
+        store.add_rejections([(2.0, "jobs", "41 more refused within the minute", 41)])
+    assert store.rejection_count() == 42
+    store.close()
+
+
 def test_a_database_of_a_newer_schema_is_refused(tmp_path: Path, campaign) -> None:
     path = tmp_path / "s.db"
     Store.create_or_resume(path, campaign).close()
@@ -198,7 +218,7 @@ def test_a_database_of_a_newer_schema_is_refused(tmp_path: Path, campaign) -> No
     with conn:
         conn.execute("UPDATE meta SET value = '99' WHERE key = 'schema'")
     conn.close()
-    with pytest.raises(StoreError, match=r"schema '99'.*schemas 1 to 2"):
+    with pytest.raises(StoreError, match=r"schema '99'.*schemas 1 to 3"):
         Store.create_or_resume(path, campaign)
 
 

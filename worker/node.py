@@ -11,7 +11,6 @@ games run out on the coordinator.
 
 from __future__ import annotations
 
-import json
 import logging
 import os
 import queue
@@ -33,7 +32,7 @@ from cornerfarm.common.errors import BusError, DecodeError
 from cornerfarm.common.keys import Keys
 from cornerfarm.common.messages import WorkerState
 from cornerfarm.worker.pace import Pace
-from cornerfarm.worker.slot_pool import SlotPool
+from cornerfarm.worker.slot_pool import SlotAnswer, SlotPool
 from cornerfarm.worker.spool import Spool
 
 log = logging.getLogger(__name__)
@@ -91,7 +90,7 @@ class WorkerNode:
         self.spool = Spool(options.spool_path or root / f"cornerfarm-spool-{self.id}.db")
         self.workdir = options.workdir or root / f"cornerfarm-games-{self.id}"
         self.events: queue.Queue[tuple[str, Any]] = queue.Queue()
-        """("slot", (index, answer)), ("reply", (token, body)), ("done", token), ("wake", None)."""
+        """("slot", SlotAnswer), ("reply", (token, body)), ("done", token), ("wake", None)."""
         self.slots = SlotPool(self.events)
         self.backlog: deque[messages.Job] = deque()
         """Jobs leased to this worker and not started yet (the prefetch)."""
@@ -135,11 +134,15 @@ class WorkerNode:
         """Jobs leased to this worker: playing, or waiting for a slot."""
         return self.running() + len(self.backlog)
 
-    def _take_answer(self, index: int, answer: dict[str, Any]) -> messages.Result | None:
+    def _take_answer(self, event: SlotAnswer) -> messages.Result | None:
         """The result of the game a slot answered for (the caller spools it)."""
-        job, started = self.slots.finish(index, restart=bool(answer.get("died")))
-        if job is None:
+        played = self.slots.take(event)
+        if played is None:
             return None
+        job, started = played
+        if job is None:  # an idle slot's process died: it was started again
+            return None
+        answer = event.answer
         if answer.get("ok"):
             self.pace.game(time.monotonic() - started)
         provenance = {
@@ -224,7 +227,15 @@ class WorkerNode:
         self.spool.ack_many([(a.job_id, a.attempt) for a in acks])
         for ack in acks:
             exchange.acked.add((ack.job_id, ack.attempt))
-            if ack.status not in (messages.AckStatus.FOLDED, messages.AckStatus.DUPLICATE):
+            if ack.status == messages.AckStatus.REJECTED:
+                log.error(
+                    "worker %s: %s attempt %d refused for good, dropped from the spool: %s",
+                    self.id,
+                    ack.job_id,
+                    ack.attempt,
+                    ack.reason,
+                )
+            elif ack.status not in (messages.AckStatus.FOLDED, messages.AckStatus.DUPLICATE):
                 log.warning(
                     "worker %s: %s attempt %d %s: %s",
                     self.id,
@@ -293,16 +304,20 @@ class WorkerNode:
             if now - self.last_state_at < pause:
                 return
         self.last_state, self.last_state_at = snapshot, now
-        body = {
-            "worker": self.id,
-            "state": state,
-            "running": snapshot[1],
-            "spooled": snapshot[2],
-            "slots": self.options.slots,
-            "jobs_taken": self.jobs_taken,
-            "host": self.host,
-        }
-        session.put(self.keys.worker_state(self.id), json.dumps(body), encoding="application/json")
+        status = messages.WorkerStatus(
+            worker=self.id,
+            state=state,
+            slots=self.options.slots,
+            running=snapshot[1],
+            spooled=snapshot[2],
+            jobs_taken=self.jobs_taken,
+            host=self.host[:255],
+        )
+        session.put(
+            self.keys.worker_state(self.id),
+            messages.encode_status(status),
+            encoding="application/json",
+        )
 
     def _renew(self, session: zenoh.Session) -> None:
         now = time.monotonic()
@@ -406,7 +421,7 @@ class WorkerNode:
 
     def _handle(self, kind: str, payload: Any, answers: list[messages.Result]) -> None:
         if kind == "slot":
-            result = self._take_answer(*payload)
+            result = self._take_answer(payload)
             if result is not None:
                 answers.append(result)
         elif kind == "reply":

@@ -1,8 +1,10 @@
 """A worker's game slots: one process each (`worker.slot`), and which job each plays.
 
 A slot's process reports on its own thread; its answers, and its death, reach the
-worker's one event queue as ("slot", (index, answer)). A slot whose process died is
-started again when its answer is taken.
+worker's one event queue as ("slot", SlotAnswer). Each answer names the process that
+gave it (a serial number unique in the worker), so that an answer from a process the
+slot has already replaced (a death reported twice: once by a failed write, once by the
+reader) is ignored, and a slot is restarted once per death, orphaning no process.
 """
 
 from __future__ import annotations
@@ -30,8 +32,23 @@ STOP_WAIT_S = 10.0
 class GameSlot:
     index: int
     process: subprocess.Popen[str]
+    serial: int
+    """Which of the pool's processes this is (the n-th started)."""
     job: messages.Job | None = None
     started: float = 0.0
+
+
+@dataclass(frozen=True)
+class SlotAnswer:
+    """What the process `serial` of slot `index` said: a game's answer, or its death."""
+
+    index: int
+    serial: int
+    answer: dict[str, Any]
+
+    @property
+    def died(self) -> bool:
+        return bool(self.answer.get("died"))
 
 
 class SlotPool:
@@ -40,6 +57,10 @@ class SlotPool:
     def __init__(self, events: queue.Queue[tuple[str, Any]]) -> None:
         self.events = events
         self.slots: list[GameSlot] = []
+        self.started = 0
+        """Processes started so far: the next one's serial."""
+        self.ignored = 0
+        """Answers from processes already replaced."""
 
     def start(self, count: int) -> None:
         self.slots = [self._start(i) for i in range(count)]
@@ -53,7 +74,8 @@ class SlotPool:
             bufsize=1,
             start_new_session=True,
         )
-        slot = GameSlot(index, process)
+        self.started += 1
+        slot = GameSlot(index, process, self.started)
         threading.Thread(target=self._read, args=(slot,), daemon=True, name=f"slot-{index}").start()
         return slot
 
@@ -64,10 +86,10 @@ class SlotPool:
                 answer = json.loads(line)
             except json.JSONDecodeError:
                 answer = {"ok": False, "reason": "garbled slot answer"}
-            self.events.put(("slot", (slot.index, answer)))
+            self.events.put(("slot", SlotAnswer(slot.index, slot.serial, answer)))
         code = slot.process.wait()
         died = {"ok": False, "died": True, "reason": f"game process exited with code {code}"}
-        self.events.put(("slot", (slot.index, died)))
+        self.events.put(("slot", SlotAnswer(slot.index, slot.serial, died)))
 
     def running(self) -> int:
         return sum(1 for s in self.slots if s.job is not None)
@@ -90,16 +112,20 @@ class SlotPool:
             slot.process.stdin.flush()
         except (BrokenPipeError, OSError):
             gone = {"ok": False, "died": True, "reason": "game process was gone"}
-            self.events.put(("slot", (slot.index, gone)))
+            self.events.put(("slot", SlotAnswer(slot.index, slot.serial, gone)))
 
-    def finish(self, index: int, restart: bool) -> tuple[messages.Job | None, float]:
-        """The job slot `index` played and when it started; the slot is free again
-        (and started anew if its process died)."""
-        slot = self.slots[index]
+    def take(self, event: SlotAnswer) -> tuple[messages.Job | None, float] | None:
+        """The job the answering slot played and when it started; the slot is free again,
+        and started anew if its process died. None for an answer from a process the slot
+        no longer runs (its death was taken already)."""
+        slot = self.slots[event.index]
+        if event.serial != slot.serial:
+            self.ignored += 1
+            return None
         job, started = slot.job, slot.started
         slot.job = None
-        if restart:
-            self.slots[index] = self._start(index)
+        if event.died:
+            self.slots[event.index] = self._start(event.index)
         return job, started
 
     def stop(self) -> None:

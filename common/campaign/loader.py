@@ -10,6 +10,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from cornerfarm.common import messages as wire
 from cornerfarm.common.campaign import rcss_spec
 from cornerfarm.common.campaign.fingerprint import digest, fingerprint_body
 from cornerfarm.common.campaign.model import (
@@ -79,6 +80,16 @@ class _Reader(ProblemReader):
             return default
         return value
 
+    def fits_the_wire(self, name: str, key: KeyPath) -> None:
+        """A name travels in every job: at most MAX_NAME characters."""
+        if len(name) > wire.MAX_NAME:
+            self.problem(key, f"{len(name)} characters; a name has at most {wire.MAX_NAME}")
+
+    def few_enough_keys(self, entry: dict[str, Any], key: KeyPath) -> None:
+        """Settings travel in every job: at most MAX_SPEC_KEYS keys."""
+        if len(entry) > wire.MAX_SPEC_KEYS:
+            self.problem(key, f"{len(entry)} keys; settings have at most {wire.MAX_SPEC_KEYS}")
+
     def campaign(self, data: Any) -> Campaign:
         top = self.mapping(data, ())
         self.top = top
@@ -88,7 +99,10 @@ class _Reader(ProblemReader):
         name = self.typed(top, "campaign", str, "", ())
         if "campaign" not in top:
             self.problem(("campaign",), "missing: the campaign's name")
+        self.fits_the_wire(name, ("campaign",))
         seed = self.typed(top, "seed", int, 1, ())
+        if not -(2**63) <= seed < 2**63:
+            self.problem(("seed",), f"must fit in 64 bits, got {seed}")
         formations = self.formations(top.get("formations"))
         formation_names = [f.name for f in formations]
         backend, params = self.backend(top.get("backend"))
@@ -141,6 +155,8 @@ class _Reader(ProblemReader):
             if not fname:
                 self.problem((*key, i, "name"), "every formation needs a name")
                 continue
+            self.fits_the_wire(fname, (*key, i, "name"))
+            self.few_enough_keys(entry, (*key, i))
             if fname in {f.name for f in out}:
                 self.problem((*key, i, "name"), f"formation {fname!r} is listed twice")
                 continue
@@ -161,6 +177,9 @@ class _Reader(ProblemReader):
             if not oname:
                 self.problem((*at, "name"), "every opponent needs a name")
                 continue
+            self.fits_the_wire(oname, (*at, "name"))
+            self.few_enough_keys(entry, at)
+            self.fits_the_wire(str(cluster), (*at, "cluster"))
             if oname in {o.name for o in out}:
                 self.problem((*at, "name"), f"opponent {oname!r} is listed twice")
                 continue
@@ -316,8 +335,10 @@ class _Reader(ProblemReader):
         entry = self.mapping(data, key)
         self.unknown_keys(entry, GAMES_KEYS, key)
         corners = self.typed(entry, "corner_kicks", int, DEFAULT_CORNER_KICKS, key)
-        if corners < 1:
-            self.problem((*key, "corner_kicks"), f"must be at least 1, got {corners}")
+        if not 1 <= corners <= wire.MAX_CORNER_KICKS:
+            self.problem(
+                (*key, "corner_kicks"), f"must be 1 to {wire.MAX_CORNER_KICKS}, got {corners}"
+            )
         success = entry.get("success", list(DEFAULT_SUCCESS))
         if isinstance(success, str):
             success = [success]
@@ -328,14 +349,16 @@ class _Reader(ProblemReader):
         ):
             self.problem((*key, "success"), f"expected a list of outcome names, got {success!r}")
             success = list(DEFAULT_SUCCESS)
+        for i, outcome in enumerate(success):
+            self.fits_the_wire(outcome, (*key, "success", i))
         policy = self.typed(entry, "seed_policy", str, "per-job", key)
         if policy not in SEED_POLICIES:
             self.problem(
                 (*key, "seed_policy"), f"expected one of {', '.join(SEED_POLICIES)}, got {policy!r}"
             )
         retry = self.typed(entry, "retry_limit", int, DEFAULT_RETRY_LIMIT, key)
-        if retry < 1:
-            self.problem((*key, "retry_limit"), f"must be at least 1, got {retry}")
+        if not 1 <= retry <= wire.MAX_ATTEMPT:
+            self.problem((*key, "retry_limit"), f"must be 1 to {wire.MAX_ATTEMPT}, got {retry}")
         return GamesSettings(corners, tuple(success), policy, retry)
 
     def backend(self, data: Any) -> tuple[str, dict[str, Any]]:
@@ -348,6 +371,7 @@ class _Reader(ProblemReader):
         if name not in BACKENDS:
             self.problem((*key, "name"), f"expected one of {', '.join(BACKENDS)}, got {name!r}")
         params = self.mapping(entry.get("params"), (*key, "params"))
+        self.few_enough_keys(params, (*key, "params"))
         return name, dict(params)
 
     def bus(self, data: Any) -> BusSettings:
@@ -363,8 +387,10 @@ class _Reader(ProblemReader):
             self.problem((*key, "connect"), "mode client needs at least one router endpoint")
         lease_ms = self.typed(entry, "lease_ms", int, None, key)
         job_lease = float(self.typed(entry, "job_lease_s", (int, float), DEFAULT_JOB_LEASE_S, key))
-        if job_lease <= 0:
-            self.problem((*key, "job_lease_s"), f"must be positive, got {job_lease}")
+        if not 0 < job_lease <= wire.MAX_LEASE_S:
+            self.problem(
+                (*key, "job_lease_s"), f"must be above 0 and at most a week, got {job_lease}"
+            )
         prefix = self.typed(entry, "prefix", str, DEFAULT_PREFIX, key)
         if not prefix or any(c in prefix for c in "*$#?") or prefix.startswith("/"):
             self.problem(

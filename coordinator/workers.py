@@ -1,0 +1,91 @@
+"""What the coordinator knows of each worker, in bounded memory.
+
+Anyone on the bus can name a new worker (a job request, a published state), so the
+records are capped: a record not heard from for `expiry_s` is forgotten unless its
+worker holds a lease or a liveliness token, and when the book is full a new name is
+refused (the caller counts it) rather than grow it. Pure: time comes in as an argument.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+
+from cornerfarm.common.messages import WorkerState
+
+MAX_WORKERS = 4096
+"""Worker records kept at most (a lab runs tens of workers)."""
+WORKER_EXPIRY_S = 600.0
+"""A record silent this long, with no lease and no liveliness token, is forgotten."""
+
+
+@dataclass
+class WorkerRecord:
+    seen: float
+    asked: int = 0
+    """Most jobs it asked for at once: its slots plus any prefetch."""
+    reported: int | None = None
+    """Game slots, as the worker says of itself (worker-state)."""
+    state: WorkerState | None = None
+    done: int = 0
+    """Results of its that were folded."""
+
+    @property
+    def slots(self) -> int:
+        """Its game slots (what it reports; else what it asks for at once)."""
+        return self.asked if self.reported is None else self.reported
+
+
+class WorkerBook:
+    """Worker id -> WorkerRecord, at most `cap` of them."""
+
+    def __init__(self, cap: int = MAX_WORKERS, expiry_s: float = WORKER_EXPIRY_S) -> None:
+        self.cap = cap
+        self.expiry_s = expiry_s
+        self.records: dict[str, WorkerRecord] = {}
+        self.forgotten = 0
+
+    def note(self, worker: str, now: float, keep: Callable[[], set[str]]) -> WorkerRecord | None:
+        """The record of `worker`, seen at `now`; a new one if there is room, else None.
+
+        `keep` names the workers whose records may not be forgotten (leases, tokens); it
+        is asked only when the book is full."""
+        record = self.records.get(worker)
+        if record is None:
+            if len(self.records) >= self.cap and not self.expire(now, keep()):
+                return None
+            record = self.records[worker] = WorkerRecord(seen=now)
+        record.seen = max(record.seen, now)
+        return record
+
+    def get(self, worker: str) -> WorkerRecord | None:
+        return self.records.get(worker)
+
+    def forget(self, worker: str) -> None:
+        self.records.pop(worker, None)
+
+    def expire(self, now: float, keep: set[str]) -> int:
+        """Forget the records silent for `expiry_s` whose worker is not in `keep`."""
+        stale = [
+            w for w, r in self.records.items() if now - r.seen > self.expiry_s and w not in keep
+        ]
+        for worker in stale:
+            del self.records[worker]
+        self.forgotten += len(stale)
+        return len(stale)
+
+    def total_asked(self) -> int:
+        """Jobs the known workers ask for at once: how many the farm can play together."""
+        return sum(r.asked for r in self.records.values())
+
+    def total_slots(self) -> int:
+        return sum(r.slots for r in self.records.values())
+
+    def __contains__(self, worker: object) -> bool:
+        return worker in self.records
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.records)
+
+    def __len__(self) -> int:
+        return len(self.records)
