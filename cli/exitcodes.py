@@ -11,5 +11,8 @@ CONNECT = 4
 """The bus could not be opened or the coordinator could not be reached."""
 NOT_FOUND = 5
 """What was asked for does not exist (an opponent the Selector cannot place, an empty table)."""
+STORE = 6
+"""The campaign database cannot be used with this campaign: another campaign's, or its
+campaign changed (each change named), or written by a newer cornerfarm, or no database."""
 INTERRUPTED = 130
 """Stopped by Ctrl-C."""

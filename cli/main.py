@@ -10,7 +10,13 @@ from collections.abc import Sequence
 
 from cornerfarm.cli import exitcodes
 from cornerfarm.common import __version__
-from cornerfarm.common.errors import BusError, ConfigError, CornerfarmError, SelectionError
+from cornerfarm.common.errors import (
+    BusError,
+    ConfigError,
+    CornerfarmError,
+    SelectionError,
+    StoreError,
+)
 
 SUBCOMMAND_MODULES = (
     "cornerfarm.cli.validate_cmd",
@@ -75,6 +81,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except SelectionError as exc:
         print(f"cornerfarm: {exc}", file=sys.stderr)
         return exitcodes.NOT_FOUND
+    except StoreError as exc:
+        print(f"cornerfarm: {exc}", file=sys.stderr)
+        return exitcodes.STORE
     except CornerfarmError as exc:
         print(f"cornerfarm: {exc}", file=sys.stderr)
         return exitcodes.FAILURE

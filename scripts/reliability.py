@@ -30,6 +30,9 @@ COLUMNS = (
     ("rejected", "messages rejected"),
     ("lost", "results lost"),
     ("doubled", "results doubled"),
+    ("impossible", "impossible folds"),
+    ("coordinator_restarts", "unplanned coordinator restarts"),
+    ("ended", "campaign ended"),
 )
 
 
@@ -79,7 +82,8 @@ def document(rows: list[dict], seconds: float, outcome: str) -> str:
         "Produced by `scripts/reliability.py` (rerun it as root to refresh this page). Each",
         "scenario runs a real coordinator and real workers on hosts of their own: Linux",
         "network namespaces joined by veth pairs and a bridge, shared memory off, so every",
-        "message crosses a link. `results lost` and `results doubled` must be 0.",
+        "message crosses a link. `results lost`, `results doubled`, `impossible folds` and",
+        "`unplanned coordinator restarts` must be 0, and every campaign must end.",
         "",
         f"Machine: {os.cpu_count()} cores, Python {platform.python_version()}, "
         f"eclipse-zenoh {zenoh_version}. Pytest: {outcome}.",
@@ -93,6 +97,13 @@ def document(rows: list[dict], seconds: float, outcome: str) -> str:
         "  unacknowledged in a spool, and finished jobs without a ledger entry.",
         "- *results doubled*: posterior games beyond the ledger, ledger entries no worker",
         "  played, and posteriors that differ from the ledger's sums.",
+        "- *impossible folds*: ledger entries no game could have produced (more than the",
+        "  job's corner kicks, k above n, outcome counts not adding up to n, k not the",
+        "  successes among them).",
+        "- *unplanned coordinator restarts*: coordinator starts in its log beyond the",
+        "  scenario's own (the SIGKILL scenario plans two); a coordinator that exited",
+        "  early would also fail the scenario, which checks its exit code.",
+        "- *faults injected*: for the failing pairing, the failed game attempts.",
         *details(rows),
         "",
     ]
@@ -107,8 +118,10 @@ def document(rows: list[dict], seconds: float, outcome: str) -> str:
             "",
             "Every message on the result and job keys that the coordinator refuses is",
             "answered with an error or a `rejected`/`duplicate` ack and counted; renewals",
-            "are fire-and-forget and counted when they cannot be decoded. The final table",
-            "equals that of an undisturbed run of the same seeds.",
+            "and worker states are fire-and-forget and counted when they are refused.",
+            "Kinds named `range-...` are range attacks: well-typed messages with a field at",
+            "or past its bound (`common/messages.py`, `coordinator/admission.py`). The",
+            "final table equals that of an undisturbed run of the same seeds.",
             "",
         ]
     return "\n".join(lines)

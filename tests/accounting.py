@@ -9,6 +9,7 @@ left unacknowledged in a spool, and the posteriors are the ledger's sums.
 
 from __future__ import annotations
 
+import json
 import re
 import sqlite3
 from collections.abc import Iterable
@@ -40,6 +41,10 @@ class Books:
     doubled: int
     """Posterior games beyond the ledger, ledger entries not played by their worker,
     and played games whose posterior differs from the ledger. Must be 0."""
+    impossible: int
+    """Ledger entries no game could have produced: more than the campaign's corner
+    kicks, k above n, outcome counts that do not add up to n, or k not the successes
+    among them. Must be 0."""
 
     def as_dict(self) -> dict[str, int]:
         return asdict(self)
@@ -79,6 +84,15 @@ def books(db: Path, logs: Iterable[Path], spools: Iterable[Path]) -> Books:
             store.ledger_sums()
         )
         rejected = store.rejection_count()
+        decisive = json.loads(store.meta("fingerprint_body") or "{}")
+        corners, success = decisive["games.corner_kicks"], set(decisive["games.success"])
+        impossible = sum(
+            1
+            for e in store.ledger()
+            if not 0 <= e.k <= e.n <= corners
+            or sum(e.outcomes.values()) != e.n
+            or sum(c for o, c in e.outcomes.items() if o in success) != e.k
+        )
     finally:
         store.close()
     ledger_jobs = {job for job, *_ in ledger}
@@ -99,6 +113,7 @@ def books(db: Path, logs: Iterable[Path], spools: Iterable[Path]) -> Books:
         doubled=max(games_in_posteriors - len(ledger), 0)
         + len(unplayed)
         + (0 if sums_match else 1),
+        impossible=impossible,
     )
 
 

@@ -123,7 +123,68 @@ RENEW_MAKERS: dict[str, Maker] = {
     ),
 }
 
-MIX = (("results", RESULT_MAKERS, 0.5), ("jobs", JOB_MAKERS, 0.25), ("renew", RENEW_MAKERS, 0.25))
+# Well-typed messages whose values are out of range: each field at or past its bound.
+RANGE_RESULT_MAKERS: dict[str, Maker] = {
+    "range-n-beyond-the-job": lambda r: _pack(
+        _result(r, n=r.choice([38, 10_000, 10_001, 2**63 - 1]), k=0, outcomes={"goal": 0})
+    ),
+    "range-k-above-n": lambda r: _pack(_result(r, n=5, k=6, outcomes={"goal": 6})),
+    "range-outcomes-not-adding-up": lambda r: _pack(
+        _result(r, n=37, k=3, outcomes={"goal": 3, "captured": r.randrange(0, 30)})
+    ),
+    "range-negative-outcome": lambda r: _pack(_result(r, outcomes={"goal": -1})),
+    "range-attempt": lambda r: _pack(_result(r, attempt=r.choice([0, -1, 2**63 - 1]))),
+    "range-long-name": lambda r: _pack(_result(r, cluster="A" * r.randrange(129, 5000))),
+    "range-long-reason": lambda r: _pack(_result(r, ok=False, reason="x" * 2001)),
+    "range-provenance": lambda r: _pack(
+        _result(r, provenance=r.choice([{"x": float("nan")}, {"x": "y" * 70_000}, {"b": b"\0"}]))
+    ),
+    "range-worker-name": lambda r: _pack(_result(r, worker=r.choice(["a/b", "w*", "", "a b"]))),
+}
+RANGE_JOB_MAKERS: dict[str, Maker] = {
+    "range-slots": lambda r: m.encode(
+        m.JobRequest("intruder", r.choice([4097, 2**31, 2**62, 2**63 - 1]), ["synthetic"])
+    ),
+    "range-many-backends": lambda r: m.encode(m.JobRequest("intruder", 1, ["synthetic"] * 17)),
+    "range-many-results": lambda r: _pack(
+        {
+            "schema": 1,
+            "type": "job-request",
+            "worker": "i",
+            "slots": 0,
+            "backends": [],
+            "results": [{}] * 1025,
+        }
+    ),
+    "range-worker-name": lambda r: m.encode(m.JobRequest("x" * 129, 1, ["synthetic"])),
+}
+RANGE_RENEW_MAKERS: dict[str, Maker] = {
+    "range-many-jobs": lambda r: m.encode(m.LeaseRenewal("intruder", [("j0000001", 1)] * 1025)),
+    "range-attempt": lambda r: m.encode(m.LeaseRenewal("intruder", [("j0000001", 0)])),
+}
+RANGE_STATE_MAKERS: dict[str, Maker] = {
+    "range-slots": lambda r: json.dumps(
+        {"worker": "intruder", "state": "running", "slots": r.choice([4097, 2**53])}
+    ).encode(),
+    "range-state": lambda r: json.dumps(
+        {"worker": "intruder", "state": "dancing", "slots": 1}
+    ).encode(),
+    "range-other-worker": lambda r: json.dumps(
+        {"worker": "w1", "state": "stopped", "slots": 1}
+    ).encode(),
+}
+
+MIX = (
+    ("results", RESULT_MAKERS, 0.4),
+    ("jobs", JOB_MAKERS, 0.2),
+    ("renew", RENEW_MAKERS, 0.2),
+    ("results", RANGE_RESULT_MAKERS, 0.1),
+    ("jobs", RANGE_JOB_MAKERS, 0.04),
+    ("renew", RANGE_RENEW_MAKERS, 0.03),
+    ("state", RANGE_STATE_MAKERS, 0.03),
+)
+RANGE = "range-"
+"""Kinds of well-typed messages whose values are out of range."""
 
 
 class Flood:
@@ -212,6 +273,8 @@ def flood(bus: BusConfig, prefix: str, count: int, seed: int) -> dict[str, Any]:
             label = f"{where}:{kind}"
             if where == "renew":
                 f.put(keys.renew, label, payload)
+            elif where == "state":
+                f.put(keys.worker_state("intruder"), label, payload)
             else:
                 f.query(keys.jobs if where == "jobs" else keys.results, label, payload)
         f.wait()
@@ -221,6 +284,9 @@ def flood(bus: BusConfig, prefix: str, count: int, seed: int) -> dict[str, Any]:
         "counted": f.refused,
         "seconds": round(time.monotonic() - started, 1),
         "kinds": dict(sorted(f.sent.items())),
+        "range_attacks": sum(
+            n for kind, n in f.sent.items() if kind.split(":")[1].startswith(RANGE)
+        ),
     }
 
 

@@ -4,10 +4,13 @@ from __future__ import annotations
 
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 from cornerfarm.cli.main import MODULE_OF, build_parser
+
+from .farmkit import free_port, start_coordinator, stop, write_campaign
 
 
 def run(*args: str) -> subprocess.CompletedProcess[str]:
@@ -42,7 +45,7 @@ def test_a_worker_starts_without_the_statistics_stack() -> None:
         (("bogus",), 2, "invalid choice"),
         (("worker", "--connect", "tcp/127.0.0.1:1", "--cfg", "bogus/key:1"), 3, "bogus/key"),
         (("worker", "--connect", "tcp/127.0.0.1:1", "--slots", "0"), 1, "at least 1"),
-        (("table", "--db", "/nonexistent/farm.db"), 1, "no such campaign database"),
+        (("table", "--db", "/nonexistent/farm.db"), 6, "no such campaign database"),
         (("coordinator", "/nonexistent/c.yaml"), 3, "cannot read the file"),
     ],
 )
@@ -50,3 +53,16 @@ def test_bad_input_gets_a_named_error_and_exit_code(args: tuple, code: int, text
     done = run(*args)
     assert done.returncode == code, done.stderr
     assert text in done.stderr
+
+
+def test_a_resume_with_a_changed_rope_is_refused_naming_it(tmp_path: Path) -> None:
+    """A real coordinator makes the database; started again on the same file with another
+    ROPE, it refuses with exit code 6 and names the key, its old and its new value."""
+    port = free_port()
+    campaign = write_campaign(tmp_path, port, decision={"rope": [-0.015, 0.015]})
+    assert stop(start_coordinator(campaign, tmp_path)) == 0
+    write_campaign(tmp_path, port, decision={"rope": [-0.05, 0.05]})
+    done = run("coordinator", str(campaign))
+    assert done.returncode == 6, done.stderr
+    assert "decision.rope: [-0.015, 0.015] -> [-0.05, 0.05]" in done.stderr
+    assert "Traceback" not in done.stderr

@@ -200,7 +200,8 @@ def test_a_formation_failing_against_every_opponent_is_blocked(tmp_path: Path) -
     plan = engine.plans["A"]
     assert {f.formation: f.status for f in plan.formations}["F2"] == "blocked"
     association = {r.cluster: r for r in engine.store.association()}
-    assert association["A"].formation == "F1" and association["A"].reason == "decided"
+    # F1 is the one formation left: it has beaten nobody, so A is blocked, naming F1.
+    assert association["A"].formation == "F1" and association["A"].reason == "blocked"
 
 
 def test_a_cluster_no_formation_can_play_ends_blocked(tmp_path: Path) -> None:

@@ -19,6 +19,7 @@ import yaml
 from cornerfarm.common import messages as m
 from cornerfarm.common.bus import BusConfig, open_session, reply_payload
 from cornerfarm.common.keys import Keys
+from cornerfarm.worker.spool import Spool
 
 from .farmkit import (
     ask,
@@ -278,3 +279,41 @@ def test_a_cluster_whose_games_always_fail_ends_blocked(tmp_path: Path) -> None:
     assert flagged == 2  # F1 and F2 against b1
     assert db_value(db, "SELECT COUNT(*) FROM ledger WHERE opponent = 'b1'") == 0
     assert ledger_matches_posteriors(db)
+
+
+def test_a_poisoned_result_in_a_spool_is_refused_once_and_dropped(tmp_path: Path) -> None:
+    """A spooled result the store cannot keep (its provenance holds NaN), waiting in a
+    worker's spool across a coordinator restart: the coordinator refuses it for good,
+    the worker drops it and says so, and it is never sent again, not after another
+    restart either. The campaign ends as usual."""
+    port = free_port()
+    campaign = write_campaign(tmp_path, port)
+    db = tmp_path / "farm.db"
+    assert stop(start_coordinator(campaign, tmp_path)) == 0  # the jobs exist; nobody plays
+    job = m.Job("j0000000", 1, "farmtest", "A", "F1", "a1", 1, 37, ["goal"], "synthetic", 30.0)
+    poisoned = msgspec.structs.replace(result_for(job, "w0"), provenance={"x": float("nan")})
+    spool = Spool(tmp_path / "spool-w0.db")
+    spool.put(poisoned)
+    spool.close()
+    worker = start_worker(port, tmp_path, "w0", "--slots", "2", "--exit-when-done")
+    coordinator = start_coordinator(campaign, tmp_path)
+    refused = "SELECT COUNT(*) FROM rejections WHERE reason LIKE 'job j0000000 attempt 1:%'"
+    try:
+        wait_for(
+            lambda: "dropped from the spool" in (tmp_path / "w0.log").read_text(),
+            30,
+            "the worker to drop the poisoned result",
+        )
+        assert db_value(db, refused) == 1
+        assert stop(coordinator) == 0
+        coordinator = start_coordinator(campaign, tmp_path)  # a restart: nothing re-sent
+        assert coordinator.wait(timeout=120) == 0, logs(tmp_path)
+        assert worker.wait(timeout=60) == 0, logs(tmp_path)
+    finally:
+        for process in (coordinator, worker):
+            if process.poll() is None:
+                stop(process)
+    assert db_value(db, refused) == 1
+    assert (tmp_path / "w0.log").read_text().count("dropped from the spool") == 1
+    assert _spooled(tmp_path / "spool-w0.db") == 0
+    assert association(db) == EXPECTED and ledger_matches_posteriors(db)

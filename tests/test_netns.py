@@ -12,18 +12,29 @@ import contextlib
 import json
 import os
 import signal
+import sqlite3
 import subprocess
 import sys
 import time
 from pathlib import Path
 
 import pytest
+import yaml
 
 from cornerfarm.coordinator.store import Store
 
 from . import netnskit
 from .accounting import Books, books, record, spooled_results
-from .farmkit import association, db_value, log_end, serves_since, stop, wait_for, write_campaign
+from .farmkit import (
+    SERVING,
+    association,
+    db_value,
+    log_end,
+    serves_since,
+    stop,
+    wait_for,
+    write_campaign,
+)
 
 REASON = netnskit.unavailable()
 pytestmark = [
@@ -100,6 +111,11 @@ def logs(tmp: Path) -> str:
     return "\n".join(f"--- {p.name}\n{p.read_text()[-3000:]}" for p in sorted(tmp.glob("*.log")))
 
 
+def coordinator_restarts(tmp: Path, planned: int = 1) -> int:
+    """Coordinator starts beyond the planned ones (its log says each start)."""
+    return (tmp / "coordinator.log").read_text().count(SERVING) - planned
+
+
 def close_books(tmp: Path) -> Books:
     worker_logs = [p for p in tmp.glob("*.log") if p.name != "coordinator.log"]
     return books(tmp / "farm.db", worker_logs, tmp.glob("spool-*.db"))
@@ -142,8 +158,14 @@ def test_sigkilled_worker_on_its_host_job_reissued_and_counted_once(lab, tmp_pat
     )
     assert association(db) == EXPECTED
     result = close_books(tmp_path)
-    assert (result.lost, result.doubled) == (0, 0), result
-    record("SIGKILL a worker mid-game", 1, result)
+    assert (result.lost, result.doubled, result.impossible) == (0, 0, 0), result
+    record(
+        "SIGKILL a worker mid-game",
+        1,
+        result,
+        ended="yes",
+        coordinator_restarts=coordinator_restarts(tmp_path),
+    )
 
 
 def test_cut_link_longer_than_the_lease_then_restored(lab, tmp_path: Path) -> None:
@@ -199,8 +221,15 @@ def test_cut_link_longer_than_the_lease_then_restored(lab, tmp_path: Path) -> No
     assert refused == 1, "the stale result should be refused exactly once"
     assert association(db) == EXPECTED
     result = close_books(tmp_path)
-    assert (result.lost, result.doubled) == (0, 0), result
-    record("cut a worker's link past the lease, restore it", 1, result, cut_s=round(cut_s, 1))
+    assert (result.lost, result.doubled, result.impossible) == (0, 0, 0), result
+    record(
+        "cut a worker's link past the lease, restore it",
+        1,
+        result,
+        ended="yes",
+        coordinator_restarts=coordinator_restarts(tmp_path),
+        cut_s=round(cut_s, 1),
+    )
 
 
 def test_coordinator_sigkilled_and_restarted_resumes_from_its_database(lab, tmp_path: Path) -> None:
@@ -221,9 +250,52 @@ def test_coordinator_sigkilled_and_restarted_resumes_from_its_database(lab, tmp_
     assert db_value(db, "SELECT COUNT(*) FROM ledger") > folded_before
     assert set(association(db)) == {"A", "B"}
     result = close_books(tmp_path)
-    assert (result.lost, result.doubled) == (0, 0), result
+    assert (result.lost, result.doubled, result.impossible) == (0, 0, 0), result
     assert result.folded == db_value(db, "SELECT COUNT(*) FROM jobs WHERE state = 'done'")
-    record("SIGKILL the coordinator, restart it", 1, result, folded_before_kill=folded_before)
+    record(
+        "SIGKILL the coordinator, restart it",
+        1,
+        result,
+        ended="yes",
+        coordinator_restarts=coordinator_restarts(tmp_path, planned=2),
+        folded_before_kill=folded_before,
+    )
+
+
+def test_a_pairing_whose_games_always_fail_ends_the_campaign_blocked(lab, tmp_path: Path) -> None:
+    """b1's team crashes in every game: after retry_limit attempts each of its pairings is
+    settled, cluster B ends 'blocked' and the campaign ends, on real hosts."""
+    campaign = lab_campaign(tmp_path, lab, duration_s=0.2)
+    body = yaml.safe_load(campaign.read_text())
+    for opponent in body["opponents"]:
+        if opponent["name"] == "b1":
+            opponent["fail_rate"] = 1.0
+    campaign.write_text(yaml.safe_dump(body, sort_keys=False))
+    db = tmp_path / "farm.db"
+    coordinator = start_coordinator(lab, campaign, tmp_path)
+    workers = [
+        start_worker(lab, host, tmp_path, f"w{i}", "--slots", "2", "--exit-when-done")
+        for i, host in enumerate(lab.workers, start=1)
+    ]
+    assert coordinator.wait(timeout=120) == 0, logs(tmp_path)
+    assert all(w.wait(timeout=30) == 0 for w in workers), logs(tmp_path)
+    reasons = {row[0]: row[1] for row in rows_of(db, "SELECT cluster, reason FROM association")}
+    assert reasons == {"A": "decided", "B": "blocked"}
+    failed = db_value(db, "SELECT SUM(failures) FROM jobs WHERE opponent = 'b1'")
+    result = close_books(tmp_path)
+    assert (result.lost, result.doubled, result.impossible) == (0, 0, 0), result
+    record(
+        "a pairing whose games always fail",
+        failed,
+        result,
+        ended="yes (B blocked)",
+        coordinator_restarts=coordinator_restarts(tmp_path),
+    )
+
+
+def rows_of(db: Path, sql: str) -> list[tuple]:
+    with sqlite3.connect(f"file:{db}?mode=ro", uri=True) as conn:
+        return conn.execute(sql).fetchall()
 
 
 def test_hostile_messages_leave_the_table_as_an_undisturbed_run(lab, tmp_path: Path) -> None:
@@ -271,7 +343,7 @@ def test_hostile_messages_leave_the_table_as_an_undisturbed_run(lab, tmp_path: P
         assert all(w.wait(timeout=30) == 0 for w in workers), logs(tmp)
         tables[run] = table_rows(tmp / "farm.db")
         result = close_books(tmp)
-        assert (result.lost, result.doubled) == (0, 0), result
+        assert (result.lost, result.doubled, result.impossible) == (0, 0, 0), result
     assert tables["hostile"] == tables["undisturbed"]
     assert sent["total"] == 10000
     assert result.rejected >= sent["counted"], (result, sent)
@@ -279,6 +351,9 @@ def test_hostile_messages_leave_the_table_as_an_undisturbed_run(lab, tmp_path: P
         "10,000 hostile messages",
         sent["total"],
         result,
+        ended="yes",
+        coordinator_restarts=coordinator_restarts(tmp_path / "hostile"),
+        range_attacks=sent["range_attacks"],
         attack_s=sent["seconds"],
         refused_in_reply=sent["counted"],
         kinds=sent["kinds"],
@@ -342,13 +417,15 @@ def test_load_64_workers_nothing_lost_nothing_doubled(lab, tmp_path: Path) -> No
     assert stop(coordinator) == 0
     assert db_value(db, "SELECT COUNT(*) FROM jobs WHERE state = 'leased'") == 0
     result = close_books(tmp_path)
-    assert (result.lost, result.doubled) == (0, 0), result
+    assert (result.lost, result.doubled, result.impossible) == (0, 0, 0), result
     if result.reissues == 0:
         assert result.played == result.folded, result
     record(
         f"load: {LOAD_WORKERS} workers, zero-length games",
         0,
         result,
+        ended="stopped after the load",
+        coordinator_restarts=coordinator_restarts(tmp_path),
         startup_s=round(started - spawned, 1),
         load_s=round(elapsed, 1),
         games_per_s=round(folded_under_load / elapsed, 1),

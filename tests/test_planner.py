@@ -182,3 +182,28 @@ def test_planner_finds_the_best_formation_in_a_simulated_campaign() -> None:
 def test_bad_input_is_refused_with_a_clear_error(kwargs, message) -> None:
     with pytest.raises(InvalidInputError, match=message):
         plan(**kwargs)
+
+
+@pytest.mark.parametrize("allocation", ["blocks", "top-two"])
+def test_one_formation_left_by_blocking_is_blocked_not_decided(allocation: str) -> None:
+    """F1's games fail against every opponent: F2 alone has beaten nobody. While F2's
+    games are in flight the cluster waits (and schedules none); once they settled, it
+    ends as 'blocked', naming F2 if F2 could be played."""
+    policy = DecisionPolicy(allocation=allocation)
+    arms = {"F1": ZERO, "F2": ZERO}
+    waiting = plan_cluster(
+        "c1", arms, {"F2": 2}, (), policy, np.random.default_rng(0), 8, blocked={"F1"}
+    )
+    assert not waiting.finished and waiting.schedule == ()
+    played = {"F1": ZERO, "F2": counts(2, 0.3)}
+    done = plan_cluster("c1", played, {}, (), policy, np.random.default_rng(0), 8, blocked={"F1"})
+    assert done.finished and done.association.reason == "blocked"
+    assert done.association.formation == "F2"
+    both = plan_cluster(
+        "c1", arms, {}, (), policy, np.random.default_rng(0), 8, blocked={"F1", "F2"}
+    )
+    assert both.finished and both.association.reason == "blocked"
+    three = {"F1": ZERO, "F2": counts(60, 0.40), "F3": counts(60, 0.10)}
+    decided = plan_cluster("c1", three, {}, (), policy, np.random.default_rng(0), 8, blocked={"F1"})
+    assert decided.finished and decided.association.reason == "decided"
+    assert decided.association.formation == "F2"

@@ -90,7 +90,8 @@ def plan_cluster(
     """Decide what can be decided, then schedule the next games or finish the cluster.
 
     `blocked`: formations whose games fail against every opponent of the cluster; the
-    cluster decides without them, and is finished as BLOCKED when none is left.
+    cluster decides without them while two or more are left, and is finished as BLOCKED
+    when one or none is left (the one, if its games can be played, is named).
     `failed`: games played per formation that failed; they count against the budget.
     """
     _validate(arms, in_flight, decided, capacity)
@@ -109,16 +110,20 @@ def plan_cluster(
         verdicts += [_pair_verdict(playable, arms, policy, d) for d in new]
     active = [f for f, on in zip(playable, board.active(policy.goal)[0], strict=True) if on]
 
+    # One formation left playable because the others are blocked has beaten nobody: the
+    # cluster is not decided but blocked, once the games in flight have settled whether
+    # that formation can be played at all.
+    lone = bool(blocked) and len(playable) == 1
     reason: AssociationReason | None = None
-    if not playable:
+    if not playable or (lone and flying == 0):
         reason = AssociationReason.BLOCKED
-    elif board.finished(policy.goal)[0]:
+    elif not lone and board.finished(policy.goal)[0]:
         reason = AssociationReason.DECIDED
     elif flying == 0 and remaining == 0:
         reason = AssociationReason.BUDGET
 
     schedule: tuple[str, ...] = ()
-    if reason is None and may_decide:
+    if reason is None and may_decide and not lone:
         if policy.allocation == Allocation.BLOCKS:
             schedule = blocks_schedule(active, policy.block_games)[:remaining]
         else:
