@@ -123,7 +123,11 @@ def protocol_client(port: int, name: str, batch: int, seconds: float, counts: An
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             results = [
-                m.to_dict(m.result_of(j, ok=True, n=37, k=11, outcomes={"goal": 11}, worker=name))
+                m.to_dict(
+                    m.result_of(
+                        j, ok=True, n=37, k=11, outcomes={"goal": 11, "captured": 26}, worker=name
+                    )
+                )
                 for j in held
             ]
             request = m.JobRequest(name, batch, ["synthetic"], results=results, hold=False)
@@ -336,6 +340,8 @@ def main() -> None:
         alone, alone_cpu = coordinator_rate(n, batch, args.seconds)
         single, _ = coordinator_rate(n, 1, args.seconds)
         rate, latency, cpu_per_fold = farm_rate(n, args.seconds)
+        if min(alone, single, rate) <= 0:
+            raise SystemExit(f"bench_farm: nothing was folded with {n} clients: a broken run")
         rows.append(
             {
                 "clients": n,

@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass
+from typing import Any
 
+from cornerfarm.common import messages as wire
+from cornerfarm.common.errors import DecodeError
 from cornerfarm.common.messages import Result
 
 MAX_PROVENANCE_BYTES = 64 * 1024
@@ -49,3 +52,23 @@ def checked_provenance(
     if len(text) > MAX_PROVENANCE_BYTES:
         return Refusal(f"provenance of {len(text)} bytes (at most {MAX_PROVENANCE_BYTES})")
     return text
+
+
+def final_refusal(entry: Any, reason: str) -> wire.Ack | None:
+    """A final REJECTED ack for a result entry that could not be decoded, when it names
+    a job and attempt that an ack can carry; else None (no worker could have sent it).
+    A result of another schema version is not refused for good: the worker keeps it for
+    a coordinator of its own version."""
+    if not isinstance(entry, dict) or entry.get("schema", wire.SCHEMA) != wire.SCHEMA:
+        return None
+    try:
+        return wire.ack_from_dict(
+            {
+                "job_id": entry.get("job_id"),
+                "attempt": entry.get("attempt"),
+                "status": wire.AckStatus.REJECTED,
+                "reason": reason[: wire.MAX_TEXT],
+            }
+        )
+    except DecodeError:
+        return None

@@ -23,8 +23,10 @@ from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.common.errors import DecodeError
 from cornerfarm.common.keys import Keys, worker_of_token
 from cornerfarm.coordinator import progress
+from cornerfarm.coordinator.admission import final_refusal
 from cornerfarm.coordinator.clock import SteadyClock
 from cornerfarm.coordinator.engine import Engine
+from cornerfarm.coordinator.replies import payload_of, reply, reply_error
 from cornerfarm.coordinator.store import Store
 
 log = logging.getLogger(__name__)
@@ -192,8 +194,8 @@ class CoordinatorNode:
                     if self.engine.expire_leases(now):
                         self.engine.replan_all(now)
                 replies.extend(self._serve_waiting(now))
-            for reply in replies:  # the transaction is committed: now it is safe to answer
-                reply()
+            for answer in replies:  # the transaction is committed: now it is safe to answer
+                answer()
             if now - last_progress >= PROGRESS_EVERY_S:
                 last_progress = now
                 self._publish_progress(session, now)
@@ -250,7 +252,7 @@ class CoordinatorNode:
             reason = f"could not be handled: {type(exc).__name__}: {exc}"[:500]
             self.engine.reject(kind, reason, now)
             if kind in QUERY_EVENTS:
-                return [lambda: _reply_error(payload, f"rejected: {reason}")]
+                return [lambda: reply_error(payload, f"rejected: {reason}")]
             return []
 
     def _apply(self, kind: str, payload: Any, now: float) -> list[Callable[[], None]]:
@@ -306,7 +308,7 @@ class CoordinatorNode:
 
     def _job_request(self, query: zenoh.Query, now: float) -> list[Callable[[], None]]:
         try:
-            request = messages.decode(_payload(query), messages.JobRequest)
+            request = messages.decode(payload_of(query), messages.JobRequest)
         except DecodeError as exc:
             return self._refuse(query, "jobs", exc, now)
         acks = []
@@ -316,7 +318,7 @@ class CoordinatorNode:
             except DecodeError as exc:
                 reason = f"result inside a job request: {exc}"
                 self.engine.reject("jobs", reason, now)
-                final = _refused_entry(entry, reason)  # so that its spool forgets it
+                final = final_refusal(entry, reason)  # so that its spool forgets it
                 if final is not None:
                     acks.append(final)
                 continue
@@ -363,22 +365,22 @@ class CoordinatorNode:
                 acks=[messages.to_dict(a) for a in acks],
             )
         )
-        return lambda: _reply(query, self.keys.jobs, body, MSGPACK)
+        return lambda: reply(query, self.keys.jobs, body, MSGPACK)
 
     def _result(self, query: zenoh.Query, now: float) -> list[Callable[[], None]]:
-        data = _payload(query)
+        data = payload_of(query)
         try:
             result = messages.decode(data, messages.Result)
         except DecodeError as exc:
-            final = _refused_entry(messages.peek(data), f"rejected: {exc}")
+            final = final_refusal(messages.peek(data), f"rejected: {exc}")
             if final is None:
                 return self._refuse(query, "results", exc, now)
             self.engine.reject("results", str(exc), now)
             body = messages.encode(final)
-            return [lambda: _reply(query, self.keys.results, body, MSGPACK)]
+            return [lambda: reply(query, self.keys.results, body, MSGPACK)]
         ack = self._accept(result, now)
         body = messages.encode(ack)
-        return [lambda: _reply(query, self.keys.results, body, MSGPACK)]
+        return [lambda: reply(query, self.keys.results, body, MSGPACK)]
 
     def _accept(self, result: messages.Result, now: float) -> messages.Ack:
         """Fold one result in its own savepoint; one that cannot be folded is refused with
@@ -398,7 +400,7 @@ class CoordinatorNode:
         """Count an undecodable query as rejected; its error reply says why."""
         self.engine.reject(key, str(exc), now)
         reason = f"rejected: {exc}"
-        return [lambda: _reply_error(query, reason)]
+        return [lambda: reply_error(query, reason)]
 
     # -- progress and table ------------------------------------------------------------
     def table_payload(self) -> dict[str, Any]:
@@ -407,23 +409,7 @@ class CoordinatorNode:
         return association_table(self.store, self.campaign.decision.mass)
 
     def progress_items(self, now: float) -> list[tuple[str, dict[str, Any]]]:
-        items = [(self.keys.progress_summary, progress.summary(self.engine, now, len(self.alive)))]
-        for cluster in self.campaign.clusters:
-            if cluster in self.engine.plans:
-                items.append(
-                    (
-                        self.keys.progress_cluster(cluster),
-                        progress.cluster_progress(self.engine, cluster),
-                    )
-                )
-        for worker in sorted(self.alive | set(self.engine.workers)):
-            items.append(
-                (
-                    self.keys.progress_worker(worker),
-                    progress.worker_progress(self.engine, worker, worker in self.alive, now),
-                )
-            )
-        return items
+        return progress.items(self.engine, self.keys, now)
 
     def _publish_progress(self, session: zenoh.Session, now: float) -> None:
         items = self.progress_items(now)
@@ -449,7 +435,7 @@ class CoordinatorNode:
         return send
 
     def _reply_json(self, query: zenoh.Query, key: str, body: Any) -> Callable[[], None]:
-        return lambda: _reply(query, key, json.dumps(body), JSON)
+        return lambda: reply(query, key, json.dumps(body), JSON)
 
     def _select_reply(self, query: zenoh.Query) -> Callable[[], None]:
         team = query.parameters.get("team") or ""
@@ -458,47 +444,5 @@ class CoordinatorNode:
             answer = self.options.selector(team)
         except Exception as exc:  # the Selector's own errors, named in the reply
             message = f"{type(exc).__name__}: {exc}"
-            return lambda: _reply_error(query, message)
+            return lambda: reply_error(query, message)
         return self._reply_json(query, self.keys.select, answer)
-
-
-def _refused_entry(entry: Any, reason: str) -> messages.Ack | None:
-    """A final REJECTED ack for a result entry that could not be decoded, when it names
-    a job and attempt that an ack can carry; else None (no worker could have sent it).
-    A result of another schema version is not refused for good: the worker keeps it for
-    a coordinator of its own version."""
-    if not isinstance(entry, dict) or entry.get("schema", messages.SCHEMA) != messages.SCHEMA:
-        return None
-    try:
-        return messages.ack_from_dict(
-            {
-                "job_id": entry.get("job_id"),
-                "attempt": entry.get("attempt"),
-                "status": messages.AckStatus.REJECTED,
-                "reason": reason[: messages.MAX_TEXT],
-            }
-        )
-    except DecodeError:
-        return None
-
-
-def _payload(query: zenoh.Query) -> bytes:
-    return b"" if query.payload is None else query.payload.to_bytes()
-
-
-def _reply(query: zenoh.Query, key: str, body: bytes | str, encoding: str) -> None:
-    try:
-        query.reply(key, body, encoding=encoding)
-    except zenoh.ZError as exc:  # the querier is gone: its lease or retry covers it
-        log.info("coordinator: reply on %s not delivered: %s", key, exc)
-    finally:
-        query.drop()
-
-
-def _reply_error(query: zenoh.Query, text: str) -> None:
-    try:
-        query.reply_err(text)
-    except zenoh.ZError as exc:
-        log.info("coordinator: error reply not delivered: %s", exc)
-    finally:
-        query.drop()

@@ -6,6 +6,7 @@ Views only: nothing here changes the engine. The coordinator's node publishes th
 
 from __future__ import annotations
 
+from cornerfarm.common.keys import Keys
 from cornerfarm.common.stats.beta import PosteriorSummary
 from cornerfarm.coordinator.engine import Engine
 from cornerfarm.coordinator.schema import JobState
@@ -87,3 +88,20 @@ def worker_progress(engine: Engine, worker: str, alive: bool, now: float) -> dic
         "done": 0 if record is None else record.done,
         "last_seen_s": None if record is None else round(now - record.seen, 1),
     }
+
+
+def items(engine: Engine, keys: Keys, now: float) -> list[tuple[str, dict[str, object]]]:
+    """Every progress topic's key and body: the summary, each planned cluster, each
+    worker that is up or has a record."""
+    alive = engine.alive
+    out: list[tuple[str, dict[str, object]]] = [
+        (keys.progress_summary, summary(engine, now, len(alive)))
+    ]
+    for cluster in engine.campaign.clusters:
+        if cluster in engine.plans:
+            out.append((keys.progress_cluster(cluster), cluster_progress(engine, cluster)))
+    for worker in sorted(alive | set(engine.workers)):
+        out.append(
+            (keys.progress_worker(worker), worker_progress(engine, worker, worker in alive, now))
+        )
+    return out
