@@ -108,8 +108,9 @@ class JobRequest(_Message, tag="job-request"):
     whose games are still running says False: it must not wait to deliver their results."""
 
 
-class Job(_Message, tag="job"):
-    """One corner-kick-only game: `formation` of ours against `opponent` of `cluster`."""
+class _OfAGame(_Message):
+    """Which game a message is about: one attempt at one job of one campaign, and the
+    pairing it plays (a Job, and the Result of it)."""
 
     job_id: Name
     attempt: Attempt
@@ -117,6 +118,11 @@ class Job(_Message, tag="job"):
     cluster: Name
     formation: Name
     opponent: Name
+
+
+class Job(_OfAGame, tag="job"):
+    """One corner-kick-only game: `formation` of ours against `opponent` of `cluster`."""
+
     seed: Seed
     corner_kicks: Annotated[int, Meta(ge=1, le=MAX_CORNER_KICKS)]
     success: Annotated[list[Name], Meta(min_length=1, max_length=MAX_OUTCOMES)]
@@ -140,15 +146,9 @@ class JobBatch(_Message, tag="job-batch"):
     """One Ack map per result the request carried, sent once their folds are durable."""
 
 
-class Result(_Message, tag="result"):
+class Result(_OfAGame, tag="result"):
     """What a worker reports for one attempt at one job."""
 
-    job_id: Name
-    attempt: Attempt
-    campaign: Name
-    cluster: Name
-    formation: Name
-    opponent: Name
     ok: bool
     """False when the game did not count; `reason` says why and n = k = 0."""
     n: Count
