@@ -13,7 +13,14 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 
 from cornerfarm.cli import exitcodes
 from cornerfarm.common.errors import CornerfarmError
-from cornerfarm.common.stats.policy import ALLOCATIONS, CHECK_ORDERS, RULES, DecisionPolicy
+from cornerfarm.common.stats.policy import (
+    ALLOCATIONS,
+    CHECK_ORDERS,
+    RULES,
+    THRESHOLDS,
+    TIE_BREAKS,
+    DecisionPolicy,
+)
 from cornerfarm.common.stats.validation import ValidationSettings, format_table, run_validation
 
 
@@ -64,6 +71,18 @@ def register(subparsers: Any) -> None:
         default=DecisionPolicy().delta,
         help="glr rule: error probability (0.05)",
     )
+    parser.add_argument(
+        "--threshold",
+        choices=THRESHOLDS,
+        default="proven",
+        help="glr rule: the proven threshold, or the heuristic one (no proof)",
+    )
+    parser.add_argument(
+        "--tie-break",
+        choices=TIE_BREAKS,
+        default="variance",
+        help="at 'equal': the smaller posterior variance (the paper's) or the higher mean",
+    )
     parser.add_argument("--seed", type=int, default=defaults.seed, help="random seed (0)")
     parser.add_argument("--json", type=Path, metavar="OUT", help="write the results as JSON")
     parser.add_argument("--plot", type=Path, metavar="OUT.png", help="write the figure")
@@ -82,7 +101,11 @@ def _positive(text: str) -> int:
 
 def run(args: argparse.Namespace) -> int:
     policy = DecisionPolicy(
-        check_order=args.check_order, hdi_shortcut=args.hdi_shortcut, delta=args.delta
+        check_order=args.check_order,
+        hdi_shortcut=args.hdi_shortcut,
+        delta=args.delta,
+        threshold=args.threshold,
+        tie_break=args.tie_break,
     )
     settings = ValidationSettings(
         n=args.n,

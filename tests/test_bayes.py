@@ -7,6 +7,7 @@ import pytest
 
 from cornerfarm.common.errors import InvalidInputError
 from cornerfarm.common.stats.beta import BetaPosterior, beta_hdi, beta_hdi_many
+from cornerfarm.common.stats.compare import paper_codes
 from cornerfarm.common.stats.difference import (
     diff_cdf,
     diff_hdi,
@@ -80,19 +81,41 @@ def test_diff_pdf_integrates_to_cdf() -> None:
     )
 
 
-def test_normal_fast_path_error_stays_within_its_bound() -> None:
-    rng = np.random.default_rng(7)
-    size = 1500
+def _random_posteriors(seed: int, size: int) -> tuple[np.ndarray, ...]:
+    rng = np.random.default_rng(seed)
     n1 = np.exp(rng.uniform(0, np.log(5e4), size)).astype(int)
     n2 = np.where(rng.random(size) < 0.5, n1, np.exp(rng.uniform(0, np.log(5e4), size)).astype(int))
     p1 = rng.uniform(0, 1, size)
     p2 = np.clip(p1 + rng.normal(0, 0.05, size), 0, 1)
     k1, k2 = rng.binomial(n1, p1), rng.binomial(n2, p2)
-    a1, b1, a2, b2 = 2.0 + k1, 2.0 + n1 - k1, 2.0 + k2, 2.0 + n2 - k2
-    lo, hi = diff_hdi_many(a1, b1, a2, b2)
-    nlo, nhi, bound = normal_diff_hdi(a1, b1, a2, b2)
+    return 2.0 + k1, 2.0 + n1 - k1, 2.0 + k2, 2.0 + n2 - k2
+
+
+@pytest.mark.parametrize("mass", [0.9, 0.95, 0.99, 0.999, 0.999999])
+def test_normal_fast_path_error_stays_within_its_bound(mass: float) -> None:
+    a1, b1, a2, b2 = _random_posteriors(int(mass * 1e6), 800)
+    lo, hi = diff_hdi_many(a1, b1, a2, b2, mass)
+    nlo, nhi, bound = normal_diff_hdi(a1, b1, a2, b2, mass)
     assert np.all(np.abs(nlo - lo) <= bound)
     assert np.all(np.abs(nhi - hi) <= bound)
+
+
+@pytest.mark.parametrize("mass", [0.9, 0.99, 0.999, 0.999999, 0.9999999])
+def test_fast_verdicts_are_the_exact_verdicts_at_every_mass(mass: float) -> None:
+    """Pairs close to the thresholds (differences of a few ROPE widths), judged with the
+    fast path and exactly: the same verdict for every pair, at every ROPE tried. At
+    0.9999999, outside the masses the bound was checked at, the fast path is exact."""
+    rng = np.random.default_rng(3)
+    size = 600
+    n = rng.integers(30, 40_000, size)
+    p1 = rng.uniform(0.02, 0.6, size)
+    p2 = np.clip(p1 + rng.normal(0, 0.02, size), 0.001, 0.999)
+    k1, k2 = rng.binomial(n, p1), rng.binomial(n, p2)
+    a1, b1, a2, b2 = 2.0 + k1, 2.0 + n - k1, 2.0 + k2, 2.0 + n - k2
+    for rope in ((-0.015, 0.015), (-0.002, 0.002), (-0.05, 0.01)):
+        fast = paper_codes(a1, b1, a2, b2, mass, rope)
+        exact = paper_codes(a1, b1, a2, b2, mass, rope, exact=True)
+        assert np.array_equal(fast, exact), (rope, np.flatnonzero(fast != exact)[:5])
 
 
 @pytest.mark.parametrize(

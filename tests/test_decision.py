@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy import special
 
 from cornerfarm.common.errors import InvalidInputError
 from cornerfarm.common.stats.allocation import blocks_schedule, top_two_draws, top_two_many
@@ -16,13 +17,16 @@ from cornerfarm.common.stats.compare import (
     bernoulli_kl,
     compare_glr,
     compare_paper,
+    first_wins_tie,
     glr_statistic,
-    glr_threshold,
+    glr_threshold_heuristic,
+    glr_threshold_proven,
     interval_codes,
     paper_codes,
 )
 from cornerfarm.common.stats.difference import diff_hdi_many
-from cornerfarm.common.stats.policy import DecisionPolicy
+from cornerfarm.common.stats.policy import DecisionPolicy, TieBreak
+from cornerfarm.common.stats.simulate import simulate
 
 ROPE = (-0.015, 0.015)
 
@@ -96,12 +100,57 @@ def test_glr_statistic_and_threshold() -> None:
     assert 0 < small < large
     assert float(glr_statistic(1000, 200, 1000, 300)) == pytest.approx(-large)
     assert float(glr_statistic(0, 0, 10, 5)) == 0.0
-    assert float(glr_threshold(np.e, 0.05)) == pytest.approx(np.log(2 / 0.05))
-    assert float(glr_threshold(10_000, 0.01)) > float(glr_threshold(10_000, 0.05))
-    verdict = compare_glr(BetaPosterior(n=1000, k=300), BetaPosterior(n=1000, k=200), 2000, 0.05)
-    assert verdict.verdict == "greater" and verdict.detail.startswith("GLR ")
-    verdict = compare_glr(BetaPosterior(n=100, k=21), BetaPosterior(n=100, k=20), 200, 0.05)
-    assert verdict.verdict == "undecided"
+    assert float(glr_threshold_heuristic(np.e, 0.05)) == pytest.approx(np.log(2 / 0.05))
+    assert float(glr_threshold_heuristic(10_000, 0.01)) > float(
+        glr_threshold_heuristic(10_000, 0.05)
+    )
+    for threshold in ("proven", "heuristic"):
+        policy = DecisionPolicy(rule="glr", threshold=threshold)
+        clear = compare_glr(
+            policy, BetaPosterior(n=3000, k=900), BetaPosterior(n=3000, k=600), 6000
+        )
+        assert clear.verdict == "greater" and clear.detail.startswith("GLR ")
+        assert f"({threshold} threshold)" in clear.detail
+        close = compare_glr(policy, BetaPosterior(n=100, k=21), BetaPosterior(n=100, k=20), 200)
+        assert close.verdict == "undecided"
+
+
+def test_the_proven_threshold_is_the_theorems() -> None:
+    assert float(glr_threshold_proven(0, 0, 0.05, 2)) == pytest.approx(np.log(1 / 0.05))
+    value = float(glr_threshold_proven(370, 740, 0.05, 3))
+    assert value == pytest.approx(np.log(3 / 0.05) + np.log(371) + np.log(741))
+    assert float(glr_threshold_proven(370, 370, 0.05, 4)) > float(
+        glr_threshold_proven(370, 370, 0.05, 3)
+    )
+
+
+def test_step_2_of_the_proof_holds_exactly() -> None:
+    """n d(k/n, mu) <= log M_n(mu) + log(n + 1), M the uniform mixture of likelihood
+    ratios, computed exactly: the inequality the proven threshold rests on."""
+    rng = np.random.default_rng(11)
+    n = rng.integers(1, 5000, 4000)
+    k = rng.integers(0, n + 1)
+    mu = rng.uniform(0.001, 0.999, n.size)
+    log_m = special.betaln(k + 1, n - k + 1) - (k * np.log(mu) + (n - k) * np.log1p(-mu))
+    assert np.all(n * bernoulli_kl(k / n, mu) <= log_m + np.log1p(n) + 1e-9)
+
+
+@pytest.mark.parametrize("formations", [2, 3])
+def test_the_proven_threshold_keeps_its_error_below_delta(formations: int) -> None:
+    """Equal rates: every decision is wrong. Through the planner's own step, with
+    Top-Two allocation, looked at after every 37 corner kicks, the share of runs with any
+    decision stays below delta (its 95% upper bound), as the theorem says; the heuristic
+    threshold, tested at the same delta, errs more often."""
+    truth = np.full((400, formations), 0.3)
+    errors = {}
+    for threshold in ("proven", "heuristic"):
+        policy = DecisionPolicy(
+            rule="glr", threshold=threshold, delta=0.2, allocation="top-two", max_games=10**6
+        )
+        runs = simulate(truth, policy, np.random.default_rng(5), per_step=37, max_steps=300)
+        errors[threshold] = float(runs.board.better.any(axis=(1, 2)).mean())
+    assert errors["proven"] < 0.2
+    assert errors["heuristic"] > errors["proven"]
 
 
 def test_blocks_schedule_round_robin() -> None:
@@ -137,7 +186,11 @@ def test_top_two_many_respects_active_formations() -> None:
         (lambda: interval_codes([0], [1], (0.01, -0.01)), "rope"),
         (lambda: interval_codes([0], [1], (0.0, 0.0)), "rope"),
         (lambda: interval_codes([0], [1], ROPE, "sideways"), "check order"),
-        (lambda: glr_threshold(10, 0.0), "delta"),
+        (lambda: glr_threshold_heuristic(10, 0.0), "delta"),
+        (lambda: glr_threshold_proven(10, 10, 0.0, 2), "delta"),
+        (lambda: glr_threshold_proven(10, 10, 0.05, 1), "at least 2 formations"),
+        (lambda: DecisionPolicy(threshold="lucky"), "threshold"),
+        (lambda: DecisionPolicy(tie_break="coin"), "tie_break"),
         (lambda: top_two_draws([1], [1], [True], 1.0, np.random.default_rng(), 1), "beta"),
         (lambda: top_two_draws([1], [1], [False], 0.5, np.random.default_rng(), 1), "active"),
         (lambda: blocks_schedule(["a"], 0), "block_games"),
@@ -156,3 +209,15 @@ def test_bad_input_is_refused_with_a_clear_error(call, message: str) -> None:
 
 def test_glr_prior_below_one_is_allowed() -> None:
     assert DecisionPolicy(prior=(0.5, 0.5), rule="glr").prior == (0.5, 0.5)
+
+
+def test_the_tie_break_at_equal() -> None:
+    """Rates below 0.5, equal games: the paper's variance rule names the lower mean, the
+    mean rule the higher; at equal means both fall back on the other criterion."""
+    low, high = (2 + 20, 2 + 80), (2 + 25, 2 + 75)  # Beta(22, 82) against Beta(27, 77)
+    assert bool(first_wins_tie(*low, *high)) is True
+    assert bool(first_wins_tie(*low, *high, tie_break=TieBreak.MEAN)) is False
+    assert bool(first_wins_tie(*high, *low, tie_break=TieBreak.MEAN)) is True
+    narrow, wide = (200.0, 800.0), (20.0, 80.0)  # the same mean: smaller variance wins
+    assert bool(first_wins_tie(*wide, *narrow, tie_break=TieBreak.MEAN)) is False
+    assert bool(first_wins_tie(*narrow, *wide, tie_break=TieBreak.MEAN)) is True

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 
 from cornerfarm.common.errors import InvalidInputError
+from cornerfarm.common.stats.policy import DecisionPolicy
 from cornerfarm.common.stats.validation import ValidationSettings, draw_pairs, run_validation
 
 FIELDS = {"low", "high", "label", "pairs", "correct", "wrong", "undecided", "equal"}
@@ -44,9 +45,20 @@ def test_report_per_bin_is_complete_and_reproducible() -> None:
     assert report.bins[0].undecided >= 0.4
 
 
-@pytest.mark.parametrize(("rule", "allocation"), [("glr", "blocks"), ("glr", "top-two")])
-def test_glr_makes_few_errors(rule: str, allocation: str) -> None:
-    settings = ValidationSettings(pairs_per_bin=100, bins=10, rule=rule, allocation=allocation)
+@pytest.mark.parametrize("allocation", ["blocks", "top-two"])
+@pytest.mark.parametrize("threshold", ["proven", "heuristic"])
+def test_glr_makes_few_errors(allocation: str, threshold: str) -> None:
+    """Decided pairs are rarely wrong; the proven threshold needs more samples to decide
+    (150 steps of 20 kicks), the heuristic one decides within 50."""
+    steps = 150 if threshold == "proven" else 50
+    settings = ValidationSettings(
+        pairs_per_bin=100,
+        bins=10,
+        max_steps=steps,
+        rule="glr",
+        allocation=allocation,
+        policy=DecisionPolicy(threshold=threshold),
+    )
     report = run_validation(settings)
     decided_wrong = sum(b.wrong * b.pairs for b in report.bins[2:])
     assert decided_wrong <= 0.05 * 800

@@ -17,6 +17,9 @@ from typing import Any
 from cornerfarm.common.campaign.model import Campaign
 
 MISSING = "(absent)"
+LEGACY_VALUES = {"decision.tie_break": "variance"}
+"""Settings added after databases of schema 2 were written, at the value that does what
+those databases did: left out of the body at that value, so such a database resumes."""
 
 
 def fingerprint_body(campaign: Campaign) -> dict[str, Any]:
@@ -50,8 +53,11 @@ def fingerprint_body(campaign: Campaign) -> dict[str, Any]:
         body[f"opponents.{o.name}"] = o.spec
         if o.true_rates:
             body[f"opponents.{o.name}.true_rates"] = o.true_rates
+    if campaign.decision.rule != "glr":  # the threshold decides nothing under the paper rule
+        del body["decision.threshold"]
     # Through JSON once, so that tuples, enums and lists compare as the store keeps them.
-    return json.loads(json.dumps(body, sort_keys=True))
+    body = json.loads(json.dumps(body, sort_keys=True))
+    return {k: v for k, v in body.items() if LEGACY_VALUES.get(k, MISSING) != v}
 
 
 def digest(body: dict[str, Any]) -> str:

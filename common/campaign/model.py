@@ -53,6 +53,8 @@ DECISION_KEYS = {
     "goal",
     "max_games",
     "top_two_beta",
+    "threshold",
+    "tie_break",
 }
 GAMES_KEYS = {"corner_kicks", "success", "seed_policy", "retry_limit"}
 BUS_KEYS = {

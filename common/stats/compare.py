@@ -21,9 +21,14 @@ default it is the exact HDI of the difference of the two Beta posteriors.
 
 GLR (Garivier & Kaufmann 2016): with empirical rates p1, p2 on n1, n2 corner kicks and
 pooled rate m, Z = n1 d(p1, m) + n2 d(p2, m) (d the Bernoulli KL divergence) measures the
-evidence that the better-looking formation is better; the pair is decided once
-Z > beta(t, delta) = log((1 + log t) / delta), t the corner kicks played in the cluster.
-The threshold grows with t, so the test may be looked at after every game.
+evidence that the better-looking formation is better; the pair is decided once Z passes
+a threshold, which may be looked at after every game:
+- proven (the default): log(K(K-1)/(2 delta)) + log(n1 + 1) + log(n2 + 1) for a cluster
+  of K formations; every decision of the cluster is right with probability at least
+  1 - delta (the proof is `glr_threshold_proven`'s);
+- heuristic: log((1 + log t) / delta), t the corner kicks played in the cluster, the
+  threshold Garivier & Kaufmann recommend from experiments; it has no proof, and each
+  pair is tested at delta, so errors can add up over the pairs.
 """
 
 from __future__ import annotations
@@ -36,11 +41,17 @@ from numpy.typing import ArrayLike, NDArray
 
 from cornerfarm.common.errors import InvalidInputError
 from cornerfarm.common.stats.beta import BetaPosterior, beta_hdi_many
-from cornerfarm.common.stats.difference import diff_hdi_many, normal_diff_hdi
+from cornerfarm.common.stats.difference import (
+    FAST_PATH_MASSES,
+    diff_hdi_many,
+    normal_diff_hdi,
+)
 from cornerfarm.common.stats.policy import (
     CheckOrder,
     DecisionPolicy,
     Rule,
+    Threshold,
+    TieBreak,
     check_rope,
     choice,
 )
@@ -132,10 +143,12 @@ def paper_codes(
     computed only where the normal approximation's endpoints lie within their error
     bound of a threshold (0 or a ROPE end); everywhere else no value inside the bound
     can change the verdict, so the approximation's verdict stands (the bound is measured,
-    see `normal_diff_hdi`).
+    see `normal_diff_hdi`; outside the masses it was checked at, FAST_PATH_MASSES, every
+    interval is exact).
     """
     check_rope(rope)
-    if shortcut or exact:
+    checked = FAST_PATH_MASSES[0] <= mass <= FAST_PATH_MASSES[1]
+    if shortcut or exact or not checked:
         lo, hi = difference_interval(a1, b1, a2, b2, mass, shortcut=shortcut)
         return interval_codes(lo, hi, rope, order)
     lo, hi, bound = normal_diff_hdi(a1, b1, a2, b2, mass)
@@ -193,30 +206,99 @@ def glr_statistic(n1: ArrayLike, k1: ArrayLike, n2: ArrayLike, k2: ArrayLike) ->
     return np.sign(p1 - p2) * z
 
 
-def glr_threshold(t: ArrayLike, delta: float) -> NDArray[np.float64]:
-    """beta(t, delta) = log((1 + log t) / delta), t >= 1 corner kicks played."""
+def _check_delta(delta: float) -> None:
     if not 0.0 < delta < 1.0:
         raise InvalidInputError(f"delta must be strictly between 0 and 1, got {delta!r}")
+
+
+def glr_threshold_heuristic(t: ArrayLike, delta: float) -> NDArray[np.float64]:
+    """beta(t, delta) = log((1 + log t) / delta), t >= 1 corner kicks played.
+
+    A heuristic (Garivier & Kaufmann 2016, Section 5, from experiments): not proven."""
+    _check_delta(delta)
     t = np.maximum(np.asarray(t, dtype=float), 1.0)
     return np.log((1.0 + np.log(t)) / delta)
 
 
+def glr_threshold_proven(
+    n1: ArrayLike, n2: ArrayLike, delta: float, formations: int
+) -> NDArray[np.float64]:
+    """beta = log(K(K-1) / (2 delta)) + log(n1 + 1) + log(n2 + 1), K = `formations`.
+
+    Theorem. Let a cluster's K formations have success rates mu_1..mu_K, each corner kick
+    of formation a an independent Bernoulli(mu_a) draw, the formation of each kick chosen
+    from the kicks before it (any allocation, games in flight included). If a pair (i, j)
+    is decided "i better" only when Z_ij > beta(N_i, N_j), then with probability at least
+    1 - delta no decision of the cluster, at any time, is wrong.
+
+    Proof. (1) For one formation with true rate mu, after n kicks with k successes, let
+    M_n = integral over q in [0, 1] of q^k (1 - q)^(n - k) / (mu^k (1 - mu)^(n - k)) dq:
+    the likelihood ratio of Bernoulli(q) to Bernoulli(mu), mixed over q uniform. Each
+    ratio is a non-negative martingale with mean 1 (it is updated only by this
+    formation's kicks, whose choice is predictable), so M is one too, and so is the
+    product M^i M^j of two formations' (their kicks are independent given the choices).
+    (2) The integral is k! (n - k)! / (n + 1)!, and C(n, k) p^k (1 - p)^(n - k) <= 1 at
+    p = k / n, so M_n >= exp(n d(k/n, mu)) / (n + 1): n d(k/n, mu) <= log M_n + log(n + 1).
+    (3) If mu_i <= mu_j, the pair (mu_i, mu_j) is one of the alternatives over which Z_ij
+    takes its infimum (Z_ij = inf over l_i <= l_j of N_i d(p_i, l_i) + N_j d(p_j, l_j),
+    reached at the pooled rate), so Z_ij <= N_i d(p_i, mu_i) + N_j d(p_j, mu_j) <=
+    log(M^i M^j) + log(N_i + 1) + log(N_j + 1). A wrong "i better" therefore needs
+    M^i M^j > K(K - 1) / (2 delta) at some time; by Ville's inequality (Ville 1939:
+    P(sup_t M_t >= c) <= 1/c for a non-negative martingale of mean 1) that has
+    probability at most 2 delta / (K(K - 1)). (4) A union bound over the K(K - 1)/2 pairs
+    (either direction of a pair is the same event) gives delta. Decisions implied
+    through others (A > B and B > C) are right whenever the direct ones are.
+
+    The mixture argument is the method of mixtures of Robbins (1970) and of Kaufmann &
+    Koolen (2021), "Mixture martingales revisited", JMLR 22(246); the bound here is its
+    simplest form, looser by a log factor than theirs and valid at every n.
+    """
+    _check_delta(delta)
+    if formations < 2:
+        raise InvalidInputError(f"a comparison needs at least 2 formations, got {formations}")
+    n1 = np.maximum(np.asarray(n1, dtype=float), 0.0)
+    n2 = np.maximum(np.asarray(n2, dtype=float), 0.0)
+    pairs = formations * (formations - 1) / 2.0
+    return np.log(pairs / delta) + np.log1p(n1) + np.log1p(n2)
+
+
+def glr_threshold(
+    policy: DecisionPolicy, n1: ArrayLike, n2: ArrayLike, t: ArrayLike, formations: int
+) -> NDArray[np.float64]:
+    """The policy's GLR threshold for pairs with n1, n2 kicks, t kicks in the cluster."""
+    if policy.threshold == Threshold.HEURISTIC:
+        return glr_threshold_heuristic(t, policy.delta)
+    return glr_threshold_proven(n1, n2, policy.delta, formations)
+
+
 def glr_codes(
-    n1: ArrayLike, k1: ArrayLike, n2: ArrayLike, k2: ArrayLike, t: ArrayLike, delta: float
+    policy: DecisionPolicy,
+    n1: ArrayLike,
+    k1: ArrayLike,
+    n2: ArrayLike,
+    k2: ArrayLike,
+    t: ArrayLike,
+    formations: int = 2,
 ) -> Codes:
     """GLR verdicts for many pairs (never EQUAL: the test is one of order)."""
     z = glr_statistic(n1, k1, n2, k2)
-    beta = glr_threshold(t, delta)
+    beta = glr_threshold(policy, n1, n2, t, formations)
     return np.where(z > beta, GREATER, np.where(-z > beta, LESS, UNDECIDED)).astype(np.int8)
 
 
-def compare_glr(first: BetaPosterior, second: BetaPosterior, t: int, delta: float) -> Comparison:
+def compare_glr(
+    policy: DecisionPolicy,
+    first: BetaPosterior,
+    second: BetaPosterior,
+    t: int,
+    formations: int = 2,
+) -> Comparison:
     """The GLR verdict on one pair, `t` the corner kicks played in the cluster so far."""
     z = float(glr_statistic(first.n, first.k, second.n, second.k))
-    beta = float(glr_threshold(t, delta))
+    beta = float(glr_threshold(policy, first.n, second.n, t, formations)[()])
     code = GREATER if z > beta else LESS if -z > beta else UNDECIDED
     relation = ">" if abs(z) > beta else "<="
-    detail = f"GLR {abs(z):.2f} {relation} {beta:.2f}"
+    detail = f"GLR {abs(z):.2f} {relation} {beta:.2f} ({policy.threshold} threshold)"
     return Comparison(VERDICT_NAMES[code], detail, statistic=z, threshold=beta)
 
 
@@ -231,14 +313,16 @@ def verdict_codes(
     k2: ArrayLike,
     t: ArrayLike,
     exact: bool = False,
+    formations: int = 2,
 ) -> Codes:
-    """The policy's rule on many pairs of counts; `t` the corner kicks of each cluster.
+    """The policy's rule on many pairs of counts; `t` the corner kicks of each cluster,
+    `formations` how many the cluster compares (the proven GLR threshold's K).
 
     The one place where a rule is chosen: the planner, `validate` and the benchmarks all
     judge through here. `exact` (paper rule): no fast path.
     """
     if policy.rule == Rule.GLR:
-        return glr_codes(n1, k1, n2, k2, t, policy.delta)
+        return glr_codes(policy, n1, k1, n2, k2, t, formations)
     pa, pb = policy.prior
     n1, k1, n2, k2 = (np.asarray(x) for x in (n1, k1, n2, k2))
     return paper_codes(
@@ -255,24 +339,39 @@ def verdict_codes(
 
 
 def compare(
-    policy: DecisionPolicy, first: BetaPosterior, second: BetaPosterior, t: int
+    policy: DecisionPolicy,
+    first: BetaPosterior,
+    second: BetaPosterior,
+    t: int,
+    formations: int = 2,
 ) -> Comparison:
     """The policy's rule on one pair, with the detail a person reads (exact)."""
     if policy.rule == Rule.GLR:
-        return compare_glr(first, second, t, policy.delta)
+        return compare_glr(policy, first, second, t, formations)
     return compare_paper(
         first, second, policy.mass, policy.rope, policy.check_order, policy.hdi_shortcut
     )
 
 
-def first_wins_tie(a1: ArrayLike, b1: ArrayLike, a2: ArrayLike, b2: ArrayLike) -> NDArray:
-    """At EQUAL, whether formation 1 counts as the better of the pair (the paper's rule).
+def first_wins_tie(
+    a1: ArrayLike,
+    b1: ArrayLike,
+    a2: ArrayLike,
+    b2: ArrayLike,
+    tie_break: TieBreak = TieBreak.VARIANCE,
+) -> NDArray:
+    """At EQUAL, whether formation 1 counts as the better of the pair.
 
-    The smaller posterior variance wins; at equal variances the higher posterior mean,
-    then formation 1 (the first by name).
+    variance (the paper's rule): the smaller posterior variance wins, then the higher
+    posterior mean. mean: the higher posterior mean wins, then the smaller variance.
+    Then formation 1 (the first by name). For rates below 0.5 and equal games the
+    paper's rule picks the lower mean, since a Beta's variance grows with its mean there.
     """
     a1, b1, a2, b2 = (np.asarray(x, dtype=float) for x in (a1, b1, a2, b2))
     s1, s2 = a1 + b1, a2 + b2
     var1 = a1 * b1 / (s1 * s1 * (s1 + 1.0))
     var2 = a2 * b2 / (s2 * s2 * (s2 + 1.0))
-    return np.where(var1 != var2, var1 < var2, a1 / s1 >= a2 / s2)
+    mean1, mean2 = a1 / s1, a2 / s2
+    by_mean = np.where(mean1 != mean2, mean1 > mean2, var1 <= var2)
+    by_variance = np.where(var1 != var2, var1 < var2, mean1 >= mean2)
+    return by_mean if tie_break == TieBreak.MEAN else by_variance

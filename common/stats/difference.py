@@ -36,6 +36,10 @@ from cornerfarm.common.stats.beta import (
 
 NORMAL_BOUND_SAFETY = 4.0
 """Factor on the normal approximation's measured error shape (see `normal_diff_hdi`)."""
+Z_FITTED = 1.959963984540054
+"""The normal quantile of mass 0.95, where the error shape was fitted."""
+FAST_PATH_MASSES = (0.001, 0.999999)
+"""The HDI masses between which the bound was checked; outside, callers go exact."""
 
 # --------------------------------------------------------------------------- X1 - X2
 
@@ -181,15 +185,21 @@ def normal_diff_hdi(
 ) -> tuple[Array, Array, Array]:
     """Normal approximation of the HDI of X1 - X2, with a bound on each endpoint's error.
 
-    The error of the normal endpoints, in standard deviations of X1 - X2, is about
-    0.14 |skewness| + 0.07 |excess kurtosis| to first order (Edgeworth expansion at
-    z = 1.96), plus second-order terms in the skewness of each Beta even where the two
-    cancel. The error shape below, 0.25 |skew(D)| + 0.3 rho^2 + 0.15 kappa (rho and kappa
-    the summed absolute standardised third and fourth cumulants of X1 and X2), bounded
-    the measured error of 15,000 random posteriors with a, b in [2, 1e5] with 16% to
-    spare at the worst case; `NORMAL_BOUND_SAFETY` multiplies it again. tests/test_bayes.py
-    checks the bound on fresh random posteriors. Where a threshold lies within the bound
-    of an endpoint, use `diff_hdi_many` instead.
+    A measured bound, not a proven one. The error of the normal endpoints, in standard
+    deviations of X1 - X2, is about 0.14 |skewness| + 0.07 |excess kurtosis| to first
+    order (Edgeworth expansion at z = 1.96), plus second-order terms in the skewness of
+    each Beta even where the two cancel. The error shape below, 0.25 |skew(D)| + 0.3 rho^2
+    + 0.15 kappa (rho and kappa the summed absolute standardised third and fourth
+    cumulants of X1 and X2), bounded the measured error of 15,000 random posteriors with
+    a, b in [2, 1e5] at mass 0.95 with 16% to spare at the worst case. The terms of the
+    expansion grow with z (as z^2 - 3, z (z^2 - 3), 2 z^3 - 5 z), so the shape is scaled
+    by max(1, (z / 1.96)^3): on 3,000 random posteriors (three seeds) at masses from
+    0.001 to 0.999999 the scaled shape needs a factor of at most 2.07 (at the smallest
+    masses; 1.85 at 0.9999), and `NORMAL_BOUND_SAFETY` gives it 4. Outside
+    FAST_PATH_MASSES the bound is unchecked: callers must go exact there.
+    tests/test_bayes.py checks the bound on fresh random posteriors at 0.9, 0.95, 0.99,
+    0.999 and 0.999999. Where a threshold lies within the bound of an endpoint, use
+    `diff_hdi_many` instead.
     """
     p = _diff_params(a1, b1, a2, b2)
     check_mass(mass)
@@ -203,5 +213,6 @@ def normal_diff_hdi(
     rho = (np.abs(k31) + np.abs(k32)) / (var * sd)
     kappa = (np.abs(k41) + np.abs(k42)) / (var * var)
     shape = 0.25 * skew + 0.3 * rho * rho + 0.15 * kappa
+    shape *= max(1.0, (z / Z_FITTED) ** 3)
     bound = NORMAL_BOUND_SAFETY * shape * sd + 1e-12
     return mean - z * sd, mean + z * sd, bound

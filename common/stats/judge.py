@@ -13,10 +13,10 @@ in name order (columns are sorted by name), keeping the decisions consistent:
 - goal ranking: a pair is open while no chain of decided pairs orders it (A > B > C
   settles A > C); the run is finished when every pair is settled.
 
-At "equal" the formation with the smaller posterior variance counts as better
-(`compare.first_wins_tie`). Rankings put a formation after every formation decided better
-than it (directly or through others), then order by posterior mean, smaller variance
-breaking ties, then name.
+At "equal" the policy's tie-break says which counts as better (`compare.first_wins_tie`:
+the smaller posterior variance, the paper's, or the higher mean). Rankings put a
+formation after every formation decided better than it (directly or through others),
+then order by posterior mean, smaller variance breaking ties, then name.
 """
 
 from __future__ import annotations
@@ -87,25 +87,29 @@ def decide(
     policy: DecisionPolicy,
     rows: NDArray[np.intp] | None = None,
     exact: bool = False,
+    formations: int | None = None,
 ) -> list[tuple[int, int, int, int]]:
     """Compare the open pairs of the runs `rows` (all by default) and record the verdicts.
 
     `n`, `k` are (R, K) corner kicks and successes. Returns the new decisions in the order
     they were taken, as (run, better, worse, verdict code GREATER or EQUAL). `exact`: the
     paper rule without its fast path (the planner's choice; see `compare.paper_codes`).
+    `formations`: how many the cluster has, blocked ones included (the proven GLR
+    threshold's K); the board's by default.
     """
     runs = np.arange(n.shape[0]) if rows is None else np.asarray(rows, dtype=np.intp)
     new: list[tuple[int, int, int, int]] = []
     if board.formations < 2 or runs.size == 0:
         return new
     kicks = n.sum(axis=1)
+    arms = board.formations if formations is None else max(formations, board.formations)
     pa, pb = policy.prior
     for i, j in itertools.combinations(range(board.formations), 2):
         live = runs[~_settled(board, runs, i, j, policy.goal)]
         if live.size == 0:
             continue
         codes = verdict_codes(
-            policy, n[live, i], k[live, i], n[live, j], k[live, j], kicks[live], exact
+            policy, n[live, i], k[live, i], n[live, j], k[live, j], kicks[live], exact, arms
         )
         first = codes == GREATER
         second = codes == LESS
@@ -116,6 +120,7 @@ def decide(
                 pb + n[live, i] - k[live, i],
                 pa + k[live, j],
                 pb + n[live, j] - k[live, j],
+                policy.tie_break,
             )
             first |= tie & wins
             second |= tie & ~wins

@@ -46,7 +46,7 @@ class PairVerdict:
     """A decided pair (only decided pairs are PairVerdicts)."""
 
     better: str
-    """At "equal": the formation with the smaller posterior variance."""
+    """At "equal": the one the policy's tie-break names (`compare.first_wins_tie`)."""
     worse: str
     verdict: Verdict
     """GREATER or EQUAL."""
@@ -106,7 +106,7 @@ def plan_cluster(
     may_decide = policy.allocation == Allocation.TOP_TWO or flying == 0
     board, n, k = _board(playable, arms, decided)
     if may_decide:
-        new = judge.decide(board, n, k, policy, exact=True)
+        new = judge.decide(board, n, k, policy, exact=True, formations=len(names))
         verdicts += [_pair_verdict(playable, arms, policy, d) for d in new]
     active = [f for f, on in zip(playable, board.active(policy.goal)[0], strict=True) if on]
 
@@ -189,7 +189,7 @@ def _pair_verdict(
     first, second = sorted((names[better], names[worse]))
     posts = {f: BetaPosterior(*policy.prior, n=arms[f].n, k=arms[f].k) for f in (first, second)}
     kicks = sum(arms[f].n for f in names)  # as judge.decide counts them
-    detail = compare(policy, posts[first], posts[second], kicks).detail
+    detail = compare(policy, posts[first], posts[second], kicks, len(arms)).detail
     verdict = Verdict.EQUAL if code == EQUAL else Verdict.GREATER
     return PairVerdict(names[better], names[worse], verdict, detail)
 

@@ -23,6 +23,28 @@ class Rule(StrEnum):
     """GLR (Chernoff) stopping at 1 - delta."""
 
 
+class Threshold(StrEnum):
+    """rule glr: how much evidence Z decides a pair (see `compare`)."""
+
+    PROVEN = "proven"
+    """log(K(K-1) / (2 delta)) + log(n1 + 1) + log(n2 + 1): every decision of a cluster
+    of K formations is right with probability at least 1 - delta, whatever the
+    allocation and whenever the comparisons are looked at (`compare.glr_threshold_proven`
+    gives the proof)."""
+    HEURISTIC = "heuristic"
+    """log((1 + log t) / delta): Garivier & Kaufmann's (2016) recommendation from their
+    experiments. A heuristic: it has no proof, and no term for the number of formations."""
+
+
+class TieBreak(StrEnum):
+    """At "equal" (the paper rule's ROPE), which formation of the pair counts as better."""
+
+    VARIANCE = "variance"
+    """The smaller posterior variance (the paper's), then the higher mean."""
+    MEAN = "mean"
+    """The higher posterior mean, then the smaller variance."""
+
+
 class Allocation(StrEnum):
     """Which formations play the next games."""
 
@@ -55,6 +77,8 @@ RULES = tuple(Rule)
 ALLOCATIONS = tuple(Allocation)
 GOALS = tuple(Goal)
 CHECK_ORDERS = tuple(CheckOrder)
+THRESHOLDS = tuple(Threshold)
+TIE_BREAKS = tuple(TieBreak)
 
 DEFAULT_PRIOR = (2.0, 2.0)
 DEFAULT_MASS = 0.95
@@ -105,6 +129,11 @@ class DecisionPolicy:
     check_order: CheckOrder = CheckOrder.ROPE_FIRST
     """paper rule: which of "equal" (HDI inside the ROPE) and "greater"/"less" (HDI on one
     side of 0) is checked first when both hold."""
+    threshold: Threshold = Threshold.PROVEN
+    """rule glr: the proven threshold, or the heuristic one."""
+    tie_break: TieBreak = TieBreak.VARIANCE
+    """At "equal": which of the pair counts as better (at the budget, the ranking is by
+    posterior mean whichever is chosen, smaller variance breaking ties)."""
 
     def __post_init__(self) -> None:
         # Settings read from a file arrive as strings: keep them as their enums.
@@ -113,6 +142,8 @@ class DecisionPolicy:
             ("allocation", Allocation),
             ("goal", Goal),
             ("check_order", CheckOrder),
+            ("threshold", Threshold),
+            ("tie_break", TieBreak),
         ):
             object.__setattr__(self, name, choice(kind, name, getattr(self, name)))
         a, b = self.prior

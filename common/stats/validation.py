@@ -7,7 +7,8 @@ Pairs of true rates (theta1, theta2) are drawn so that their difference falls in
 and lets the decision rule judge every still-undecided pair: each pair is a simulated
 cluster of two formations, played by `simulate.simulate` through the planner's own
 decision step. A pair is correctly ordered when the formation the rule calls better (at
-"equal": the one with the smaller posterior variance) has the higher true rate, wrongly
+"equal": the one the tie-break names, by default the smaller posterior variance) has the
+higher true rate, wrongly
 ordered otherwise, undecided when no verdict came within `max_steps` steps.
 
 Every random draw comes from one generator seeded with `seed`, so a run is reproducible
@@ -84,6 +85,8 @@ class ValidationSettings:
             "check_order": p.check_order,
             "hdi_shortcut": p.hdi_shortcut,
             "delta": p.delta,
+            "threshold": p.threshold,
+            "tie_break": p.tie_break,
             "top_two_beta": p.top_two_beta,
         }
 
