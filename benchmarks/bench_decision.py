@@ -11,8 +11,16 @@ Prints, in one run:
 
 GLR runs are checked after batches of about 1/200 of the samples so far (at least one
 sample per formation), which is how a farm with many games in flight behaves.
+3. in games of 37 corner kicks, as a campaign pays: on the paper's cases and on success
+   rates measured in real rcssserver campaigns with helios-base teams, for the paper's
+   rule (blocks of 10 games; and Top-Two), GLR with the proven threshold and with the
+   heuristic one (blocks of 10 games; Top-Two two games at a time, as a farm folds while
+   the next games run): mean and 95th-percentile games to the association, the error
+   rate with its 95% (Wilson) interval, and the corner kicks as a ratio to the bound;
+4. the frontier: error rate against mean games, for the paper's rule at several HDI
+   masses and GLR (proven, heuristic) at several deltas, with Top-Two.
 
-    python benchmarks/bench_decision.py [--runs 200] [--seed 1]
+    python benchmarks/bench_decision.py [--runs 200] [--seed 1] [--games-only]
 """
 
 from __future__ import annotations
@@ -35,6 +43,25 @@ CASES = {
     ".30/.26/.22/.18/.14": (0.30, 0.26, 0.22, 0.18, 0.14),
 }
 METHODS = (("paper", "blocks"), ("glr", "blocks"), ("glr", "top-two"))
+REAL_CASES = {
+    "zonal F1/F2/F3": (0.048, 0.005, 0.086),
+    "man-marking F1/F2/F3": (0.235, 0.011, 0.095),
+    "high-line F1/F2/F3": (0.444, 0.027, 0.319),
+}
+"""Goal or shot on target per corner kick, 370 kicks per formation and cluster, measured in
+real rcssserver campaigns with helios-base teams (the figures the issue tracker quotes)."""
+GAME_KICKS = 37
+GAME_METHODS = (
+    ("paper", "blocks", {}),
+    ("paper", "top-two", {}),
+    ("glr", "blocks", {"threshold": "proven"}),
+    ("glr", "top-two", {"threshold": "proven"}),
+    ("glr", "top-two", {"threshold": "heuristic"}),
+)
+BLOCK_GAMES = 10
+IN_FLIGHT = 2
+"""Top-Two: games allocated per step (folded together), as on a farm of two slots."""
+MAX_GAME_KICKS = 2_000_000
 PAPER_BLOCK = 20
 GLR_GROWTH = 200
 """GLR runs look at their counts after batches of 1/200 of the samples so far."""
@@ -90,6 +117,85 @@ def race(
     return result.n.sum(axis=1), result.chosen
 
 
+def games_race(
+    mu: tuple[float, ...], policy: DecisionPolicy, runs: int, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Games played and the formation chosen, `runs` runs in games of 37 corner kicks."""
+    truth = np.broadcast_to(np.asarray(mu, dtype=float), (runs, len(mu)))
+    per_step = BLOCK_GAMES if policy.allocation == "blocks" else IN_FLIGHT
+    result = simulate(
+        truth, policy, rng, per_step, MAX_STEPS, max_samples=MAX_GAME_KICKS, unit=GAME_KICKS
+    )
+    return result.n.sum(axis=1) // GAME_KICKS, result.chosen
+
+
+def wilson(errors: int, runs: int, z: float = 1.96) -> tuple[float, float]:
+    """The 95% Wilson score interval of an error rate of `errors` in `runs`."""
+    p = errors / runs
+    centre = (p + z * z / (2 * runs)) / (1 + z * z / runs)
+    half = z * np.sqrt(p * (1 - p) / runs + z * z / (4 * runs * runs)) / (1 + z * z / runs)
+    return max(0.0, centre - half), min(1.0, centre + half)
+
+
+def label(rule: str, allocation: str, extra: dict) -> str:
+    threshold = f" {extra['threshold']}" if "threshold" in extra else ""
+    return f"{rule}{threshold} + {allocation}"
+
+
+def games_table(runs: int, rng: np.random.Generator) -> None:
+    delta = DecisionPolicy().delta
+    kl = float(bernoulli_kl(delta, 1.0 - delta))
+    print(
+        f"Games of {GAME_KICKS} corner kicks to the association, {runs} runs per cell "
+        f"(blocks: {BLOCK_GAMES} games per formation per round; top-two: {IN_FLIGHT} games "
+        f"per step); delta = {delta}, mass 0.95"
+    )
+    print(
+        f"  {'case':<22}{'method':<26}{'mean':>7}{'p95':>7}{'error':>8}{'95% CI':>16}"
+        f"{'kicks/bound':>12}"
+    )
+    for name, mu in {**CASES, **REAL_CASES}.items():
+        bound = characteristic_time(mu) * kl
+        best = int(np.argmax(mu))
+        for rule, allocation, extra in GAME_METHODS:
+            policy = DecisionPolicy(rule=rule, allocation=allocation, max_games=10**9, **extra)
+            games, chosen = games_race(mu, policy, runs, rng)
+            errors = int(np.sum(chosen != best))
+            lo, hi = wilson(errors, runs)
+            print(
+                f"  {name:<22}{label(rule, allocation, extra):<26}{games.mean():>7.0f}"
+                f"{np.quantile(games, 0.95):>7.0f}{errors / runs:>8.1%}"
+                f"{f'[{lo:.1%}, {hi:.1%}]':>16}{games.mean() * GAME_KICKS / bound:>12.2f}",
+                flush=True,
+            )
+        print()
+
+
+FRONTIER = (
+    [("paper", "top-two", {"mass": m}) for m in (0.9, 0.95, 0.99)]
+    + [("glr", "top-two", {"threshold": "proven", "delta": d}) for d in (0.01, 0.05, 0.2)]
+    + [("glr", "top-two", {"threshold": "heuristic", "delta": d}) for d in (0.01, 0.05, 0.2)]
+)
+
+
+def frontier(runs: int, rng: np.random.Generator) -> None:
+    print(f"Frontier: error rate against mean games (Top-Two, {IN_FLIGHT} games per step)")
+    for name, mu in {**REAL_CASES, ".25/.20": CASES[".25/.20"]}.items():
+        best = int(np.argmax(mu))
+        cells = []
+        for rule, allocation, extra in FRONTIER:
+            policy = DecisionPolicy(rule=rule, allocation=allocation, max_games=10**9, **extra)
+            games, chosen = games_race(mu, policy, runs, rng)
+            setting = ", ".join(f"{k} {v}" for k, v in extra.items())
+            cells.append(
+                f"{rule} ({setting}): {games.mean():.0f} games, {np.mean(chosen != best):.1%} wrong"
+            )
+        print(f"  {name}")
+        for cell in cells:
+            print(f"    {cell}", flush=True)
+    print()
+
+
 def time_hdi() -> None:
     rng = np.random.default_rng(0)
     size = 2000
@@ -126,7 +232,13 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--runs", type=int, default=200)
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--games-only", action="store_true", help="parts 3 and 4 only")
     args = parser.parse_args()
+    if args.games_only:
+        rng = np.random.default_rng(args.seed)
+        games_table(args.runs, rng)
+        frontier(args.runs, rng)
+        return
     time_hdi()
     delta = DecisionPolicy().delta
     kl = float(bernoulli_kl(delta, 1.0 - delta))
@@ -148,6 +260,9 @@ def main() -> None:
             cell = f"{samples.mean() / bound:.2f} ({error:.1%})"
             row += f"  {cell:>20}"
         print(row, flush=True)
+    print()
+    games_table(args.runs, rng)
+    frontier(args.runs, rng)
 
 
 if __name__ == "__main__":

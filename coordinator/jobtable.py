@@ -50,15 +50,16 @@ class JobTable:
         now: float,
     ) -> JobRow:
         seq = self.counts.next_seq
+        turn = self.counts.created_by_cluster[cluster]
         job_id = f"j{seq:07d}"
         seed = (
             seed_base if fixed_seed else self._pairing_seed(seed_base, cluster, formation, opponent)
         )
         self.conn.execute(
             "INSERT INTO jobs (job_id, seq, cluster, formation, opponent, seed, attempt, state,"
-            " worker, lease_expires, failures, created, updated)"
-            " VALUES (?, ?, ?, ?, ?, ?, 0, 'queued', NULL, NULL, 0, ?, ?)",
-            (job_id, seq, cluster, formation, opponent, seed, now, now),
+            " worker, lease_expires, failures, created, updated, turn)"
+            " VALUES (?, ?, ?, ?, ?, ?, 0, 'queued', NULL, NULL, 0, ?, ?, ?)",
+            (job_id, seq, cluster, formation, opponent, seed, now, now, turn),
         )
         self.counts.add(cluster, formation, opponent, JobState.QUEUED)
         self.counts.next_seq = seq + 1
@@ -92,9 +93,13 @@ class JobTable:
         return [_job_row(r) for r in rows]
 
     def queued(self, limit: int) -> list[JobRow]:
-        """The `limit` oldest queued jobs."""
+        """The `limit` queued jobs to lease next: by turn within their cluster, then age.
+
+        Clusters take turns: the n-th job of every cluster goes before the (n+1)-th of
+        any, so a farm smaller than one cluster's block still gives every cluster its
+        first games at once, instead of playing one cluster's whole block first."""
         rows = self.conn.execute(
-            SELECT_JOBS + " WHERE state = 'queued' ORDER BY seq LIMIT ?",
+            SELECT_JOBS + " WHERE state = 'queued' ORDER BY turn, seq LIMIT ?",
             (limit,),
         )
         return [_job_row(r) for r in rows]

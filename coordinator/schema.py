@@ -20,9 +20,10 @@ SCHEMA_VERSION = 3
 'cluster finished', and the fingerprint covered names and corner kicks only; 2: such a
 job is 'cancelled', and meta 'fingerprint_body' holds every decisive setting
 (`common/campaign/fingerprint.py`); 3: a rejections row has a `count` (a summary row
-stands for many refusals, `coordinator/rejections.py`). An older database is upgraded
-in place when a coordinator resumes it with the campaign that made it (`upgrade`,
-`Store._upgrade`)."""
+stands for many refusals, `coordinator/rejections.py`), and a job its `turn` (its place
+among its cluster's jobs: queued jobs are leased by turn, so clusters take turns). An
+older database is upgraded in place when a coordinator resumes it with the campaign
+that made it (`upgrade`, `Store._upgrade`)."""
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT);
@@ -34,7 +35,7 @@ CREATE TABLE IF NOT EXISTS jobs (
     job_id TEXT PRIMARY KEY, seq INTEGER UNIQUE, cluster TEXT, formation TEXT,
     opponent TEXT, seed INTEGER, attempt INTEGER, state TEXT, worker TEXT,
     lease_expires REAL, failures INTEGER DEFAULT 0, last_error TEXT,
-    created REAL, updated REAL);
+    created REAL, updated REAL, turn INTEGER);
 CREATE INDEX IF NOT EXISTS jobs_state ON jobs (state, seq);
 CREATE INDEX IF NOT EXISTS jobs_worker ON jobs (worker, state);
 CREATE INDEX IF NOT EXISTS jobs_pairing ON jobs (cluster, formation, opponent);
@@ -57,6 +58,9 @@ CREATE TABLE IF NOT EXISTS flagged (
 CREATE TABLE IF NOT EXISTS rejections (
     at REAL, key TEXT, reason TEXT, count INTEGER NOT NULL DEFAULT 1);
 """
+
+INDEXES = "CREATE INDEX IF NOT EXISTS jobs_turn ON jobs (state, turn, seq);"
+"""Indexes on columns an older database gains only when it is upgraded."""
 
 
 class JobState(StrEnum):
@@ -127,6 +131,8 @@ class JobCounts:
     created: Counter[tuple[str, str, str]] = field(default_factory=Counter)
     """(cluster, formation, opponent) -> jobs ever created, in any state."""
     created_by_formation: Counter[tuple[str, str]] = field(default_factory=Counter)
+    created_by_cluster: Counter[str] = field(default_factory=Counter)
+    """cluster -> jobs ever created: the next job's turn."""
     failed_attempts: Counter[tuple[str, str]] = field(default_factory=Counter)
     """(cluster, formation) -> games played that failed (each attempt counts once)."""
     flagged: dict[str, dict[tuple[str, str], str]] = field(default_factory=dict)
@@ -138,6 +144,7 @@ class JobCounts:
         self.by_state[state] += count
         self.created[(cluster, formation, opponent)] += count
         self.created_by_formation[(cluster, formation)] += count
+        self.created_by_cluster[cluster] += count
         if state in LIVE_STATES:
             self.live[(cluster, formation)] += count
             self.live_by_team[(cluster, formation, opponent)] += count
@@ -169,6 +176,16 @@ def upgrade(conn: sqlite3.Connection, found: int) -> list[str]:
     if found < 3 and "count" not in columns:
         conn.execute("ALTER TABLE rejections ADD COLUMN count INTEGER NOT NULL DEFAULT 1")
         done.append("schema 2 -> 3: rejections are counted per row")
+    columns = {row[1] for row in conn.execute("PRAGMA table_info(jobs)")}
+    if found < 3 and "turn" not in columns:
+        conn.execute("ALTER TABLE jobs ADD COLUMN turn INTEGER")
+    if found < 3:
+        conn.execute(
+            "UPDATE jobs SET turn = ranked.turn FROM (SELECT job_id, ROW_NUMBER() OVER"
+            " (PARTITION BY cluster ORDER BY seq) - 1 AS turn FROM jobs) AS ranked"
+            " WHERE jobs.job_id = ranked.job_id"
+        )
+        done.append("schema 2 -> 3: every job has its turn within its cluster")
     set_meta(conn, "schema", str(SCHEMA_VERSION))
     return done
 

@@ -25,6 +25,7 @@ from cornerfarm.common.errors import StoreError
 from cornerfarm.common.stats.association import Association, AssociationReason
 from cornerfarm.coordinator.jobtable import JobTable
 from cornerfarm.coordinator.schema import (  # noqa: F401 (the store's API)
+    INDEXES,
     JOB_STATES,
     LIVE_STATES,
     SCHEMA,
@@ -72,10 +73,11 @@ class Store(JobTable):
         existing = store.meta("fingerprint")
         if existing is None:
             store._initialise(campaign)
-            return store
-        if existing != campaign.fingerprint and not store._legacy_match(existing, campaign):
-            raise StoreError(store._refusal(existing, campaign))
-        store._upgrade(campaign)
+        else:
+            if existing != campaign.fingerprint and not store._legacy_match(existing, campaign):
+                raise StoreError(store._refusal(existing, campaign))
+            store._upgrade(campaign)
+        conn.executescript(INDEXES)
         return store
 
     def _legacy_match(self, existing: str, campaign: Campaign) -> bool:

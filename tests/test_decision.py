@@ -22,6 +22,7 @@ from cornerfarm.common.stats.compare import (
     glr_threshold_heuristic,
     glr_threshold_proven,
     interval_codes,
+    mixture_cost,
     paper_codes,
 )
 from cornerfarm.common.stats.difference import diff_hdi_many
@@ -116,23 +117,28 @@ def test_glr_statistic_and_threshold() -> None:
 
 
 def test_the_proven_threshold_is_the_theorems() -> None:
-    assert float(glr_threshold_proven(0, 0, 0.05, 2)) == pytest.approx(np.log(1 / 0.05))
-    value = float(glr_threshold_proven(370, 740, 0.05, 3))
-    assert value == pytest.approx(np.log(3 / 0.05) + np.log(371) + np.log(741))
-    assert float(glr_threshold_proven(370, 370, 0.05, 4)) > float(
-        glr_threshold_proven(370, 370, 0.05, 3)
+    assert float(glr_threshold_proven(0, 0, 0, 0, 0.05, 2)) == pytest.approx(np.log(1 / 0.05))
+    value = float(glr_threshold_proven(370, 37, 740, 111, 0.05, 3))
+    expected = np.log(3 / 0.05) + float(mixture_cost(370, 37)) + float(mixture_cost(740, 111))
+    assert value == pytest.approx(expected)
+    assert value <= np.log(3 / 0.05) + np.log(371) + np.log(741)
+    assert float(glr_threshold_proven(370, 37, 370, 37, 0.05, 4)) > float(
+        glr_threshold_proven(370, 37, 370, 37, 0.05, 3)
     )
 
 
 def test_step_2_of_the_proof_holds_exactly() -> None:
-    """n d(k/n, mu) <= log M_n(mu) + log(n + 1), M the uniform mixture of likelihood
-    ratios, computed exactly: the inequality the proven threshold rests on."""
+    """n d(k/n, mu) = log M_n(mu) + c(n, k) with M the uniform mixture of likelihood
+    ratios, computed independently, and c(n, k) <= log(n + 1): the identity and the bound
+    the proven threshold rests on."""
     rng = np.random.default_rng(11)
     n = rng.integers(1, 5000, 4000)
     k = rng.integers(0, n + 1)
     mu = rng.uniform(0.001, 0.999, n.size)
     log_m = special.betaln(k + 1, n - k + 1) - (k * np.log(mu) + (n - k) * np.log1p(-mu))
-    assert np.all(n * bernoulli_kl(k / n, mu) <= log_m + np.log1p(n) + 1e-9)
+    cost = mixture_cost(n, k)
+    assert np.allclose(n * bernoulli_kl(k / n, mu), log_m + cost, rtol=1e-9, atol=1e-7)
+    assert np.all(cost <= np.log1p(n) + 1e-12)
 
 
 @pytest.mark.parametrize("formations", [2, 3])
@@ -187,8 +193,8 @@ def test_top_two_many_respects_active_formations() -> None:
         (lambda: interval_codes([0], [1], (0.0, 0.0)), "rope"),
         (lambda: interval_codes([0], [1], ROPE, "sideways"), "check order"),
         (lambda: glr_threshold_heuristic(10, 0.0), "delta"),
-        (lambda: glr_threshold_proven(10, 10, 0.0, 2), "delta"),
-        (lambda: glr_threshold_proven(10, 10, 0.05, 1), "at least 2 formations"),
+        (lambda: glr_threshold_proven(10, 1, 10, 1, 0.0, 2), "delta"),
+        (lambda: glr_threshold_proven(10, 1, 10, 1, 0.05, 1), "at least 2 formations"),
         (lambda: DecisionPolicy(threshold="lucky"), "threshold"),
         (lambda: DecisionPolicy(tie_break="coin"), "tie_break"),
         (lambda: top_two_draws([1], [1], [True], 1.0, np.random.default_rng(), 1), "beta"),
@@ -221,3 +227,15 @@ def test_the_tie_break_at_equal() -> None:
     narrow, wide = (200.0, 800.0), (20.0, 80.0)  # the same mean: smaller variance wins
     assert bool(first_wins_tie(*wide, *narrow, tie_break=TieBreak.MEAN)) is False
     assert bool(first_wins_tie(*narrow, *wide, tie_break=TieBreak.MEAN)) is True
+
+
+@pytest.mark.parametrize("allocation", ["blocks", "top-two"])
+def test_simulated_games_come_whole(allocation: str) -> None:
+    """In games of 37 corner kicks every formation's kicks are whole games."""
+    truth = np.tile([0.25, 0.10], (50, 1))
+    policy = DecisionPolicy(allocation=allocation)
+    runs = simulate(truth, policy, np.random.default_rng(2), 2, 200, unit=37)
+    assert np.all(runs.n % 37 == 0) and np.all(runs.steps > 0)
+    assert np.mean(runs.chosen == 0) > 0.9
+    with pytest.raises(InvalidInputError, match="growth counts corner kicks"):
+        simulate(truth, policy, np.random.default_rng(2), 2, 200, growth=10, unit=37)

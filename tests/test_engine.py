@@ -244,3 +244,16 @@ def test_per_team_games_skip_a_settled_pairing(tmp_path: Path) -> None:
         for f in ("F1", "F2")
         if (f, o) != ("F1", "a2")
     )
+
+
+def test_clusters_take_turns_on_a_farm_smaller_than_a_block(tmp_path: Path) -> None:
+    """Blocks of 10 games per formation, two clusters, one slot: the first games of the
+    farm alternate between the clusters instead of playing cluster A's 20 games first."""
+    engine = engine_for(tmp_path, decision={"block_games": 10, "max_games": 200})
+    order = []
+    with engine.store.transaction():
+        for step in range(6):
+            (job,) = engine.lease_jobs("w", 1, ["synthetic"], 1.0 + step)
+            order.append(job.cluster)
+            assert engine.accept_result(play(job), 1.0 + step).status == "folded"
+    assert order == ["A", "B", "A", "B", "A", "B"]

@@ -191,13 +191,19 @@ def test_a_schema_1_database_is_upgraded_on_resume(tmp_path: Path, campaign, cap
     store.close()
 
 
-def test_a_schema_2_database_counts_its_rejections_after_the_upgrade(
+def test_a_schema_2_database_is_upgraded_to_turns_and_counted_rejections(
     tmp_path: Path, campaign, caplog
 ) -> None:
     path = tmp_path / "s.db"
-    Store.create_or_resume(path, campaign).close()
+    store = Store.create_or_resume(path, campaign)
+    with store.transaction():
+        for cluster in ("A", "A", "B", "A"):
+            store.add_job(cluster, "F1", "a1", 7, False, 0.0)
+    store.close()
     conn = sqlite3.connect(path)
     with conn:
+        conn.execute("DROP INDEX jobs_turn")
+        conn.execute("ALTER TABLE jobs DROP COLUMN turn")
         conn.execute("ALTER TABLE rejections DROP COLUMN count")
         conn.execute("INSERT INTO rejections VALUES (1.0, 'jobs', 'junk')")
         conn.execute("UPDATE meta SET value = '2' WHERE key = 'schema'")
@@ -205,6 +211,9 @@ def test_a_schema_2_database_counts_its_rejections_after_the_upgrade(
     with caplog.at_level("WARNING"):
         store = Store.create_or_resume(path, campaign)
     assert "schema 2 -> 3" in caplog.text and store.meta("schema") == "3"
+    turns = store.conn.execute("SELECT cluster, turn FROM jobs ORDER BY seq").fetchall()
+    assert turns == [("A", 0), ("A", 1), ("B", 0), ("A", 2)]
+    assert [row.cluster for row in store.queued(4)] == ["A", "B", "A", "A"]
     with store.transaction():
         store.add_rejections([(2.0, "jobs", "41 more refused within the minute", 41)])
     assert store.rejection_count() == 42

@@ -23,9 +23,10 @@ GLR (Garivier & Kaufmann 2016): with empirical rates p1, p2 on n1, n2 corner kic
 pooled rate m, Z = n1 d(p1, m) + n2 d(p2, m) (d the Bernoulli KL divergence) measures the
 evidence that the better-looking formation is better; the pair is decided once Z passes
 a threshold, which may be looked at after every game:
-- proven (the default): log(K(K-1)/(2 delta)) + log(n1 + 1) + log(n2 + 1) for a cluster
-  of K formations; every decision of the cluster is right with probability at least
-  1 - delta (the proof is `glr_threshold_proven`'s);
+- proven (the default): log(K(K-1)/(2 delta)) + c(n1, k1) + c(n2, k2) for a cluster of
+  K formations, c(n, k) <= log(n + 1) what a mixture of likelihood ratios costs; every
+  decision of the cluster is right with probability at least 1 - delta (the proof is
+  `glr_threshold_proven`'s);
 - heuristic: log((1 + log t) / delta), t the corner kicks played in the cluster, the
   threshold Garivier & Kaufmann recommend from experiments; it has no proof, and each
   pair is tested at delta, so errors can add up over the pairs.
@@ -38,6 +39,7 @@ from enum import StrEnum
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from scipy import special
 
 from cornerfarm.common.errors import InvalidInputError
 from cornerfarm.common.stats.beta import BetaPosterior, beta_hdi_many
@@ -220,55 +222,76 @@ def glr_threshold_heuristic(t: ArrayLike, delta: float) -> NDArray[np.float64]:
     return np.log((1.0 + np.log(t)) / delta)
 
 
+def mixture_cost(n: ArrayLike, k: ArrayLike) -> NDArray[np.float64]:
+    """c(n, k) = log(n + 1) + log P(Binomial(n, k/n) = k), at most log(n + 1).
+
+    What the uniform mixture of likelihood ratios falls short of the best single one:
+    n d(k/n, mu) = log M_n(mu) + c(n, k) exactly (see `glr_threshold_proven`)."""
+    n = np.maximum(np.asarray(n, dtype=float), 0.0)
+    k = np.clip(np.asarray(k, dtype=float), 0.0, n)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        p = np.where(n > 0, k / n, 0.0)
+    log_choose = special.gammaln(n + 1) - special.gammaln(k + 1) - special.gammaln(n - k + 1)
+    log_pmf = log_choose + special.xlogy(k, p) + special.xlogy(n - k, 1.0 - p)
+    return np.log1p(n) + np.minimum(log_pmf, 0.0)
+
+
 def glr_threshold_proven(
-    n1: ArrayLike, n2: ArrayLike, delta: float, formations: int
+    n1: ArrayLike, k1: ArrayLike, n2: ArrayLike, k2: ArrayLike, delta: float, formations: int
 ) -> NDArray[np.float64]:
-    """beta = log(K(K-1) / (2 delta)) + log(n1 + 1) + log(n2 + 1), K = `formations`.
+    """beta = log(K(K-1) / (2 delta)) + c(n1, k1) + c(n2, k2), K = `formations`, c the
+    `mixture_cost` (at most log(n + 1): the threshold is at most
+    log(K(K-1) / (2 delta)) + log(n1 + 1) + log(n2 + 1)).
 
     Theorem. Let a cluster's K formations have success rates mu_1..mu_K, each corner kick
     of formation a an independent Bernoulli(mu_a) draw, the formation of each kick chosen
     from the kicks before it (any allocation, games in flight included). If a pair (i, j)
-    is decided "i better" only when Z_ij > beta(N_i, N_j), then with probability at least
-    1 - delta no decision of the cluster, at any time, is wrong.
+    is decided "i better" only when Z_ij > beta, then with probability at least 1 - delta
+    no decision of the cluster, at any time, is wrong.
 
     Proof. (1) For one formation with true rate mu, after n kicks with k successes, let
-    M_n = integral over q in [0, 1] of q^k (1 - q)^(n - k) / (mu^k (1 - mu)^(n - k)) dq:
+    M_n(mu) = integral over q in [0, 1] of q^k (1 - q)^(n - k) / (mu^k (1 - mu)^(n - k)) dq:
     the likelihood ratio of Bernoulli(q) to Bernoulli(mu), mixed over q uniform. Each
     ratio is a non-negative martingale with mean 1 (it is updated only by this
     formation's kicks, whose choice is predictable), so M is one too, and so is the
     product M^i M^j of two formations' (their kicks are independent given the choices).
-    (2) The integral is k! (n - k)! / (n + 1)!, and C(n, k) p^k (1 - p)^(n - k) <= 1 at
-    p = k / n, so M_n >= exp(n d(k/n, mu)) / (n + 1): n d(k/n, mu) <= log M_n + log(n + 1).
+    (2) The integral is B(k + 1, n - k + 1) = 1 / ((n + 1) C(n, k)), so with p = k / n,
+    log M_n(mu) = n d(p, mu) - c(n, k), c(n, k) = log(n + 1) + log(C(n, k) p^k (1-p)^(n-k))
+    <= log(n + 1) (a binomial probability is at most 1).
     (3) If mu_i <= mu_j, the pair (mu_i, mu_j) is one of the alternatives over which Z_ij
     takes its infimum (Z_ij = inf over l_i <= l_j of N_i d(p_i, l_i) + N_j d(p_j, l_j),
-    reached at the pooled rate), so Z_ij <= N_i d(p_i, mu_i) + N_j d(p_j, mu_j) <=
-    log(M^i M^j) + log(N_i + 1) + log(N_j + 1). A wrong "i better" therefore needs
+    reached at the pooled rate), so Z_ij <= N_i d(p_i, mu_i) + N_j d(p_j, mu_j) =
+    log(M^i M^j) + c_i + c_j. A wrong "i better" therefore needs
     M^i M^j > K(K - 1) / (2 delta) at some time; by Ville's inequality (Ville 1939:
     P(sup_t M_t >= c) <= 1/c for a non-negative martingale of mean 1) that has
     probability at most 2 delta / (K(K - 1)). (4) A union bound over the K(K - 1)/2 pairs
     (either direction of a pair is the same event) gives delta. Decisions implied
     through others (A > B and B > C) are right whenever the direct ones are.
 
-    The mixture argument is the method of mixtures of Robbins (1970) and of Kaufmann &
-    Koolen (2021), "Mixture martingales revisited", JMLR 22(246); the bound here is its
-    simplest form, looser by a log factor than theirs and valid at every n.
+    The mixture argument is the method of mixtures of Robbins (1970), as used for
+    sequential tests by Kaufmann & Koolen (2021), "Mixture martingales revisited with
+    applications to sequential tests and confidence intervals", JMLR 22(246).
     """
     _check_delta(delta)
     if formations < 2:
         raise InvalidInputError(f"a comparison needs at least 2 formations, got {formations}")
-    n1 = np.maximum(np.asarray(n1, dtype=float), 0.0)
-    n2 = np.maximum(np.asarray(n2, dtype=float), 0.0)
     pairs = formations * (formations - 1) / 2.0
-    return np.log(pairs / delta) + np.log1p(n1) + np.log1p(n2)
+    return np.log(pairs / delta) + mixture_cost(n1, k1) + mixture_cost(n2, k2)
 
 
 def glr_threshold(
-    policy: DecisionPolicy, n1: ArrayLike, n2: ArrayLike, t: ArrayLike, formations: int
+    policy: DecisionPolicy,
+    n1: ArrayLike,
+    k1: ArrayLike,
+    n2: ArrayLike,
+    k2: ArrayLike,
+    t: ArrayLike,
+    formations: int,
 ) -> NDArray[np.float64]:
-    """The policy's GLR threshold for pairs with n1, n2 kicks, t kicks in the cluster."""
+    """The policy's GLR threshold for pairs of counts, t kicks in the cluster."""
     if policy.threshold == Threshold.HEURISTIC:
         return glr_threshold_heuristic(t, policy.delta)
-    return glr_threshold_proven(n1, n2, policy.delta, formations)
+    return glr_threshold_proven(n1, k1, n2, k2, policy.delta, formations)
 
 
 def glr_codes(
@@ -282,7 +305,7 @@ def glr_codes(
 ) -> Codes:
     """GLR verdicts for many pairs (never EQUAL: the test is one of order)."""
     z = glr_statistic(n1, k1, n2, k2)
-    beta = glr_threshold(policy, n1, n2, t, formations)
+    beta = glr_threshold(policy, n1, k1, n2, k2, t, formations)
     return np.where(z > beta, GREATER, np.where(-z > beta, LESS, UNDECIDED)).astype(np.int8)
 
 
@@ -295,7 +318,7 @@ def compare_glr(
 ) -> Comparison:
     """The GLR verdict on one pair, `t` the corner kicks played in the cluster so far."""
     z = float(glr_statistic(first.n, first.k, second.n, second.k))
-    beta = float(glr_threshold(policy, first.n, second.n, t, formations)[()])
+    beta = float(glr_threshold(policy, first.n, first.k, second.n, second.k, t, formations)[()])
     code = GREATER if z > beta else LESS if -z > beta else UNDECIDED
     relation = ">" if abs(z) > beta else "<="
     detail = f"GLR {abs(z):.2f} {relation} {beta:.2f} ({policy.threshold} threshold)"

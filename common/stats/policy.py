@@ -27,10 +27,10 @@ class Threshold(StrEnum):
     """rule glr: how much evidence Z decides a pair (see `compare`)."""
 
     PROVEN = "proven"
-    """log(K(K-1) / (2 delta)) + log(n1 + 1) + log(n2 + 1): every decision of a cluster
-    of K formations is right with probability at least 1 - delta, whatever the
-    allocation and whenever the comparisons are looked at (`compare.glr_threshold_proven`
-    gives the proof)."""
+    """log(K(K-1) / (2 delta)) + c(n1, k1) + c(n2, k2), c(n, k) <= log(n + 1): every
+    decision of a cluster of K formations is right with probability at least 1 - delta,
+    whatever the allocation and whenever the comparisons are looked at
+    (`compare.glr_threshold_proven` gives the proof)."""
     HEURISTIC = "heuristic"
     """log((1 + log t) / delta): Garivier & Kaufmann's (2016) recommendation from their
     experiments. A heuristic: it has no proof, and no term for the number of formations."""

@@ -10,7 +10,11 @@ A step here is a round of the planner with nothing in flight: blocks give every 
 formation `per_step` samples (the planner's block of games); Top-Two shares `per_step`
 samples in all by Top-Two Thompson sampling (the planner's draw of the next games).
 `growth` makes steps grow with the samples so far (a step of at least t // growth
-samples), which is how a farm with many games in flight looks at its counts.
+samples), which is how a farm with many games in flight looks at its counts. `unit`
+makes the allocation's unit a game of `unit` corner kicks instead of one kick: blocks
+give `per_step` games to every active formation, Top-Two picks the formation of each of
+`per_step` games, and a step of one or two games is a farm that folds while the next
+games are already being played.
 """
 
 from __future__ import annotations
@@ -56,6 +60,7 @@ def simulate(
     exact: bool = False,
     progress: Progress | None = None,
     paths: NDArray[np.int8] | None = None,
+    unit: int = 1,
 ) -> Runs:
     """Play every run of `truth` ((R, K) true rates, columns in name order) to its end.
 
@@ -63,11 +68,13 @@ def simulate(
     order instead of drawn (so the planner can be driven along the very same sample
     paths); a run that needs more than T kicks of a formation is an error.
     """
-    if per_step < 1 or max_steps < 1 or growth < 0:
+    if per_step < 1 or max_steps < 1 or growth < 0 or unit < 1:
         raise InvalidInputError(
-            f"per_step and max_steps must be >= 1 and growth >= 0, got {per_step}, "
-            f"{max_steps}, {growth}"
+            f"per_step, max_steps and unit must be >= 1 and growth >= 0, got {per_step}, "
+            f"{max_steps}, {unit}, {growth}"
         )
+    if unit > 1 and growth:
+        raise InvalidInputError("growth counts corner kicks: use it with unit = 1")
     runs, arms = truth.shape
     n = np.zeros((runs, arms), dtype=np.int64)
     k = np.zeros((runs, arms), dtype=np.int64)
@@ -86,7 +93,7 @@ def simulate(
                 progress(max_steps, max_steps)  # every run ended early: the work is done
             break
         active = board.active(policy.goal)[live]
-        plays = _plays(policy, rng, n[live], k[live], active, per_step, growth)
+        plays = unit * _plays(policy, rng, n[live], k[live], active, per_step, growth)
         if paths is None:
             for arm in range(arms):
                 k[live, arm] += rng.binomial(plays[:, arm], truth[live, arm])
