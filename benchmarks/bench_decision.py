@@ -5,9 +5,10 @@ Prints, in one run:
    fast path;
 2. for each case of true success rates (one sample = one corner kick), the mean number
    of samples until the best formation is identified and the error rate, for the paper's
-   rule with blocks (n = 20 samples per formation per step), GLR with uniform blocks and
-   GLR with Top-Two Thompson sampling, each as a ratio to the lower bound
-   T*(mu) * kl(delta, 1 - delta) of Garivier & Kaufmann (2016).
+   rule with blocks (n = 20 samples per formation per step), GLR (proven threshold) with
+   blocks and with Top-Two Thompson sampling, and GLR (heuristic threshold) with Top-Two,
+   each as a ratio to the lower bound T*(mu) * kl(delta, 1 - delta) of Garivier &
+   Kaufmann (2016).
 
 GLR runs are checked after batches of about 1/200 of the samples so far (at least one
 sample per formation), which is how a farm with many games in flight behaves.
@@ -20,13 +21,14 @@ sample per formation), which is how a farm with many games in flight behaves.
 4. the frontier: error rate against mean games, for the paper's rule at several HDI
    masses and GLR (proven, heuristic) at several deltas, with Top-Two.
 
-    python benchmarks/bench_decision.py [--runs 200] [--seed 1] [--games-only]
+    python benchmarks/bench_decision.py [--runs 200] [--seed 1] [--games-only] [--plot OUT.png]
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 import numpy as np
 from scipy import optimize
@@ -42,7 +44,12 @@ CASES = {
     ".23/.20": (0.23, 0.20),
     ".30/.26/.22/.18/.14": (0.30, 0.26, 0.22, 0.18, 0.14),
 }
-METHODS = (("paper", "blocks"), ("glr", "blocks"), ("glr", "top-two"))
+METHODS = (
+    ("paper", "blocks", {}),
+    ("glr", "blocks", {"threshold": "proven"}),
+    ("glr", "top-two", {"threshold": "proven"}),
+    ("glr", "top-two", {"threshold": "heuristic"}),
+)
 REAL_CASES = {
     "zonal F1/F2/F3": (0.048, 0.005, 0.086),
     "man-marking F1/F2/F3": (0.235, 0.011, 0.095),
@@ -102,11 +109,16 @@ def characteristic_time(mu: tuple[float, ...]) -> float:
 
 
 def race(
-    mu: tuple[float, ...], rule: str, allocation: str, runs: int, rng: np.random.Generator
+    mu: tuple[float, ...],
+    rule: str,
+    allocation: str,
+    extra: dict,
+    runs: int,
+    rng: np.random.Generator,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Samples used and the formation identified as best, for `runs` independent runs,
     decided by the planner's own step (`simulate` over `judge.decide`)."""
-    policy = DecisionPolicy(rule=rule, allocation=allocation)
+    policy = DecisionPolicy(rule=rule, allocation=allocation, max_games=10**9, **extra)
     truth = np.broadcast_to(np.asarray(mu, dtype=float), (runs, len(mu)))
     if rule == "paper":
         result = simulate(truth, policy, rng, PAPER_BLOCK, MAX_STEPS, max_samples=MAX_SAMPLES)
@@ -178,22 +190,72 @@ FRONTIER = (
 )
 
 
-def frontier(runs: int, rng: np.random.Generator) -> None:
+Point = tuple[str, str, float, float]
+"""(case, setting, mean games, error rate)."""
+
+
+def frontier(runs: int, rng: np.random.Generator) -> list[Point]:
     print(f"Frontier: error rate against mean games (Top-Two, {IN_FLIGHT} games per step)")
+    points: list[Point] = []
     for name, mu in {**REAL_CASES, ".25/.20": CASES[".25/.20"]}.items():
         best = int(np.argmax(mu))
-        cells = []
+        print(f"  {name}")
         for rule, allocation, extra in FRONTIER:
             policy = DecisionPolicy(rule=rule, allocation=allocation, max_games=10**9, **extra)
             games, chosen = games_race(mu, policy, runs, rng)
-            setting = ", ".join(f"{k} {v}" for k, v in extra.items())
-            cells.append(
-                f"{rule} ({setting}): {games.mean():.0f} games, {np.mean(chosen != best):.1%} wrong"
-            )
-        print(f"  {name}")
-        for cell in cells:
-            print(f"    {cell}", flush=True)
+            setting = f"{rule} " + ", ".join(f"{k} {v}" for k, v in extra.items())
+            error = float(np.mean(chosen != best))
+            points.append((name, setting, float(games.mean()), error))
+            print(f"    {setting}: {games.mean():.0f} games, {error:.1%} wrong", flush=True)
     print()
+    return points
+
+
+def plot_frontier(points: list[Point], out: Path) -> None:
+    """Error rate against mean games, one panel per case, one marker per rule family."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cases = list(dict.fromkeys(p[0] for p in points))
+    fig, axes = plt.subplots(1, len(cases), figsize=(4.2 * len(cases), 3.8), squeeze=False)
+    styles = {
+        "paper": ("o", "tab:blue"),
+        "proven": ("s", "tab:green"),
+        "heuristic": ("^", "tab:red"),
+    }
+    for ax, case in zip(axes[0], cases, strict=True):
+        for _, setting, games, error in (p for p in points if p[0] == case):
+            family = next(f for f in ("proven", "heuristic", "paper") if f in setting)
+            marker, colour = styles[family]
+            ax.scatter(games, 100 * error, marker=marker, color=colour)
+            ax.annotate(
+                setting.split(" ")[-1],
+                (games, 100 * error),
+                fontsize=7,
+                xytext=(3, 3),
+                textcoords="offset points",
+            )
+        ax.set_xscale("log")
+        worst = max(100 * p[3] for p in points if p[0] == case)
+        ax.set_ylim(-0.05 * max(worst, 1.0), 1.15 * max(worst, 1.0))
+        ax.set_title(case, fontsize=10)
+        ax.set_xlabel("mean games of 37 corner kicks")
+        ax.grid(alpha=0.3)
+    axes[0][0].set_ylabel("wrong association (%)")
+    handles = [
+        plt.Line2D([], [], marker=m, color=c, linestyle="", label=label)
+        for label, (m, c) in (
+            ("paper rule (HDI mass)", styles["paper"]),
+            ("GLR proven (delta)", styles["proven"]),
+            ("GLR heuristic (delta)", styles["heuristic"]),
+        )
+    ]
+    fig.legend(handles=handles, loc="upper center", ncol=3, frameon=False)
+    fig.tight_layout(rect=(0, 0, 1, 0.9))
+    fig.savefig(out, dpi=110)
+    print(f"frontier plot: {out}")
 
 
 def time_hdi() -> None:
@@ -233,11 +295,14 @@ def main() -> None:
     parser.add_argument("--runs", type=int, default=200)
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--games-only", action="store_true", help="parts 3 and 4 only")
+    parser.add_argument("--plot", type=Path, metavar="OUT.png", help="the frontier as a figure")
     args = parser.parse_args()
     if args.games_only:
         rng = np.random.default_rng(args.seed)
         games_table(args.runs, rng)
-        frontier(args.runs, rng)
+        points = frontier(args.runs, rng)
+        if args.plot:
+            plot_frontier(points, args.plot)
         return
     time_hdi()
     delta = DecisionPolicy().delta
@@ -247,22 +312,24 @@ def main() -> None:
         f"delta = {delta}, {args.runs} runs per cell (error rate in brackets)"
     )
     header = f"  {'case':<22}{'bound':>9}"
-    for rule, allocation in METHODS:
-        header += f"  {rule + ' + ' + allocation:>20}"
+    for rule, allocation, extra in METHODS:
+        header += f"  {label(rule, allocation, extra):>24}"
     print(header)
     rng = np.random.default_rng(args.seed)
     for name, mu in CASES.items():
         bound = characteristic_time(mu) * kl
         row = f"  {name:<22}{bound:>9.0f}"
-        for rule, allocation in METHODS:
-            samples, chosen = race(mu, rule, allocation, args.runs, rng)
+        for rule, allocation, extra in METHODS:
+            samples, chosen = race(mu, rule, allocation, extra, args.runs, rng)
             error = float(np.mean(chosen != int(np.argmax(mu))))
             cell = f"{samples.mean() / bound:.2f} ({error:.1%})"
-            row += f"  {cell:>20}"
+            row += f"  {cell:>24}"
         print(row, flush=True)
     print()
     games_table(args.runs, rng)
-    frontier(args.runs, rng)
+    points = frontier(args.runs, rng)
+    if args.plot:
+        plot_frontier(points, args.plot)
 
 
 if __name__ == "__main__":
