@@ -1,12 +1,15 @@
-"""A hostile client: floods a farm's job, result and renewal keys with bad messages.
+"""A hostile client: floods a farm's job, result, renewal and state keys with bad messages.
 
 Run as a script (`python tests/hostile.py --connect EP --count N --out FILE`). The mix
 is drawn from a seeded generator: bytes that are not msgpack, msgpack that is not a
 message, messages of the wrong type or schema, fields missing, mistyped or unknown,
 nesting bombs, lengths that lie, messages over the size limit, results forged for jobs
 never leased to the sender, impossible counts, another campaign, renewals of other
-workers' jobs, oversized renewals, and a few job requests from a worker that takes
-jobs and never plays them (their leases must run out). What a forger who knows a
+workers' jobs, oversized renewals, a few job requests from a worker that takes jobs and
+never plays them (their leases must run out), and range attacks: well-typed messages
+with a field at or past its bound (counts beyond the job, outcomes that do not add up,
+names too long, NaN provenance, 4,097 slots, 1,025 renewal entries, worker states out of
+range or under another worker's key). What a forger who knows a
 running worker's name and job can do is out of scope here: that is what the bus's
 authentication is for.
 
