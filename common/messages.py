@@ -198,6 +198,22 @@ _decoders = {cls: msgspec.msgpack.Decoder(cls) for cls in MESSAGE_TYPES}
 _status_decoder = msgspec.json.Decoder(WorkerStatus)
 
 
+def ack_of(job_id: str, attempt: int, status: AckStatus, reason: str = "") -> Ack:
+    """An Ack whose reason is cut to what the wire carries (a reason may quote a message)."""
+    if len(reason) > MAX_TEXT:
+        reason = reason[: MAX_TEXT - 1] + "…"
+    return Ack(job_id, attempt, status, reason)
+
+
+def check(message: Message) -> None:
+    """Raise DecodeError unless `message` keeps its declaration's bounds (msgspec checks
+    them only on decoding): what a sender checks before a message leaves."""
+    try:
+        msgspec.convert(msgspec.structs.asdict(message), type(message))
+    except msgspec.ValidationError as exc:
+        raise DecodeError(f"{tag_of(type(message))} message: {exc}") from exc
+
+
 def tag_of(cls: type[_Message]) -> str:
     """The message's name on the wire (its "type")."""
     tag = cls.__struct_config__.tag
@@ -222,6 +238,8 @@ def decode(data: bytes, expected: type[M]) -> M:
         raise DecodeError(f"{tag_of(expected)} message: {exc}") from exc
     except msgspec.DecodeError as exc:
         raise DecodeError(f"not msgpack: {exc}") from exc
+    except RecursionError as exc:
+        raise DecodeError("message nested too deeply") from exc
 
 
 def peek(data: bytes) -> Any:
@@ -231,7 +249,7 @@ def peek(data: bytes) -> Any:
         return None
     try:
         return msgspec.msgpack.decode(data)
-    except msgspec.DecodeError:
+    except (msgspec.DecodeError, RecursionError):
         return None
 
 
@@ -243,6 +261,8 @@ def _from_entry(body: Any, cls: type[M]) -> M:
         return msgspec.convert(body, cls)
     except msgspec.ValidationError as exc:
         raise DecodeError(f"{tag_of(cls)} entry: {exc}") from exc
+    except RecursionError as exc:
+        raise DecodeError(f"{tag_of(cls)} entry nested too deeply") from exc
 
 
 def job_from_dict(body: Any) -> Job:
@@ -283,6 +303,8 @@ def decode_status(data: bytes) -> WorkerStatus:
         raise DecodeError(f"worker state: {exc}") from exc
     except msgspec.DecodeError as exc:
         raise DecodeError(f"worker state is not JSON: {exc}") from exc
+    except RecursionError as exc:
+        raise DecodeError("worker state nested too deeply") from exc
 
 
 def result_of(

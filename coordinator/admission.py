@@ -15,8 +15,9 @@ from cornerfarm.common import messages as wire
 from cornerfarm.common.errors import DecodeError
 from cornerfarm.common.messages import Result
 
-MAX_PROVENANCE_BYTES = 64 * 1024
-"""A result's provenance as stored (JSON): a real game's is about 5 KiB."""
+MAX_PROVENANCE_BYTES = 512 * 1024
+"""A result's provenance as stored (JSON): a real game's is about 5 KiB, plus about 22
+bytes per corner kick (220 KiB at the wire's 10,000)."""
 
 
 @dataclass(frozen=True)

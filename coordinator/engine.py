@@ -15,13 +15,13 @@ import numpy as np
 
 from cornerfarm.common.campaign.jobs import job_for
 from cornerfarm.common.campaign.model import Campaign
-from cornerfarm.common.messages import Ack, AckStatus, Job, Result, WorkerStatus
+from cornerfarm.common.messages import Ack, AckStatus, Job, Result, WorkerStatus, ack_of
 from cornerfarm.common.stats.association import Association
 from cornerfarm.common.stats.beta import PosteriorSummary
 from cornerfarm.common.stats.compare import Verdict
 from cornerfarm.common.stats.planner import ArmCounts, ClusterPlan, PairVerdict, plan_cluster
 from cornerfarm.common.stats.policy import Allocation
-from cornerfarm.coordinator.admission import Refusal, checked_provenance
+from cornerfarm.coordinator.admission import Refusal, checked_provenance, final_refusal
 from cornerfarm.coordinator.rejections import RejectionLog
 from cornerfarm.coordinator.store import JobRow, JobState, Store
 from cornerfarm.coordinator.workers import WorkerBook
@@ -337,7 +337,7 @@ class Engine:
 
         def refuse(reason: str, status: AckStatus = AckStatus.REJECTED) -> Ack:
             self.reject("results", f"job {result.job_id} attempt {result.attempt}: {reason}", now)
-            return Ack(result.job_id, result.attempt, status, reason)
+            return ack_of(result.job_id, result.attempt, status, reason)
 
         if result.campaign != self.campaign.name:
             return refuse(f"campaign {result.campaign!r} is not {self.campaign.name!r}")
@@ -363,7 +363,13 @@ class Engine:
             result, self.campaign.games.corner_kicks, self.campaign.games.success
         )
         if isinstance(checked, Refusal):
-            return refuse(checked.reason)
+            # The lease holder's own result for the attempt in force, and impossible: the
+            # game counts as failed, so a pairing that always yields such results is
+            # settled after retry_limit attempts instead of re-played forever.
+            self.reject(
+                "results", f"job {result.job_id} attempt {result.attempt}: {checked.reason}", now
+            )
+            return self._failed(job, f"result refused: {checked.reason}", now)
         self.store.fold(job, result.n, result.k, result.outcomes, result.worker, checked, now)
         self.fold_times.append(now)
         record = self.workers.note(result.worker, now, self._unforgettable)
@@ -371,6 +377,25 @@ class Engine:
             record.done += 1
         self.dirty.add(job.cluster)
         return Ack(result.job_id, result.attempt, AckStatus.FOLDED)
+
+    def undecodable_result(self, entry: object, reason: str, now: float) -> Ack | None:
+        """A result entry that did not decode: counted as a failed attempt when it names
+        the attempt in force of a job leased to the worker it names (so that a worker
+        whose results never decode cannot keep a pairing alive), and answered with a
+        final ack either way when it names a job and attempt an ack can carry."""
+        final = final_refusal(entry, reason)
+        if final is None:
+            return None
+        job = self.store.job(final.job_id)
+        worker = entry.get("worker") if isinstance(entry, dict) else None
+        if (
+            job is not None
+            and job.state == JobState.LEASED
+            and job.attempt == final.attempt
+            and job.worker == worker
+        ):
+            return self._failed(job, f"result refused: {reason}", now)
+        return final
 
     def _failed(self, job: JobRow, reason: str, now: float) -> Ack:
         if job.failures + 1 >= self.campaign.games.retry_limit:
@@ -386,13 +411,13 @@ class Engine:
                 job.opponent,
             )
             self.dirty.add(job.cluster)
-            return Ack(job.job_id, job.attempt, AckStatus.FAILED, reason)
+            return ack_of(job.job_id, job.attempt, AckStatus.FAILED, reason)
         self.store.retry(job, reason, now)
         self.reissued += 1
         log.warning(
             "coordinator: job %s attempt %d failed (%s); retrying", job.job_id, job.attempt, reason
         )
-        return Ack(job.job_id, job.attempt, AckStatus.RETRY, reason)
+        return ack_of(job.job_id, job.attempt, AckStatus.RETRY, reason)
 
     # -- progress --------------------------------------------------------------------
     def games_per_hour(self, now: float) -> float:

@@ -23,7 +23,6 @@ from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.common.errors import DecodeError
 from cornerfarm.common.keys import Keys, worker_of_token
 from cornerfarm.coordinator import progress
-from cornerfarm.coordinator.admission import final_refusal
 from cornerfarm.coordinator.clock import SteadyClock
 from cornerfarm.coordinator.engine import Engine
 from cornerfarm.coordinator.replies import payload_of, reply, reply_error
@@ -318,8 +317,8 @@ class CoordinatorNode:
             except DecodeError as exc:
                 reason = f"result inside a job request: {exc}"
                 self.engine.reject("jobs", reason, now)
-                final = final_refusal(entry, reason)  # so that its spool forgets it
-                if final is not None:
+                final = self.engine.undecodable_result(entry, reason, now)
+                if final is not None:  # so that its spool forgets it
                     acks.append(final)
                 continue
             acks.append(self._accept(result, now))
@@ -372,10 +371,11 @@ class CoordinatorNode:
         try:
             result = messages.decode(data, messages.Result)
         except DecodeError as exc:
-            final = final_refusal(messages.peek(data), f"rejected: {exc}")
-            if final is None:
-                return self._refuse(query, "results", exc, now)
             self.engine.reject("results", str(exc), now)
+            final = self.engine.undecodable_result(messages.peek(data), f"rejected: {exc}", now)
+            if final is None:
+                reason = f"rejected: {exc}"
+                return [lambda: reply_error(query, reason)]
             body = messages.encode(final)
             return [lambda: reply(query, self.keys.results, body, MSGPACK)]
         ack = self._accept(result, now)
@@ -392,7 +392,9 @@ class CoordinatorNode:
             log.exception("coordinator: could not fold %s", result.job_id)
             reason = f"could not be folded: {type(exc).__name__}: {exc}"[:500]
             self.engine.reject("results", f"job {result.job_id}: {reason}", now)
-            return messages.Ack(result.job_id, result.attempt, messages.AckStatus.REJECTED, reason)
+            return messages.ack_of(
+                result.job_id, result.attempt, messages.AckStatus.REJECTED, reason
+            )
 
     def _refuse(
         self, query: zenoh.Query, key: str, exc: DecodeError, now: float

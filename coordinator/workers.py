@@ -2,8 +2,10 @@
 
 Anyone on the bus can name a new worker (a job request, a published state), so the
 records are capped: a record not heard from for `expiry_s` is forgotten unless its
-worker holds a lease or a liveliness token, and when the book is full a new name is
-refused (the caller counts it) rather than grow it. Pure: time comes in as an argument.
+worker holds a lease or a liveliness token; when the book is full the least recently
+heard stranger makes room, and a new name is refused (the caller counts it) only when
+every record belongs to a worker with a lease or a token. Pure: time comes in as an
+argument.
 """
 
 from __future__ import annotations
@@ -49,14 +51,28 @@ class WorkerBook:
         """The record of `worker`, seen at `now`; a new one if there is room, else None.
 
         `keep` names the workers whose records may not be forgotten (leases, tokens); it
-        is asked only when the book is full."""
+        is asked only when the book is full. Then the silent records are forgotten, else
+        the one heard from least recently that `keep` does not name; a worker `keep`
+        names is always let in (they are bounded by the liveliness tokens followed), so
+        strangers filling the book cannot lock a real worker out."""
         record = self.records.get(worker)
         if record is None:
-            if len(self.records) >= self.cap and not self.expire(now, keep()):
-                return None
+            if len(self.records) >= self.cap:
+                kept = keep()
+                if not self.expire(now, kept) and not self._evict(kept) and worker not in kept:
+                    return None
             record = self.records[worker] = WorkerRecord(seen=now)
         record.seen = max(record.seen, now)
         return record
+
+    def _evict(self, keep: set[str]) -> bool:
+        """Forget the record heard from least recently whose worker `keep` does not name."""
+        candidates = [(r.seen, w) for w, r in self.records.items() if w not in keep]
+        if not candidates:
+            return False
+        del self.records[min(candidates)[1]]
+        self.forgotten += 1
+        return True
 
     def get(self, worker: str) -> WorkerRecord | None:
         return self.records.get(worker)

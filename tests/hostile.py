@@ -140,7 +140,7 @@ RANGE_RESULT_MAKERS: dict[str, Maker] = {
     "range-long-name": lambda r: _pack(_result(r, cluster="A" * r.randrange(129, 5000))),
     "range-long-reason": lambda r: _pack(_result(r, ok=False, reason="x" * 2001)),
     "range-provenance": lambda r: _pack(
-        _result(r, provenance=r.choice([{"x": float("nan")}, {"x": "y" * 70_000}, {"b": b"\0"}]))
+        _result(r, provenance=r.choice([{"x": float("nan")}, {"x": "y" * 600_000}, {"b": b"\0"}]))
     ),
     "range-worker-name": lambda r: _pack(_result(r, worker=r.choice(["a/b", "w*", "", "a b"]))),
 }

@@ -91,7 +91,7 @@ def _random_posteriors(seed: int, size: int) -> tuple[np.ndarray, ...]:
     return 2.0 + k1, 2.0 + n1 - k1, 2.0 + k2, 2.0 + n2 - k2
 
 
-@pytest.mark.parametrize("mass", [0.9, 0.95, 0.99, 0.999, 0.999999])
+@pytest.mark.parametrize("mass", [0.9, 0.95, 0.99, 0.999, 0.9999])
 def test_normal_fast_path_error_stays_within_its_bound(mass: float) -> None:
     a1, b1, a2, b2 = _random_posteriors(int(mass * 1e6), 800)
     lo, hi = diff_hdi_many(a1, b1, a2, b2, mass)
@@ -100,11 +100,11 @@ def test_normal_fast_path_error_stays_within_its_bound(mass: float) -> None:
     assert np.all(np.abs(nhi - hi) <= bound)
 
 
-@pytest.mark.parametrize("mass", [0.9, 0.99, 0.999, 0.999999, 0.9999999])
+@pytest.mark.parametrize("mass", [0.9, 0.99, 0.999, 0.9999, 0.999999])
 def test_fast_verdicts_are_the_exact_verdicts_at_every_mass(mass: float) -> None:
     """Pairs close to the thresholds (differences of a few ROPE widths), judged with the
     fast path and exactly: the same verdict for every pair, at every ROPE tried. At
-    0.9999999, outside the masses the bound was checked at, the fast path is exact."""
+    0.999999, beyond the masses of the fast path, both are exact."""
     rng = np.random.default_rng(3)
     size = 600
     n = rng.integers(30, 40_000, size)

@@ -19,12 +19,18 @@ from .test_engine import engine_for
 
 def test_the_book_forgets_silent_strangers_and_refuses_past_its_cap() -> None:
     book = WorkerBook(cap=3, expiry_s=10.0)
-    for name in ("a", "b", "c"):
-        assert book.note(name, 0.0, keep=set) is not None
-    assert book.note("d", 5.0, keep=set) is None  # full, nobody silent for long
-    assert book.note("d", 11.0, keep=lambda: {"a"}) is not None  # b and c forgotten
-    assert sorted(book) == ["a", "d"] and book.forgotten == 2
-    assert book.expire(30.0, keep={"d"}) == 1 and sorted(book) == ["d"]
+    for name, seen in (("a", 0.0), ("b", 1.0), ("c", 2.0)):
+        assert book.note(name, seen, keep=set) is not None
+    # Full, nobody silent for long: the least recently heard stranger makes room.
+    assert book.note("d", 5.0, keep=lambda: {"a"}) is not None
+    assert sorted(book) == ["a", "c", "d"] and book.forgotten == 1
+    # Every record protected: a stranger is refused, a protected worker let in.
+    protected = {"a", "c", "d"}
+    assert book.note("e", 6.0, keep=lambda: protected) is None
+    assert book.note("f", 6.0, keep=lambda: protected | {"f"}) is not None
+    assert book.note("g", 20.0, keep=lambda: {"f"}) is not None  # a, c, d silent: forgotten
+    assert sorted(book) == ["f", "g"]
+    assert book.expire(40.0, keep={"g"}) == 1 and sorted(book) == ["g"]
 
 
 def test_a_record_keeps_what_the_worker_said() -> None:
@@ -76,16 +82,18 @@ def test_strangers_publishing_states_leave_no_record(tmp_path: Path) -> None:
     assert engine.workers.total_slots() == 2
 
 
-def test_job_requests_under_new_names_stop_at_the_cap(tmp_path: Path) -> None:
+def test_strangers_filling_the_book_lock_no_real_worker_out(tmp_path: Path) -> None:
     engine = engine_for(tmp_path)
     engine.workers.cap = 10
     with engine.store.transaction():
-        for i in range(50):
-            engine.lease_jobs(f"stranger{i}", 0, ["synthetic"], 1.0)
-        assert len(engine.workers) == 10 and engine.rejected == 40
-        # Ten minutes on, the silent ones are forgotten and a new worker is let in.
-        assert engine.lease_jobs("late", 1, ["synthetic"], 1.0 + 601.0)
-    assert "late" in engine.workers and len(engine.workers) == 1
+        for i in range(50):  # asking for no job: they hold no lease
+            engine.lease_jobs(f"stranger{i}", 0, ["synthetic"], 1.0 + i)
+        assert len(engine.workers) == 10 and engine.rejected == 0
+        assert engine.lease_jobs("real", 1, ["synthetic"], 60.0)  # at once, no 10-minute wait
+        engine.alive.add("real")
+        for i in range(50, 100):
+            engine.lease_jobs(f"stranger{i}", 0, ["synthetic"], 60.0 + i)
+    assert "real" in engine.workers and len(engine.workers) == 10
 
 
 def test_the_steady_clock_does_not_follow_a_step_of_the_wall_clock() -> None:

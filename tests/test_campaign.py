@@ -61,6 +61,8 @@ def test_minimal_campaign_has_defaults(tmp_path: Path) -> None:
         (MINIMAL + "bus: {job_lease_s: 1000000000}\n", "key 'bus.job_lease_s': must be above 0"),
         (MINIMAL + "seed: 36893488147419103232\n", "key 'seed': must fit in 64 bits"),
         (MINIMAL.replace("{name: F2}", "{name: " + "F" * 129 + "}"), "a name has at most 128"),
+        (MINIMAL.replace("campaign: t", "campaign: ''"), "jobs cannot travel on the bus"),
+        (MINIMAL + "games: {success: ['']}\n", "at `$.success[0]`"),
         (MINIMAL + "bus: {mode: client}\n", "key 'bus.connect': mode client needs"),
         (MINIMAL + "bus: {listen: [localhost]}\n", "expected an endpoint like 'tcp/HOST:PORT'"),
         (MINIMAL.replace("F2: 0.3", "F3: 0.3"), "c.yaml:4: key 'opponents[0].true_rates.F3'"),

@@ -257,3 +257,24 @@ def test_clusters_take_turns_on_a_farm_smaller_than_a_block(tmp_path: Path) -> N
             order.append(job.cluster)
             assert engine.accept_result(play(job), 1.0 + step).status == "folded"
     assert order == ["A", "B", "A", "B", "A", "B"]
+
+
+def test_a_lease_holders_impossible_results_settle_the_pairing(tmp_path: Path) -> None:
+    """A worker whose every result is impossible (k is not its outcomes' successes): each
+    is refused and counted as a failed game, so after retry_limit attempts the job is
+    given up and its pairing flagged, instead of being played again forever."""
+    engine = engine_for(tmp_path, decision={"block_games": 1, "max_games": 200})
+    statuses = []
+    with engine.store.transaction():
+        for step in range(3):
+            jobs = engine.lease_jobs("w", 1, ["synthetic"], 1.0 + step)
+            first = jobs[0]
+            bad = play(first)
+            wrong = m.result_of(
+                first, ok=True, n=bad.n, k=bad.k + 1, outcomes=bad.outcomes, worker="w"
+            )
+            statuses.append(engine.accept_result(wrong, 1.0 + step).status)
+            if statuses[-1] != "retry-scheduled":
+                break
+    assert statuses[-1] == "failed" and set(statuses[:-1]) <= {"retry-scheduled"}
+    assert engine.store.flagged() and engine.rejected == len(statuses)

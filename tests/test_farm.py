@@ -134,7 +134,6 @@ def test_malformed_and_duplicate_messages_are_rejected_never_folded(tmp_path: Pa
 
             bad = {
                 "unknown job": msgspec.structs.replace(good, job_id="j9999999"),
-                "impossible counts": msgspec.structs.replace(good, k=38),
                 "stale attempt": msgspec.structs.replace(good, attempt=job.attempt + 1),
                 "not tester2": msgspec.structs.replace(good, worker="tester2"),
                 "campaign": msgspec.structs.replace(good, campaign="other"),
@@ -152,7 +151,7 @@ def test_malformed_and_duplicate_messages_are_rejected_never_folded(tmp_path: Pa
             assert db_value(db, "SELECT k FROM ledger") == 9
             replies = list(session.get(keys.progress_summary, timeout=10))
             summary = json.loads(reply_payload(replies[0]))
-            assert summary["rejected"] == 9
+            assert summary["rejected"] == 8  # impossible counts: tests/test_hostile_values.py
             assert summary["games_done"] == 1
             token.undeclare()
         assert ledger_matches_posteriors(db)

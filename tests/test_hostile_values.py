@@ -6,6 +6,7 @@ process) on real Zenoh over loopback, with a real SQLite store.
 
 from __future__ import annotations
 
+import json
 import threading
 from pathlib import Path
 
@@ -13,7 +14,7 @@ import msgspec
 import zenoh
 
 from cornerfarm.common import messages as m
-from cornerfarm.common.bus import BusConfig, open_session
+from cornerfarm.common.bus import BusConfig, open_session, reply_payload
 from cornerfarm.common.campaign.loader import load_campaign
 from cornerfarm.common.keys import Keys
 from cornerfarm.coordinator import progress
@@ -47,7 +48,8 @@ def _ack(session: zenoh.Session, keys: Keys, result: m.Result) -> m.Ack:
 
 def test_out_of_range_values_are_refused_and_the_coordinator_goes_on(tmp_path: Path) -> None:
     port = free_port()
-    campaign = write_campaign(tmp_path, port)
+    games = {"corner_kicks": 37, "retry_limit": 1000}  # no pairing is settled meanwhile
+    campaign = write_campaign(tmp_path, port, extra={"games": games})
     db = tmp_path / "farm.db"
     coordinator = start_coordinator(campaign, tmp_path)
     keys = Keys()
@@ -60,34 +62,41 @@ def test_out_of_range_values_are_refused_and_the_coordinator_goes_on(tmp_path: P
                 assert ask(session, keys.jobs, request) == [None], slots
             many = m.encode(m.JobRequest("tester", 1, ["synthetic"] * 17))
             assert ask(session, keys.jobs, many) == [None]
-            job = _lease_one(session, keys, "tester")
-            good = result_for(job, "tester")
             absurd = {
-                "n far beyond the job": msgspec.structs.replace(good, n=2**63 - 1),
-                "n one beyond the job": msgspec.structs.replace(good, n=38, k=9),
-                "negative outcome": msgspec.structs.replace(good, outcomes={"goal": -1}),
-                "more outcomes than kicks": msgspec.structs.replace(good, outcomes={"goal": 38}),
-                "k not the successes": msgspec.structs.replace(good, k=good.k + 1),
-                "a cluster name too long": msgspec.structs.replace(good, cluster="x" * 200),
-                "provenance not JSON": msgspec.structs.replace(good, provenance={"raw": b"\x00"}),
-                "provenance too big": msgspec.structs.replace(good, provenance={"x": "y" * 70_000}),
-                "provenance NaN": msgspec.structs.replace(good, provenance={"x": float("nan")}),
+                "n far beyond the job": dict(n=2**63 - 1),
+                "n one beyond the job": dict(n=38, k=9),
+                "negative outcome": dict(outcomes={"goal": -1}),
+                "more outcomes than kicks": dict(outcomes={"goal": 38}),
+                "k not the successes": dict(k=10),
+                "a cluster name too long": dict(cluster="x" * 200),
+                "provenance not JSON": dict(provenance={"raw": b"\x00"}),
+                "provenance too big": dict(provenance={"x": "y" * 600_000}),
+                "provenance NaN": dict(provenance={"x": float("nan")}),
             }
-            for what, result in absurd.items():
-                answer = _ack(session, keys, result)
-                assert answer.status == m.AckStatus.REJECTED, what
-            # The same results inside a job request: each refused with its own ack.
-            inside = m.JobRequest(
-                "tester", 0, ["synthetic"], results=[m.to_dict(r) for r in absurd.values()]
-            )
-            (body,) = ask(session, keys.jobs, m.encode(inside))
-            acks = [m.ack_from_dict(a) for a in m.decode(body, m.JobBatch).acks]
-            assert [a.status for a in acks] == [m.AckStatus.REJECTED] * len(absurd)
+            # The lease holder's own result for the attempt in force, impossible: refused,
+            # and its game counted as failed (the job is queued again), alone and inside
+            # a job request alike. A result for a job it no longer holds: refused.
+            for carried in (False, True):
+                for what, change in absurd.items():
+                    job = _lease_one(session, keys, "tester")
+                    bad = msgspec.structs.replace(result_for(job, "tester"), **change)
+                    if carried:
+                        inside = m.JobRequest("tester", 0, ["synthetic"], results=[m.to_dict(bad)])
+                        (body,) = ask(session, keys.jobs, m.encode(inside))
+                        (entry,) = m.decode(body, m.JobBatch).acks
+                        answer = m.ack_from_dict(entry)
+                    else:
+                        answer = _ack(session, keys, bad)
+                    assert answer.status == m.AckStatus.RETRY, (what, answer)
+                    assert "result refused" in answer.reason and len(answer.reason) <= m.MAX_TEXT
+                    assert _ack(session, keys, bad).status == m.AckStatus.REJECTED, what
             assert db_value(db, "SELECT COUNT(*) FROM ledger") == 0
-            assert _ack(session, keys, good).status == m.AckStatus.FOLDED
+            job = _lease_one(session, keys, "tester")
+            assert _ack(session, keys, result_for(job, "tester")).status == m.AckStatus.FOLDED
             assert db_value(db, "SELECT COUNT(*) FROM ledger") == 1
-            rejected = db_value(db, "SELECT SUM(count) FROM rejections")
-            assert rejected == 5 + 2 * len(absurd)
+            # Every refusal counts, although past 20 a minute they are stored as a summary.
+            (reply,) = list(session.get(keys.progress_summary, timeout=10))
+            assert json.loads(reply_payload(reply))["rejected"] == 5 + 4 * len(absurd)
             token.undeclare()
         assert ledger_matches_posteriors(db)
         assert coordinator.poll() is None

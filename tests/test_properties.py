@@ -8,7 +8,9 @@ each batch the coordinator must still be up; at the end, real workers finish the
 campaign and its table is the undisturbed one, and the ledger holds only possible games.
 
 On the fold path, a prober holding real leases sends results with drawn counts: one is
-folded exactly when an independent oracle (below) says its counts are possible.
+folded exactly when an independent oracle (below) says its counts are possible, and
+otherwise counted as a failed game (so a pairing that only yields impossible results is
+settled after `games.retry_limit` attempts, set high here).
 """
 
 from __future__ import annotations
@@ -261,7 +263,7 @@ def possible(n: Any, k: Any, outcomes: dict[str, Any], provenance: Any) -> bool:
         and isinstance(provenance, dict)
         and len(provenance) <= m.MAX_SPEC_KEYS
         and plain(provenance)
-        and len(json.dumps(provenance)) <= 64 * 1024
+        and len(json.dumps(provenance)) <= 512 * 1024
         and all(-(2**63) <= v < 2**64 for v in _ints_in(provenance))
     )
 
@@ -293,7 +295,11 @@ def test_a_lease_holders_result_is_folded_exactly_when_its_counts_are_possible(
 ) -> None:
     port = free_port()
     campaign = write_campaign(
-        tmp_path, port, lease_s=600.0, decision={"max_games": 2000, "mass": 0.9999}
+        tmp_path,
+        port,
+        lease_s=600.0,
+        decision={"max_games": 2000, "mass": 0.9999},
+        extra={"games": {"corner_kicks": CORNERS, "retry_limit": 100_000}},
     )
     coordinator = start_coordinator(campaign, tmp_path)
     db = tmp_path / "farm.db"
@@ -332,7 +338,12 @@ def test_a_lease_holders_result_is_folded_exactly_when_its_counts_are_possible(
                     held.clear()
                     folded[0] += 1
                 else:
-                    assert ack is None or ack.status == m.AckStatus.REJECTED, (ack, body)
+                    # Refused: the lease holder's game counts as failed (its job is queued
+                    # again), unless the message cannot even name its job.
+                    failed = (m.AckStatus.RETRY, m.AckStatus.FAILED)
+                    assert ack is None or ack.status in failed, (ack, body)
+                    if ack is not None:
+                        held.clear()
                     refused[0] += 1
                 assert db_value(db, "SELECT COUNT(*) FROM ledger") == folded[0]
 

@@ -20,15 +20,16 @@ import tempfile
 import threading
 import time
 from collections import deque
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import zenoh
 
 from cornerfarm.common import messages
 from cornerfarm.common.bus import MSGPACK, BusConfig, open_session, reply_payload
-from cornerfarm.common.errors import BusError, DecodeError
+from cornerfarm.common.errors import BusError, DecodeError, InvalidInputError
 from cornerfarm.common.keys import Keys
 from cornerfarm.common.messages import WorkerState
 from cornerfarm.worker.pace import Pace
@@ -36,6 +37,7 @@ from cornerfarm.worker.slot_pool import SlotAnswer, SlotPool
 from cornerfarm.worker.spool import Spool
 
 log = logging.getLogger(__name__)
+T = TypeVar("T")
 
 MAX_RESULTS_PER_REQUEST = 64
 REQUEST_TIMEOUT_S = 10.0
@@ -86,6 +88,13 @@ class WorkerNode:
         self.keys = Keys(prefix)
         self.options = options
         self.id = options.worker_id
+        try:  # the id is a key chunk and a field of every message: refuse a bad one now
+            messages.check(messages.JobRequest(self.id, 0, []))
+        except DecodeError as exc:
+            raise InvalidInputError(
+                f"worker id {self.id!r} cannot be used on the bus (1 to {messages.MAX_NAME} "
+                f"characters, no '/', wildcard or whitespace): {exc}"
+            ) from None
         root = Path(tempfile.gettempdir())
         self.spool = Spool(options.spool_path or root / f"cornerfarm-spool-{self.id}.db")
         self.workdir = options.workdir or root / f"cornerfarm-games-{self.id}"
@@ -212,11 +221,11 @@ class WorkerNode:
             return
         try:
             batch = messages.decode(body, messages.JobBatch)
-            jobs = [messages.job_from_dict(j) for j in batch.jobs]
-            acks = [messages.ack_from_dict(a) for a in batch.acks]
         except DecodeError as exc:
             log.error("worker %s: bad job batch: %s", self.id, exc)
             return
+        jobs = self._entries(batch.jobs, messages.job_from_dict)
+        acks = self._entries(batch.acks, messages.ack_from_dict)
         exchange.answered = True
         exchange.finished = exchange.finished or batch.finished
         exchange.jobs += len(jobs)
@@ -244,6 +253,17 @@ class WorkerNode:
                     ack.status,
                     ack.reason,
                 )
+
+    def _entries(self, entries: list[Any], decode: Callable[[Any], T]) -> list[T]:
+        """The entries of a batch that decode; a bad one is logged and skipped alone (its
+        job's lease runs out, its result is sent again), never the whole batch."""
+        out = []
+        for entry in entries:
+            try:
+                out.append(decode(entry))
+            except DecodeError as exc:
+                log.error("worker %s: bad entry in a job batch: %s", self.id, exc)
+        return out
 
     def _on_exchange_done(self, token: int) -> None:
         """The round trip is over: back off what was not acked, learn from its timing."""

@@ -10,9 +10,12 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import msgspec
+
 from cornerfarm.common import messages as wire
 from cornerfarm.common.campaign import rcss_spec
 from cornerfarm.common.campaign.fingerprint import digest, fingerprint_body
+from cornerfarm.common.campaign.jobs import probe_jobs
 from cornerfarm.common.campaign.model import (
     BACKENDS,
     BUS_KEYS,
@@ -34,7 +37,7 @@ from cornerfarm.common.campaign.model import (
     GamesSettings,
     Opponent,
 )
-from cornerfarm.common.errors import ConfigError, InvalidInputError
+from cornerfarm.common.errors import ConfigError, DecodeError, InvalidInputError
 from cornerfarm.common.opponents.clusters_file import load_clusters
 from cornerfarm.common.stats.policy import DecisionPolicy
 from cornerfarm.common.yamlsource import KeyPath, ProblemReader, load_with_lines
@@ -141,7 +144,20 @@ class _Reader(ProblemReader):
             threshold=None if clusters is None else clusters.threshold,
             source=self.source,
         )
+        self.jobs_travel(campaign)
+        if self.problems:
+            raise ConfigError(self.problems)
         return _with_fingerprint(campaign)
+
+    def jobs_travel(self, campaign: Campaign) -> None:
+        """Every job of the campaign keeps the wire's bounds (a job that cannot travel
+        would be refused by every worker, and its lease would run out forever)."""
+        for job in probe_jobs(campaign):
+            try:
+                wire.check(msgspec.structs.replace(job, attempt=1))  # probes are attempt 0
+            except DecodeError as exc:
+                self.problem((), f"its jobs cannot travel on the bus: {exc}")
+                return
 
     def formations(self, data: Any) -> list[Formation]:
         key: KeyPath = ("formations",)

@@ -38,7 +38,7 @@ NORMAL_BOUND_SAFETY = 4.0
 """Factor on the normal approximation's measured error shape (see `normal_diff_hdi`)."""
 Z_FITTED = 1.959963984540054
 """The normal quantile of mass 0.95, where the error shape was fitted."""
-FAST_PATH_MASSES = (0.001, 0.999999)
+FAST_PATH_MASSES = (0.001, 0.9999)
 """The HDI masses between which the bound was checked; outside, callers go exact."""
 
 # --------------------------------------------------------------------------- X1 - X2
@@ -195,10 +195,11 @@ def normal_diff_hdi(
     expansion grow with z (as z^2 - 3, z (z^2 - 3), 2 z^3 - 5 z), so the shape is scaled
     by max(1, (z / 1.96)^3): on 3,000 random posteriors (three seeds) at masses from
     0.001 to 0.999999 the scaled shape needs a factor of at most 2.07 (at the smallest
-    masses; 1.85 at 0.9999), and `NORMAL_BOUND_SAFETY` gives it 4. Outside
-    FAST_PATH_MASSES the bound is unchecked: callers must go exact there.
+    masses; 1.85 at 0.9999), and `NORMAL_BOUND_SAFETY` gives it 4. The fast path stops
+    at 0.9999 (FAST_PATH_MASSES): beyond, the exact solver itself is not checked for
+    non-integer parameters, so callers go exact there.
     tests/test_bayes.py checks the bound on fresh random posteriors at 0.9, 0.95, 0.99,
-    0.999 and 0.999999. Where a threshold lies within the bound of an endpoint, use
+    0.999 and 0.9999. Where a threshold lies within the bound of an endpoint, use
     `diff_hdi_many` instead.
     """
     p = _diff_params(a1, b1, a2, b2)

@@ -46,9 +46,10 @@ class SyntheticBackend:
         n = job.corner_kicks
         k = int(np.random.default_rng(job.seed).binomial(n, rate))
         success = job.success[0] if job.success else "goal"
+        failure = next(name for name in ("captured", "missed", "other") if name not in job.success)
         return GameOutcome(
             n=n,
             k=k,
-            outcomes={success: k, "captured": n - k},
+            outcomes={success: k, failure: n - k},
             provenance={"true_rate": rate, "duration_s": duration},
         )
