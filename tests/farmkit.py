@@ -198,8 +198,17 @@ def result_for(job: m.Job, worker: str, k: int = 9) -> m.Result:
 
 
 def ask(session: zenoh.Session, key: str, payload: bytes) -> list[bytes | None]:
-    """The replies to one query: their payloads, None for an error reply."""
-    return [reply_payload(r) for r in session.get(key, payload=payload, timeout=10)]
+    """The replies to one query: their payloads, None for an error reply.
+
+    A session just opened may not have learnt the coordinator's queryables yet (its
+    query then finds nobody and ends with no reply at once): asked again for up to 10 s.
+    """
+    deadline = time.monotonic() + 10.0
+    while True:
+        replies = [reply_payload(r) for r in session.get(key, payload=payload, timeout=10)]
+        if replies or time.monotonic() > deadline:
+            return replies
+        time.sleep(0.1)
 
 
 def run_to_the_end(campaign: Path, tmp: Path, port: int, workers: int = 2) -> None:
