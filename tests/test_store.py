@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import json
 import random
+import re
 import sqlite3
 from pathlib import Path
 
@@ -259,3 +261,31 @@ def test_a_schema_1_database_of_another_campaign_is_still_refused(tmp_path: Path
     third = load_campaign(write_campaign(tmp_path, 7447, rates={"a1": {"F1": 0.2, "F2": 0.3}}))
     with pytest.raises(StoreError, match="holds campaign 'farmtest' with other settings"):
         Store.create_or_resume(path, third)
+
+
+def test_settings_added_later_keep_older_databases_resumable(tmp_path: Path) -> None:
+    """decision.threshold and decision.tie_break came after schema 2: at the values that
+    do what those databases did (heuristic, variance) they are left out of the
+    fingerprint, so such a database resumes; at another value the resume is refused,
+    naming the setting. Under the paper rule the threshold decides nothing."""
+    path = tmp_path / "s.db"
+    old_glr = {"rule": "glr", "threshold": "heuristic"}
+    Store.create_or_resume(
+        path, load_campaign(write_campaign(tmp_path, 7447, decision=old_glr))
+    ).close()
+    body = json.loads(
+        sqlite3.connect(path)
+        .execute("SELECT value FROM meta WHERE key = 'fingerprint_body'")
+        .fetchone()[0]
+    )
+    assert "decision.threshold" not in body and "decision.tie_break" not in body
+    proven = load_campaign(write_campaign(tmp_path, 7447, decision={"rule": "glr"}))
+    with pytest.raises(StoreError, match=re.escape('decision.threshold: (absent) -> "proven"')):
+        Store.create_or_resume(path, proven)
+    Store.create_or_resume(
+        path, load_campaign(write_campaign(tmp_path, 7447, decision=old_glr))
+    ).close()
+    paper = tmp_path / "p.db"
+    Store.create_or_resume(paper, load_campaign(write_campaign(tmp_path, 7447))).close()
+    again = load_campaign(write_campaign(tmp_path, 7447, decision={"threshold": "heuristic"}))
+    Store.create_or_resume(paper, again).close()
