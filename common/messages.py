@@ -198,20 +198,20 @@ _decoders = {cls: msgspec.msgpack.Decoder(cls) for cls in MESSAGE_TYPES}
 _status_decoder = msgspec.json.Decoder(WorkerStatus)
 
 
+def cut(text: str) -> str:
+    """`text` cut to what a reason field carries (MAX_TEXT characters)."""
+    return text if len(text) <= MAX_TEXT else text[: MAX_TEXT - 1] + "…"
+
+
 def ack_of(job_id: str, attempt: int, status: AckStatus, reason: str = "") -> Ack:
     """An Ack whose reason is cut to what the wire carries (a reason may quote a message)."""
-    if len(reason) > MAX_TEXT:
-        reason = reason[: MAX_TEXT - 1] + "…"
-    return Ack(job_id, attempt, status, reason)
+    return Ack(job_id, attempt, status, cut(reason))
 
 
 def check(message: Message) -> None:
     """Raise DecodeError unless `message` keeps its declaration's bounds (msgspec checks
     them only on decoding): what a sender checks before a message leaves."""
-    try:
-        msgspec.convert(msgspec.structs.asdict(message), type(message))
-    except msgspec.ValidationError as exc:
-        raise DecodeError(f"{tag_of(type(message))} message: {exc}") from exc
+    _from_entry(to_dict(message), type(message))
 
 
 def tag_of(cls: type[_Message]) -> str:
@@ -228,18 +228,21 @@ def encode(message: Message) -> bytes:
 
 def decode(data: bytes, expected: type[M]) -> M:
     """Decode `data` as a message of type `expected`, or raise DecodeError saying why."""
+    return _decoded(_decoders[expected], data, f"{tag_of(expected)} message", "msgpack")
+
+
+def _decoded(decoder: Any, data: bytes, what: str, form: str) -> Any:
+    """`decoder`'s message in `data`, or DecodeError naming `what` and what went wrong."""
     if len(data) > MAX_MESSAGE_BYTES:
-        raise DecodeError(
-            f"message of {len(data)} bytes exceeds the {MAX_MESSAGE_BYTES}-byte limit"
-        )
+        raise DecodeError(f"{what} of {len(data)} bytes exceeds the {MAX_MESSAGE_BYTES}-byte limit")
     try:
-        return _decoders[expected].decode(data)
+        return decoder.decode(data)
     except msgspec.ValidationError as exc:
-        raise DecodeError(f"{tag_of(expected)} message: {exc}") from exc
+        raise DecodeError(f"{what}: {exc}") from exc
     except msgspec.DecodeError as exc:
-        raise DecodeError(f"not msgpack: {exc}") from exc
+        raise DecodeError(f"{what} is not {form}: {exc}") from exc
     except RecursionError as exc:
-        raise DecodeError("message nested too deeply") from exc
+        raise DecodeError(f"{what} nested too deeply") from exc
 
 
 def peek(data: bytes) -> Any:
@@ -295,16 +298,8 @@ def encode_status(status: WorkerStatus) -> bytes:
 
 def decode_status(data: bytes) -> WorkerStatus:
     """A worker's published state, or DecodeError saying why not."""
-    if len(data) > MAX_MESSAGE_BYTES:
-        raise DecodeError(f"worker state of {len(data)} bytes exceeds {MAX_MESSAGE_BYTES}")
-    try:
-        return _status_decoder.decode(data)
-    except msgspec.ValidationError as exc:
-        raise DecodeError(f"worker state: {exc}") from exc
-    except msgspec.DecodeError as exc:
-        raise DecodeError(f"worker state is not JSON: {exc}") from exc
-    except RecursionError as exc:
-        raise DecodeError("worker state nested too deeply") from exc
+    status: WorkerStatus = _decoded(_status_decoder, data, "worker state", "JSON")
+    return status
 
 
 def result_of(
@@ -321,8 +316,6 @@ def result_of(
     """The Result of one attempt at `job`: the job's identity, the game's counts.
 
     A long reason (a program's last words) is cut to what the wire carries."""
-    if len(reason) > MAX_TEXT:
-        reason = reason[: MAX_TEXT - 1] + "…"
     return Result(
         job_id=job.job_id,
         attempt=job.attempt,
@@ -335,6 +328,6 @@ def result_of(
         k=k,
         outcomes=outcomes,
         worker=worker,
-        reason=reason,
+        reason=cut(reason),
         provenance=provenance or {},
     )

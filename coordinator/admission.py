@@ -68,7 +68,7 @@ def final_refusal(entry: Any, reason: str) -> wire.Ack | None:
                 "job_id": entry.get("job_id"),
                 "attempt": entry.get("attempt"),
                 "status": wire.AckStatus.REJECTED,
-                "reason": reason[: wire.MAX_TEXT],
+                "reason": wire.cut(reason),
             }
         )
     except DecodeError:

@@ -335,8 +335,11 @@ class Engine:
         """Fold a result exactly once, or say why not. The caller commits, then acks."""
         job = self.store.job(result.job_id)
 
-        def refuse(reason: str, status: AckStatus = AckStatus.REJECTED) -> Ack:
+        def counted(reason: str) -> None:
             self.reject("results", f"job {result.job_id} attempt {result.attempt}: {reason}", now)
+
+        def refuse(reason: str, status: AckStatus = AckStatus.REJECTED) -> Ack:
+            counted(reason)
             return ack_of(result.job_id, result.attempt, status, reason)
 
         if result.campaign != self.campaign.name:
@@ -366,9 +369,7 @@ class Engine:
             # The lease holder's own result for the attempt in force, and impossible: the
             # game counts as failed, so a pairing that always yields such results is
             # settled after retry_limit attempts instead of re-played forever.
-            self.reject(
-                "results", f"job {result.job_id} attempt {result.attempt}: {checked.reason}", now
-            )
+            counted(checked.reason)
             return self._failed(job, f"result refused: {checked.reason}", now)
         self.store.fold(job, result.n, result.k, result.outcomes, result.worker, checked, now)
         self.fold_times.append(now)

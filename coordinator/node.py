@@ -371,10 +371,10 @@ class CoordinatorNode:
         try:
             result = messages.decode(data, messages.Result)
         except DecodeError as exc:
+            reason = f"rejected: {exc}"
             self.engine.reject("results", str(exc), now)
-            final = self.engine.undecodable_result(messages.peek(data), f"rejected: {exc}", now)
+            final = self.engine.undecodable_result(messages.peek(data), reason, now)
             if final is None:
-                reason = f"rejected: {exc}"
                 return [lambda: reply_error(query, reason)]
             body = messages.encode(final)
             return [lambda: reply(query, self.keys.results, body, MSGPACK)]
