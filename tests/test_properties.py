@@ -294,12 +294,22 @@ def test_a_lease_holders_result_is_folded_exactly_when_its_counts_are_possible(
     tmp_path: Path, where: str
 ) -> None:
     port = free_port()
+    # A cluster is decided after two folded games at the earliest (one per formation), so
+    # with more clusters than half the examples the campaign cannot end under the prober.
+    clusters = SETTINGS.max_examples // 2 + 4
+    opponents = [
+        {"name": f"o{i}", "cluster": f"C{i}", "true_rates": {"F1": 0.3, "F2": 0.3}}
+        for i in range(clusters)
+    ]
     campaign = write_campaign(
         tmp_path,
         port,
         lease_s=600.0,
         decision={"max_games": 2000, "mass": 0.9999},
-        extra={"games": {"corner_kicks": CORNERS, "retry_limit": 100_000}},
+        extra={
+            "games": {"corner_kicks": CORNERS, "retry_limit": 100_000},
+            "opponents": opponents,
+        },
     )
     coordinator = start_coordinator(campaign, tmp_path)
     db = tmp_path / "farm.db"
