@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 from pathlib import Path
 
 from cornerfarm.cli import exitcodes
+from cornerfarm.cli.busopts import add_bus_options, client_bus
+from cornerfarm.common.bus import open_session
 from cornerfarm.common.errors import ConfigError, SelectionError
+from cornerfarm.common.keys import Keys
 from cornerfarm.common.opponents.clustering import (
     DEFAULT_METHOD,
     DEFAULT_THRESHOLD,
@@ -19,10 +23,13 @@ from cornerfarm.common.opponents.clustering import (
     summary,
     write_distance_csv,
 )
+from cornerfarm.common.opponents.distance import DEFAULT_DISTANCE, Distance
 from cornerfarm.common.opponents.distributions import collect
 from cornerfarm.common.opponents.partition import Partition, default_partition
+from cornerfarm.common.opponents.positions import LARGE_SET, LARGE_SET_SUPPORT, SUPPORT_POINTS
 from cornerfarm.common.yamlsource import load_with_lines
-from cornerfarm.coordinator.selector import select
+from cornerfarm.coordinator.live import LivePlacement, LivePlacer, watch
+from cornerfarm.coordinator.selector import read_db, select
 
 PRINT_CHOICES = ("text", "formation", "formation-dir", "json")
 
@@ -33,15 +40,32 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="group opponents by their corner-kick defence, from game logs",
         description="Read rcssserver game logs (text ULG4/5/6 or JSON, plain or gzipped; "
         "directories are searched for *.rcg[.gz]), compute each team's defending "
-        "distribution at corner kicks, and cluster the teams by EMD.",
+        "defence at corner kicks, and cluster the teams by the distance between "
+        "defences (W1 between defenders' positions by default, or the paper's EMD "
+        "between blocks).",
     )
     cluster.add_argument("logs", nargs="+", metavar="LOG", help="game logs or directories")
     cluster.add_argument(
         "--threshold",
         type=float,
         default=DEFAULT_THRESHOLD,
-        help=f"largest distance (mean EMD, metres) between clusters that are merged "
+        help=f"largest distance (metres per defender) between clusters that are merged "
         f"(default {DEFAULT_THRESHOLD:g})",
+    )
+    cluster.add_argument(
+        "--distance",
+        choices=[d.value for d in Distance],
+        default=DEFAULT_DISTANCE.value,
+        help="positions (default): W1 between the defenders' positions, no partition; "
+        "blocks: the paper's EMD between block histograms",
+    )
+    cluster.add_argument(
+        "--support",
+        type=int,
+        default=None,
+        metavar="N",
+        help=f"points each team's positions are compressed to (default {SUPPORT_POINTS}, "
+        f"{LARGE_SET_SUPPORT} above {LARGE_SET} teams)",
     )
     cluster.add_argument("--method", choices=METHODS, default=DEFAULT_METHOD, help="linkage")
     cluster.add_argument(
@@ -71,7 +95,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     select.add_argument("--db", required=True, type=Path, help="the campaign database")
     select.add_argument("--team", default=None, help="the opponent's team name")
     select.add_argument("--log", type=Path, default=None, help="a game log the opponent played")
-    select.add_argument("--us", default=None, help="our team name, to tell the opponent in --log")
+    select.add_argument(
+        "--us", default=None, help="our team name, to tell the opponent in --log or --live"
+    )
+    select.add_argument(
+        "--live",
+        default=None,
+        metavar="HOST:PORT",
+        help="watch a running rcssserver as a monitor (its player port) and place the "
+        "opponent after every corner kick it defends; also published on the bus with "
+        "--connect (PREFIX/select/live/TEAM)",
+    )
+    add_bus_options(select, connect_required=False)
     select.add_argument(
         "--print",
         dest="output",
@@ -85,12 +120,21 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run_cluster(args: argparse.Namespace) -> int:
     partition = _partition(args.partition) if args.partition else default_partition()
-    collection = collect(args.logs, partition)
+    if args.support is not None and args.support < 1:
+        print("cornerfarm cluster: --support must be at least 1", file=sys.stderr)
+        return exitcodes.USAGE
+    collection = collect(args.logs, partition, args.support)
     for problem in collection.problems:
         print(f"cornerfarm: skipped {problem.message}", file=sys.stderr)
     workers = args.workers if args.workers is not None else default_workers()
     clustering = cluster_teams(
-        collection.teams, partition, args.threshold, args.method, collection.unplaced, workers
+        collection.teams,
+        partition,
+        args.threshold,
+        args.method,
+        collection.unplaced,
+        workers,
+        args.distance,
     )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     dump_clusters(clustering.clusters, args.out)
@@ -123,8 +167,13 @@ def _partition(path: Path) -> Partition:
 
 
 def run_select(args: argparse.Namespace) -> int:
+    if args.live is not None:
+        return run_live(args)
     if args.team is None and args.log is None:
-        print("cornerfarm select: give --team NAME or --log GAME.rcg (or both)", file=sys.stderr)
+        print(
+            "cornerfarm select: give --team NAME, --log GAME.rcg or --live HOST:PORT",
+            file=sys.stderr,
+        )
         return exitcodes.USAGE
     selection = select(args.db, team=args.team, log=args.log, us=args.us)
     if args.output == "formation":
@@ -141,4 +190,31 @@ def run_select(args: argparse.Namespace) -> int:
         print(json.dumps(selection.to_dict(), indent=2))
     else:
         print(selection.describe())
+    return exitcodes.OK
+
+
+def run_live(args: argparse.Namespace) -> int:
+    host, sep, port = args.live.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        print(f"cornerfarm select: --live takes HOST:PORT, got {args.live!r}", file=sys.stderr)
+        return exitcodes.USAGE
+    placer = LivePlacer(read_db(args.db), team=args.team, us=args.us)
+    keys = Keys(args.prefix)
+    with contextlib.ExitStack() as stack:
+        session = stack.enter_context(open_session(client_bus(args))) if args.connect else None
+
+        def announce(placement: LivePlacement) -> None:
+            body = placement.to_dict()
+            if args.output == "json":
+                print(json.dumps(body), flush=True)
+            elif args.output == "formation":
+                print(placement.selection.formation, flush=True)
+            else:
+                print(placement.describe(), flush=True)
+            if session is not None:
+                session.put(keys.select_live(placement.selection.team), json.dumps(body))
+
+        print(f"watching {host}:{port} (Ctrl-C to stop)", file=sys.stderr, flush=True)
+        placed = watch(host, int(port), placer, announce)
+    print(f"match over: {placed} placement(s)", file=sys.stderr)
     return exitcodes.OK

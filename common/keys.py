@@ -63,8 +63,15 @@ class Keys:
 
     @property
     def select(self) -> str:
-        """Queryable (coordinator --serve): the Selector (parameter team=NAME)."""
+        """Queryable (coordinator --serve): the Selector (parameter team=NAME, or a JSON
+        `SelectQuery` payload with the defence seen)."""
         return f"{self.prefix}/select"
+
+    def select_live(self, team: str) -> str:
+        """Published by `cornerfarm select --live`: the opponent's placement after each
+        corner it defends (JSON). A name a key cannot hold becomes '_' there."""
+        chunk = "".join("_" if c in "/*$#?" or c.isspace() else c for c in team) or "_"
+        return f"{self.prefix}/select/live/{chunk}"
 
 
 def worker_of_token(key: str) -> str:

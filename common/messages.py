@@ -189,6 +189,23 @@ class WorkerStatus(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     host: Annotated[str, Meta(max_length=255)] = ""
 
 
+MAX_OBSERVED_CORNERS = 1000
+"""Corners a Selector query may carry (a season of one opponent's corners)."""
+X = Annotated[float, Meta(ge=-60.0, le=60.0)]
+Y = Annotated[float, Meta(ge=-45.0, le=45.0)]
+Corner = Annotated[list[tuple[X, Y]], Meta(min_length=1, max_length=11)]
+
+
+class SelectQuery(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """A Selector query's JSON payload: a team by name, optionally with what was seen of
+    its defence: its defenders' positions at one or more corners (canonical corner frame:
+    attacking towards +x, the corner on the y < 0 side), or its block distribution."""
+
+    team: Name
+    corners: Annotated[list[Corner], Meta(max_length=MAX_OBSERVED_CORNERS)] = []
+    distribution: Annotated[list[Annotated[float, Meta(ge=0.0, le=11.0)]], Meta(max_length=64)] = []
+
+
 Message = JobRequest | Job | JobBatch | Result | Ack | LeaseRenewal
 M = TypeVar("M", JobRequest, Job, JobBatch, Result, Ack, LeaseRenewal)
 MESSAGE_TYPES: tuple[type[_Message], ...] = (JobRequest, Job, JobBatch, Result, Ack, LeaseRenewal)
@@ -300,6 +317,15 @@ def decode_status(data: bytes) -> WorkerStatus:
     """A worker's published state, or DecodeError saying why not."""
     status: WorkerStatus = _decoded(_status_decoder, data, "worker state", "JSON")
     return status
+
+
+_select_decoder = msgspec.json.Decoder(SelectQuery)
+
+
+def decode_select(data: bytes) -> SelectQuery:
+    """A Selector query's payload, or DecodeError saying why not."""
+    query: SelectQuery = _decoded(_select_decoder, data, "select query", "JSON")
+    return query
 
 
 def result_of(

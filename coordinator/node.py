@@ -20,7 +20,7 @@ import zenoh
 from cornerfarm.common import messages
 from cornerfarm.common.bus import JSON, MSGPACK, BusConfig, open_session
 from cornerfarm.common.campaign.model import Campaign
-from cornerfarm.common.errors import DecodeError
+from cornerfarm.common.errors import CornerfarmError, DecodeError
 from cornerfarm.common.keys import Keys, worker_of_token
 from cornerfarm.coordinator import progress
 from cornerfarm.coordinator.clock import SteadyClock
@@ -66,7 +66,7 @@ class CoordinatorOptions:
     serve: bool = False
     """Keep serving the table (and the Selector) after the campaign finished."""
     on_finished: Callable[[Engine], None] | None = None
-    selector: Callable[[str], dict[str, Any]] | None = None
+    selector: Callable[[messages.SelectQuery], dict[str, Any]] | None = None
     clock: Callable[[], float] = field(default_factory=SteadyClock)
     """Epoch seconds that never step (`coordinator/clock.py`): leases are durations."""
 
@@ -302,7 +302,7 @@ class CoordinatorNode:
         if kind == "progress":
             return [self._progress_reply(payload, now)]
         if kind == "select":
-            return [self._select_reply(payload)]
+            return [self._select_reply(payload, now)]
         return []
 
     def _job_request(self, query: zenoh.Query, now: float) -> list[Callable[[], None]]:
@@ -439,12 +439,20 @@ class CoordinatorNode:
     def _reply_json(self, query: zenoh.Query, key: str, body: Any) -> Callable[[], None]:
         return lambda: reply(query, key, json.dumps(body), JSON)
 
-    def _select_reply(self, query: zenoh.Query) -> Callable[[], None]:
-        team = query.parameters.get("team") or ""
+    def _select_reply(self, query: zenoh.Query, now: float) -> Callable[[], None]:
         assert self.options.selector is not None
+        body = payload_of(query)
+        if not body:  # `?team=NAME`: checked as the same query
+            body = json.dumps({"team": query.parameters.get("team") or ""}).encode()
         try:
-            answer = self.options.selector(team)
-        except Exception as exc:  # the Selector's own errors, named in the reply
+            asked = messages.decode_select(body)
+        except DecodeError as exc:
+            self.engine.reject("select", str(exc), now)
+            message = f"rejected: {exc}"
+            return lambda: reply_error(query, message)
+        try:
+            answer = self.options.selector(asked)
+        except CornerfarmError as exc:  # the Selector's own errors, named in the reply
             message = f"{type(exc).__name__}: {exc}"
             return lambda: reply_error(query, message)
         return self._reply_json(query, self.keys.select, answer)

@@ -15,13 +15,15 @@ from typing import Any
 from cornerfarm.common.campaign.fingerprint import fingerprint_body
 from cornerfarm.common.campaign.model import Campaign
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 """1: a job dropped when its cluster finished was state 'failed' with last_error
 'cluster finished', and the fingerprint covered names and corner kicks only; 2: such a
 job is 'cancelled', and meta 'fingerprint_body' holds every decisive setting
 (`common/campaign/fingerprint.py`); 3: a rejections row has a `count` (a summary row
 stands for many refusals, `coordinator/rejections.py`), and a job its `turn` (its place
-among its cluster's jobs: queued jobs are leased by turn, so clusters take turns). An
+among its cluster's jobs: queued jobs are leased by turn, so clusters take turns); 4: an
+opponent has its compressed `positions` (JSON {"points", "error"}) and meta 'distance'
+says which distance placed teams (absent: 'blocks'). An
 older database is upgraded in place when a coordinator resumes it with the campaign
 that made it (`upgrade`, `Store._upgrade`)."""
 
@@ -30,7 +32,7 @@ CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT);
 CREATE TABLE IF NOT EXISTS formations (name TEXT PRIMARY KEY, position INTEGER, spec TEXT);
 CREATE TABLE IF NOT EXISTS opponents (
     name TEXT PRIMARY KEY, cluster TEXT, position INTEGER, spec TEXT,
-    distribution TEXT, corners INTEGER, played INTEGER DEFAULT 1);
+    distribution TEXT, corners INTEGER, played INTEGER DEFAULT 1, positions TEXT);
 CREATE TABLE IF NOT EXISTS jobs (
     job_id TEXT PRIMARY KEY, seq INTEGER UNIQUE, cluster TEXT, formation TEXT,
     opponent TEXT, seed INTEGER, attempt INTEGER, state TEXT, worker TEXT,
@@ -186,6 +188,10 @@ def upgrade(conn: sqlite3.Connection, found: int) -> list[str]:
             " WHERE jobs.job_id = ranked.job_id"
         )
         done.append("schema 2 -> 3: every job has its turn within its cluster")
+    columns = {row[1] for row in conn.execute("PRAGMA table_info(opponents)")}
+    if found < 4 and "positions" not in columns:
+        conn.execute("ALTER TABLE opponents ADD COLUMN positions TEXT")
+        done.append("schema 3 -> 4: opponents can hold their defenders' positions")
     set_meta(conn, "schema", str(SCHEMA_VERSION))
     return done
 
@@ -213,7 +219,7 @@ def write_campaign(conn: sqlite3.Connection, campaign: Campaign, created: float)
         conn.execute("INSERT INTO formations VALUES (?, ?, ?)", (f.name, i, json.dumps(f.spec)))
     for i, o in enumerate((*campaign.opponents, *campaign.members)):
         conn.execute(
-            "INSERT INTO opponents VALUES (?, ?, ?, ?, ?, ?, ?)",
+            "INSERT INTO opponents VALUES (?, ?, ?, ?, ?, ?, ?, ?)",
             (
                 o.name,
                 o.cluster,
@@ -222,12 +228,17 @@ def write_campaign(conn: sqlite3.Connection, campaign: Campaign, created: float)
                 json.dumps(list(o.distribution)) if o.distribution else None,
                 o.corners,
                 1 if i < len(campaign.opponents) else 0,
+                json.dumps({"points": [list(p) for p in o.positions], "error": o.position_error})
+                if o.positions
+                else None,
             ),
         )
     if campaign.partition is not None:
         set_meta(conn, "partition", json.dumps(campaign.partition))
     if campaign.threshold is not None:
         set_meta(conn, "threshold", json.dumps(campaign.threshold))
+    if campaign.distance is not None:
+        set_meta(conn, "distance", campaign.distance)
     for cluster in campaign.clusters:
         for f in campaign.formations:
             conn.execute("INSERT INTO posteriors VALUES (?, ?, 0, 0, 0)", (cluster, f.name))

@@ -1,9 +1,10 @@
 """The Selector: which of our corner-kick formations to use against a given opponent.
 
 A known opponent (one of the campaign's) gets its cluster's formation. An unknown one
-is placed from a game log: its defending distribution is computed with the campaign's
-partition, and it joins the cluster whose members are nearest on average (the mean EMD
-from it to each member with a distribution). The answer carries how sure the learned
+is placed from a game log: its defence is computed as the clusters file's was (its
+defenders' positions, or its distribution over the campaign's partition), and it joins
+the cluster whose members are nearest on average (the mean distance, `distance.py`'s,
+from it to each member with a stored defence). The answer carries how sure the learned
 association is: the formation's posterior mean success rate, its HDI and the ratio to
 the runner-up, as the Learner stored them.
 
@@ -23,10 +24,23 @@ from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
-from cornerfarm.common.errors import ConfigError, LogFormatError, SelectionError, StoreError
-from cornerfarm.common.opponents.distributions import TeamDistribution, collect
-from cornerfarm.common.opponents.emd import GroundDistance
+from cornerfarm.common.errors import (
+    ConfigError,
+    InvalidInputError,
+    LogFormatError,
+    SelectionError,
+    StoreError,
+)
+from cornerfarm.common.messages import SelectQuery
+from cornerfarm.common.opponents.distance import LEGACY_DISTANCE, Distance, TeamMetric
+from cornerfarm.common.opponents.distributions import (
+    DefendedCorner,
+    TeamDistribution,
+    collect,
+    team_from_corners,
+)
 from cornerfarm.common.opponents.partition import Partition, default_partition
+from cornerfarm.common.opponents.positions import SUPPORT_POINTS
 
 FORMATION_PATH_KEYS = ("formation_dir", "formation_file")
 """Keys of a formation's spec that `--print formation-dir` prints (the first present)."""
@@ -36,7 +50,7 @@ class Placement(StrEnum):
     """How the opponent was put in its cluster."""
 
     KNOWN = "known team"
-    NEAREST = "nearest cluster by mean EMD to members"
+    NEAREST = "nearest cluster by mean distance to members"
 
 
 @dataclass(frozen=True)
@@ -62,6 +76,19 @@ class Member:
     cluster: str
     distribution: tuple[float, ...] | None = None
     corners: int | None = None
+    positions: tuple[tuple[float, float], ...] = ()
+    position_error: float = 0.0
+
+    @property
+    def defence(self) -> TeamDistribution:
+        return TeamDistribution(
+            self.name,
+            self.corners or 0,
+            self.distribution or (),
+            (),
+            self.positions,
+            self.position_error,
+        )
 
 
 @dataclass(frozen=True)
@@ -75,11 +102,11 @@ class Selection:
     formation_spec_json: str
     """The campaign's entry for the formation, as JSON text (see `formation_spec`)."""
     distance: float | None = None
-    """Mean EMD (m) to the cluster's members; None for a known team."""
+    """Mean distance (m per defender) to the cluster's members; None for a known team."""
     corners: int | None = None
     """Corner kicks the opponent's distribution came from (placement from a log)."""
     candidates: tuple[tuple[str, float], ...] = ()
-    """Every cluster with its mean EMD to the opponent, nearest first."""
+    """Every cluster with its mean distance to the opponent, nearest first."""
     mean: float | None = None
     hdi: tuple[float, float] | None = None
     ratio: float | None = None
@@ -169,10 +196,10 @@ def place(
     members: Sequence[Member],
     associations: Sequence[Association],
     formations: Mapping[str, Mapping[str, Any]],
-    partition: Partition,
+    metric: TeamMetric,
     threshold: float | None = None,
 ) -> Selection:
-    """Place `team` (by name, else by its `observed` distribution) and give its formation.
+    """Place `team` (by name, else by its `observed` defence) and give its formation.
 
     `threshold` (the clustering threshold, if known) only marks a far placement.
     """
@@ -188,16 +215,11 @@ def place(
         )
     if observed.corners == 0:
         raise SelectionError(f"team {team!r} defends no corner kick in the log given")
-    if len(observed.distribution) != partition.size:
-        raise SelectionError(
-            f"team {team!r}: distribution has {len(observed.distribution)} entries, "
-            f"the partition has {partition.size} blocks"
-        )
-    candidates = nearest_clusters(observed.distribution, members, partition)
+    candidates = nearest_clusters(observed, members, metric)
     if not candidates:
         raise SelectionError(
-            "no cluster has a member with a stored distribution, so an unknown team "
-            "cannot be compared with any"
+            "no cluster has a member with a stored defence, so an unknown team cannot be "
+            "compared with any"
         )
     cluster, distance = candidates[0]
     selection = _with_formation(team, cluster, Placement.NEAREST, associations, formations)
@@ -211,20 +233,24 @@ def place(
 
 
 def nearest_clusters(
-    distribution: Sequence[float], members: Sequence[Member], partition: Partition
+    observed: TeamDistribution, members: Sequence[Member], metric: TeamMetric
 ) -> tuple[tuple[str, float], ...]:
-    """Each cluster with the mean EMD from `distribution` to its members, nearest first."""
-    ground = GroundDistance(partition.ground_distance())
+    """Each cluster with the mean distance from `observed` to its members, nearest first
+    (members without a stored defence are left out)."""
+    try:
+        mine = metric.row(observed)
+    except InvalidInputError as exc:
+        raise SelectionError(f"team {observed.name!r} cannot be placed: {exc}") from exc
     sums: dict[str, list[float]] = {}
     for member in members:
-        if member.distribution is None:
+        stored = member.positions if metric.kind is Distance.POSITIONS else member.distribution
+        if not stored:
             continue
-        if len(member.distribution) != partition.size:
-            raise SelectionError(
-                f"opponent {member.name!r}: stored distribution has "
-                f"{len(member.distribution)} entries, the partition has {partition.size}"
-            )
-        sums.setdefault(member.cluster, []).append(ground.emd(distribution, member.distribution))
+        try:
+            theirs = metric.row(member.defence)
+            sums.setdefault(member.cluster, []).append(metric.pair(mine, theirs))
+        except InvalidInputError as exc:
+            raise SelectionError(f"opponent {member.name!r}: stored defence: {exc}") from exc
     means = ((cluster, math.fsum(d) / len(d)) for cluster, d in sums.items())
     return tuple(sorted(means, key=lambda item: (item[1], item[0])))
 
@@ -273,6 +299,18 @@ class SelectorData:
     partition: Partition
     threshold: float | None = None
     """meta 'threshold', when the campaign stored the clustering threshold."""
+    distance: Distance = LEGACY_DISTANCE
+    """meta 'distance': how the clusters file placed teams."""
+
+    @property
+    def support(self) -> int | None:
+        """Points a new team's positions are compressed to: the members' own."""
+        sizes = {len(m.positions) for m in self.members if m.positions}
+        return sizes.pop() if len(sizes) == 1 else None
+
+    @property
+    def metric(self) -> TeamMetric:
+        return TeamMetric(self.distance, self.partition)
 
 
 def read_db(db_path: str | Path) -> SelectorData:
@@ -296,17 +334,12 @@ def _read_tables(connection: sqlite3.Connection, path: Path) -> SelectorData:
     formations: dict[str, Mapping[str, Any]] = {}
     for name, spec in connection.execute("SELECT name, spec FROM formations"):
         formations[name] = _json_value(spec, path, f"formations[{name!r}].spec", dict) or {}
+    columns = {row[1] for row in connection.execute("PRAGMA table_info(opponents)")}
+    stored = "positions" if "positions" in columns else "NULL"
     members = tuple(
-        Member(
-            name,
-            cluster,
-            tuple(float(v) for v in _json_value(dist, path, f"opponents[{name!r}]", list))
-            if dist is not None
-            else None,
-            corners,
-        )
-        for name, cluster, dist, corners in connection.execute(
-            "SELECT name, cluster, distribution, corners FROM opponents ORDER BY name"
+        _member(path, name, cluster, dist, corners, points)
+        for name, cluster, dist, corners, points in connection.execute(
+            f"SELECT name, cluster, distribution, corners, {stored} FROM opponents ORDER BY name"
         )
     )
     associations = tuple(
@@ -331,7 +364,38 @@ def _read_tables(connection: sqlite3.Connection, path: Path) -> SelectorData:
             threshold = float(row[0])
         except ValueError as exc:
             raise StoreError(f"{path}: meta['threshold'] is not a number: {row[0]!r}") from exc
-    return SelectorData(members, associations, formations, partition, threshold)
+    distance = LEGACY_DISTANCE
+    row = connection.execute("SELECT value FROM meta WHERE key = 'distance'").fetchone()
+    if row is not None and row[0]:
+        try:
+            distance = Distance(row[0])
+        except ValueError as exc:
+            raise StoreError(f"{path}: meta['distance'] is unknown: {row[0]!r}") from exc
+    return SelectorData(members, associations, formations, partition, threshold, distance)
+
+
+def _member(
+    path: Path,
+    name: str,
+    cluster: str,
+    distribution: str | None,
+    corners: int | None,
+    positions: str | None,
+) -> Member:
+    where = f"opponents[{name!r}]"
+    values = None
+    if distribution is not None:
+        values = tuple(float(v) for v in _json_value(distribution, path, where, list))
+    points: tuple[tuple[float, float], ...] = ()
+    error = 0.0
+    if positions is not None:
+        data = _json_value(positions, path, f"{where}.positions", dict)
+        try:
+            points = tuple((float(x), float(y)) for x, y in data["points"])
+            error = float(data["error"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise StoreError(f"{path}: {where}.positions: expected points and error") from exc
+    return Member(name, cluster, values, corners, points, error)
 
 
 def _json_value(text: str, path: Path, where: str, kind: type) -> Any:
@@ -359,10 +423,10 @@ def select(
     data = read_db(db_path)
     known = {m.name for m in data.members}
     if team is not None and (log is None or team in known):
-        return place(team, None, data.members, data.associations, data.formations, data.partition)
+        return place(team, None, data.members, data.associations, data.formations, data.metric)
     if log is None:
         raise SelectionError("name the opponent (team) or give a game log it played (log)")
-    collection = collect([log], data.partition)
+    collection = collect([log], data.partition, data.support)
     if collection.problems:
         raise LogFormatError(collection.problems[0].message)
     observed = {t.name: t for t in collection.teams}
@@ -377,9 +441,7 @@ def select(
             )
         team = theirs[0]
         if team in known:
-            return place(
-                team, None, data.members, data.associations, data.formations, data.partition
-            )
+            return place(team, None, data.members, data.associations, data.formations, data.metric)
     if team not in observed:
         reason = (
             "defends no corner kick in it"
@@ -393,6 +455,48 @@ def select(
         data.members,
         data.associations,
         data.formations,
-        data.partition,
+        data.metric,
         data.threshold,
     )
+
+
+def select_query(db_path: str | Path, query: SelectQuery) -> Selection:
+    """The bus Selector: a team by name, else placed by the defence the query carries
+    (its defenders' positions at one or more corners, or its block distribution)."""
+    data = read_db(db_path)
+    if query.team in {m.name for m in data.members} or not (query.corners or query.distribution):
+        return place(
+            query.team, None, data.members, data.associations, data.formations, data.metric
+        )
+    return place(
+        query.team,
+        observed_defence(query, data),
+        data.members,
+        data.associations,
+        data.formations,
+        data.metric,
+        data.threshold,
+    )
+
+
+def observed_defence(query: SelectQuery, data: SelectorData) -> TeamDistribution:
+    """What a query says of its team's defence, as the campaign's distance needs it."""
+    if query.corners:
+        corners = [
+            DefendedCorner("query", 0, query.team, "", tuple(c), tuple(range(1, len(c) + 1)))
+            for c in query.corners
+        ]
+        return team_from_corners(
+            query.team, corners, data.partition, data.support or SUPPORT_POINTS
+        )
+    if data.distance is Distance.POSITIONS:
+        raise SelectionError(
+            f"team {query.team!r}: the campaign places teams by their defenders' positions; "
+            "send the positions of its corners ('corners'), not a distribution"
+        )
+    if len(query.distribution) != data.partition.size:
+        raise SelectionError(
+            f"team {query.team!r}: distribution has {len(query.distribution)} entries, the "
+            f"partition has {data.partition.size} blocks"
+        )
+    return TeamDistribution(query.team, 1, tuple(query.distribution))

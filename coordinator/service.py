@@ -5,12 +5,15 @@ from __future__ import annotations
 import logging
 import signal
 import threading
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from cornerfarm.common.bus import BusConfig
 from cornerfarm.common.campaign.model import Campaign
+from cornerfarm.common.messages import SelectQuery
 from cornerfarm.coordinator.node import CoordinatorNode, CoordinatorOptions
+from cornerfarm.coordinator.selector import select_query
 from cornerfarm.coordinator.store import Store
 from cornerfarm.coordinator.table import association_table
 
@@ -44,13 +47,12 @@ def run_coordinator(
         store.close()
 
 
-def _selector(store: Store) -> Any:
-    """The Selector for the coordinator's queryable (`cornerfarm/select?team=NAME`)."""
-    from cornerfarm.coordinator.selector import select
-
+def _selector(store: Store) -> Callable[[SelectQuery], dict[str, Any]]:
+    """The Selector for the coordinator's queryable (`cornerfarm/select?team=NAME`, or a
+    JSON `SelectQuery` payload with the defence seen)."""
     path = store.path
 
-    def answer(team: str) -> dict[str, Any]:
-        return select(path, team=team).to_dict()
+    def answer(query: SelectQuery) -> dict[str, Any]:
+        return select_query(path, query).to_dict()
 
     return answer

@@ -22,6 +22,7 @@ from cornerfarm.common.opponents.clustering import (
     load_clusters,
     write_distance_csv,
 )
+from cornerfarm.common.opponents.distance import Distance, TeamMetric
 from cornerfarm.common.opponents.distributions import (
     TeamDistribution,
     collect,
@@ -29,6 +30,7 @@ from cornerfarm.common.opponents.distributions import (
 )
 from cornerfarm.common.opponents.emd import GroundDistance
 from cornerfarm.common.opponents.partition import default_partition
+from cornerfarm.common.opponents.positions import compress_team, pooled
 from cornerfarm.common.opponents.rcglog import read_log
 
 from .rcgfixtures import StagedCorner, write_log
@@ -36,6 +38,7 @@ from .test_rcglog import needs_real_logs, rcg_dir
 
 PARTITION = default_partition()
 GROUND = PARTITION.ground_distance()
+BLOCKS = TeamMetric(Distance.BLOCKS, PARTITION)
 
 PACKED = [(51.0, -3.0 + k * 0.6) for k in range(9)] + [(10.0, 0.0), (12.0, 5.0)]
 """A defence packed in the goal area: 9 players in C3/C4, 2 left up (rest)."""
@@ -127,7 +130,14 @@ def test_a_bad_log_is_reported_and_the_others_are_used(tmp_path: Path) -> None:
 
 
 def team(name: str, points: list[tuple[float, float]], corners: int = 10) -> TeamDistribution:
-    return TeamDistribution(name, corners, tuple(block_counts(points)))
+    support = compress_team(pooled([points]))
+    return TeamDistribution(
+        name,
+        corners,
+        tuple(block_counts(points)),
+        positions=tuple((float(x), float(y)) for x, y in support.points),
+        position_error=support.error,
+    )
 
 
 def jitter(points: list[tuple[float, float]], seed: int, size: float) -> list[tuple[float, float]]:
@@ -153,7 +163,7 @@ def grouped_teams(per_group: int = 4) -> list[TeamDistribution]:
 
 def test_the_matrix_is_exactly_symmetric_with_pairwise_emd() -> None:
     teams = grouped_teams()
-    matrix = distance_matrix([t.distribution for t in teams], GROUND)
+    matrix = distance_matrix(teams, BLOCKS)
     assert np.array_equal(matrix, matrix.T)
     assert np.all(np.diag(matrix) == 0)
     solver = GroundDistance(GROUND)
@@ -161,11 +171,15 @@ def test_the_matrix_is_exactly_symmetric_with_pairwise_emd() -> None:
         assert matrix[i, j] == solver.emd(teams[i].distribution, teams[j].distribution)
 
 
-def test_the_matrix_in_processes_equals_the_serial_one(monkeypatch: pytest.MonkeyPatch) -> None:
+@pytest.mark.parametrize("kind", list(Distance))
+def test_the_matrix_in_processes_equals_the_serial_one(
+    monkeypatch: pytest.MonkeyPatch, kind: Distance
+) -> None:
     teams = grouped_teams(per_group=5)
-    serial = distance_matrix([t.distribution for t in teams], GROUND)
+    metric = TeamMetric(kind, PARTITION)
+    serial = distance_matrix(teams, metric)
     monkeypatch.setattr(clustering_module, "PARALLEL_MIN_PAIRS", 1)
-    parallel = distance_matrix([t.distribution for t in teams], GROUND, workers=2)
+    parallel = distance_matrix(teams, metric, workers=2)
     assert np.array_equal(serial, parallel)
 
 
@@ -301,17 +315,23 @@ def test_cluster_command_writes_every_output(tmp_path: Path) -> None:
         compress=True,
     )  # fmt: skip
     broken = write_log(logs / "4.rcg", [StagedCorner(HIGH)], right="Broken")
-    broken.write_text(broken.read_text()[:-300])
+    lines = broken.read_text().splitlines(keepends=True)
+    broken.write_text("".join([*lines[:12], "garbage\n", *lines[12:]]))
+    cut = write_log(logs / "5.rcg", [StagedCorner(HIGH)] * 2, right="Cut")
+    text = cut.read_text()
+    cut.write_text(text[: text.rindex("play_on") - 3])  # its second kick not yet written
     result = run_cli("cluster", logs, "--out", "out/c.yaml", "--plot", "plots", cwd=tmp_path)
     assert result.returncode == 0, result.stderr
-    assert f"{broken}:" in result.stderr
-    assert "cut short" in result.stderr
+    assert f"{broken}:13: expected a (...) record" in result.stderr
+    assert f"{cut}:" in result.stderr and "read up to its last complete record" in result.stderr
     assert "1 skipped" in result.stdout
-    assert "not clustered: Attack (no defended corner kicks in 3 logs)" in result.stdout
+    assert "not clustered: Attack (no defended corner kicks in 4 logs)" in result.stdout
     loaded = load_clusters(tmp_path / "out" / "c.yaml")
-    assert [c.team_names for c in loaded.clusters] == [("PackA", "PackB"), ("High",)]
+    assert [c.team_names for c in loaded.clusters] == [("Cut", "High"), ("PackA", "PackB")]
+    assert [t.corners for t in loaded.clusters[0].teams] == [1, 2]
     assert [u.name for u in loaded.unplaced] == ["Attack"]
-    assert (tmp_path / "out" / "distances.csv").read_text().startswith("team,High,PackA,PackB")
+    assert (tmp_path / "out" / "distances.csv").read_text().startswith("team,Cut,High,PackA")
+    assert loaded.distance == "positions" and loaded.support == 132
     for png in ("dendrogram.png", "distances.png", "partition.png"):
         assert (tmp_path / "plots" / png).read_bytes()[:4] == b"\x89PNG"
 

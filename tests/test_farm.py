@@ -15,10 +15,12 @@ from pathlib import Path
 import msgspec
 import pytest
 import yaml
+import zenoh
 
 from cornerfarm.common import messages as m
 from cornerfarm.common.bus import BusConfig, open_session, reply_payload
 from cornerfarm.common.keys import Keys
+from cornerfarm.coordinator.store import Store
 from cornerfarm.worker.spool import Spool
 
 from .farmkit import (
@@ -182,11 +184,34 @@ def test_table_and_monitor_over_the_bus(tmp_path: Path) -> None:
             (unknown,) = list(session.get("cornerfarm/select?team=nobody", timeout=10))
             assert unknown.err is not None
             assert "SelectionError" in unknown.err.payload.to_bytes().decode()
+            seen = json.dumps({"team": "nobody", "corners": [[[40.0, -3.0]] * 11]})
+            (placed,) = list(session.get("cornerfarm/select", payload=seen, timeout=10))
+            assert "no cluster has a member with a stored defence" in _error(placed)
+            for bad, why in [
+                ({"team": "x", "corners": [[[99.0, 0.0]]]}, "Expected `float` <= 60.0"),
+                ({"team": "x" * 129}, "Expected `str` of length <= 128"),
+                ({"team": "x", "extra": 1}, "unknown field `extra`"),
+            ]:
+                (refused,) = list(session.get("cornerfarm/select", payload=json.dumps(bad)))
+                assert _error(refused).startswith("rejected: ") and why in _error(refused)
+            (garbage,) = list(session.get("cornerfarm/select", payload=b"\xff{", timeout=10))
+            assert "select query is not JSON" in _error(garbage)
+        assert coordinator.poll() is None
+        store = Store.read_only(tmp_path / "farm.db")
+        try:
+            assert store.rejection_count() >= 4
+        finally:
+            store.close()
         csv_text = cornerfarm_output("table", "--db", str(tmp_path / "farm.db"), "--format", "csv")
         assert csv_text.splitlines()[0].startswith("cluster,formation,mean,hdi_lo")
     finally:
         stop(worker)
         stop(coordinator)
+
+
+def _error(reply: zenoh.Reply) -> str:
+    assert reply.err is not None, "expected an error reply"
+    return reply.err.payload.to_bytes().decode()
 
 
 def cornerfarm_output(*args: str) -> str:

@@ -11,6 +11,7 @@ from pathlib import Path
 import pytest
 
 from cornerfarm.common.errors import LogFormatError
+from cornerfarm.common.opponents.distributions import defended_corners
 from cornerfarm.common.opponents.rcglog import (
     LogFormat,
     PlayModeChange,
@@ -105,7 +106,10 @@ def _lines(path: Path) -> list[str]:
         (lambda lines: [*lines[:10], "garbage here\n", *lines[11:]], "11: expected a (...) record"),
         (lambda lines: [*lines[:8], "(playmode x play_on)\n", *lines[9:]], "9: the playmode time"),
         (lambda lines: [*lines[:9], "(team 1 A)\n", *lines[10:]], "10: expected (team TIME"),
-        (lambda lines: [*lines[:11], lines[11][:200]], "12: a (show ...) record cut short"),
+        (
+            lambda lines: [*lines[:11], lines[11][:200] + "\n", *lines[12:]],
+            "12: a (show ...) record",
+        ),
         (lambda lines: ["ULG3\n", *lines[1:]], "1: unsupported log version 'ULG3'"),
         (lambda lines: ["hello\n", *lines[1:]], "1: expected a game log header"),
         (lambda lines: [], "1: empty file"),
@@ -129,12 +133,44 @@ def test_a_show_with_malformed_numbers_fails_when_decoded(tmp_path: Path) -> Non
         frame.snapshot()
 
 
-def test_a_truncated_gzip_log_is_reported(tmp_path: Path) -> None:
+def _corners(path: Path) -> int:
+    return sum(1 for _ in defended_corners(read_log(path)))
+
+
+@pytest.mark.parametrize("name", ["cut.rcg", "cut.rcg.gz", "cut.json"])
+def test_a_log_still_being_written_gives_its_complete_corners(
+    tmp_path: Path, name: str, caplog: pytest.LogCaptureFixture
+) -> None:
+    """Cut anywhere, a log gives every corner that was taken before the cut, and says so."""
+    version = "json" if name.endswith(".json") else "6"
+    whole = write_log(
+        tmp_path / f"whole-{name}",
+        [StagedCorner(DEFENCE)] * 6,
+        version=version,
+        compress=name.endswith(".gz"),
+    )
+    data = whole.read_bytes()
+    raw = gzip.decompress(data) if name.endswith(".gz") else data
+    kicks = [i for i in range(len(raw)) if raw.startswith(b"play_on", i)]
+    assert len(kicks) == 6 and _corners(whole) == 6
+    for cut, expected in [
+        (kicks[2] + 201, 3),
+        ((kicks[3] + kicks[4]) // 2 + 1, 4),
+        (len(raw) - 2, 6),
+    ]:
+        part = raw[:cut]
+        path = tmp_path / name
+        path.write_bytes(gzip.compress(part) if name.endswith(".gz") else part)
+        caplog.clear()
+        assert _corners(path) == expected
+        assert "read up to its last complete record" in caplog.text
+
+
+def test_a_compressed_stream_cut_short_gives_what_it_holds(tmp_path: Path) -> None:
     path = write_log(tmp_path / "cut.rcg.gz", [StagedCorner(DEFENCE)] * 20, compress=True)
     data = path.read_bytes()
     path.write_bytes(data[: len(data) // 2])
-    with pytest.raises(LogFormatError, match=r"cut\.rcg\.gz:\d+: .*(truncated|cut short)"):
-        events(path)
+    assert 0 < _corners(path) < 20
 
 
 def test_corrupt_gzip_data_is_reported(tmp_path: Path) -> None:
@@ -149,7 +185,6 @@ def test_corrupt_gzip_data_is_reported(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("damage", "message"),
     [
-        (lambda lines: lines[:-1], "no closing"),
         (lambda lines: [*lines[:6], '{"playmode": {"time": 1\n', *lines[7:]], "7: malformed JSON"),
         (lambda lines: [*lines[:6], '{"playmode": {"time": 1}}\n', *lines[7:]], "7: a playmode"),
         (lambda lines: [*lines, "{}\n"], "data after the closing"),

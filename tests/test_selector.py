@@ -10,9 +10,14 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
+from cornerfarm.common.campaign.loader import load_campaign
 from cornerfarm.common.errors import SelectionError, StoreError
-from cornerfarm.common.opponents.distributions import TeamDistribution
+from cornerfarm.common.messages import SelectQuery
+from cornerfarm.common.opponents.clustering import cluster_teams, dump_clusters
+from cornerfarm.common.opponents.distance import Distance, TeamMetric
+from cornerfarm.common.opponents.distributions import TeamDistribution, collect
 from cornerfarm.common.opponents.emd import GroundDistance
 from cornerfarm.common.opponents.partition import Block, Partition, default_partition
 from cornerfarm.coordinator.selector import (
@@ -20,12 +25,16 @@ from cornerfarm.coordinator.selector import (
     Member,
     Placement,
     place,
+    read_db,
     select,
+    select_query,
 )
+from cornerfarm.coordinator.store import Store
 
 from .rcgfixtures import StagedCorner, write_log
 
 PARTITION = default_partition()
+BLOCKS = TeamMetric(Distance.BLOCKS, PARTITION)
 PACKED = [(51.0, -3.0 + k * 0.6) for k in range(9)] + [(10.0, 0.0), (12.0, 5.0)]
 HIGH = [(41.0, y) for y in (-16.0, -13.0, -6.0, -3.0, 3.0, 6.0, 13.0, 16.0, -4.5)] + [
     (51.0, -4.5),
@@ -68,7 +77,7 @@ FORMATIONS = {
 def test_a_known_team_gets_its_clusters_formation(
     team: str, cluster: str, formation: str, path: str, hdi: tuple[float, float]
 ) -> None:
-    got = place(team, None, MEMBERS, ASSOCIATIONS, FORMATIONS, PARTITION)
+    got = place(team, None, MEMBERS, ASSOCIATIONS, FORMATIONS, BLOCKS)
     assert (got.cluster, got.formation, got.formation_path, got.hdi) == (
         cluster,
         formation,
@@ -81,7 +90,7 @@ def test_a_known_team_gets_its_clusters_formation(
 
 def test_an_unknown_team_joins_the_cluster_nearest_on_average() -> None:
     observed = TeamDistribution("New", 5, counts(NEAR_PACKED))
-    got = place("New", observed, MEMBERS, ASSOCIATIONS, FORMATIONS, PARTITION)
+    got = place("New", observed, MEMBERS, ASSOCIATIONS, FORMATIONS, BLOCKS)
     g = GroundDistance(PARTITION.ground_distance())
     to_c1 = np.mean([g.emd(observed.distribution, m.distribution) for m in MEMBERS[:2]])
     to_c2 = g.emd(observed.distribution, MEMBERS[2].distribution)
@@ -103,7 +112,7 @@ def test_an_unknown_team_joins_the_cluster_nearest_on_average() -> None:
 )
 def test_teams_that_cannot_be_placed(team: str, observed, message: str) -> None:
     with pytest.raises(SelectionError, match=message):
-        place(team, observed, MEMBERS, ASSOCIATIONS, FORMATIONS, PARTITION)
+        place(team, observed, MEMBERS, ASSOCIATIONS, FORMATIONS, BLOCKS)
 
 
 @pytest.mark.parametrize(("threshold", "beyond"), [(None, False), (0.1, True), (50.0, False)])
@@ -111,7 +120,7 @@ def test_a_placement_beyond_the_clustering_threshold_is_flagged(
     threshold: float | None, beyond: bool
 ) -> None:
     observed = TeamDistribution("New", 5, counts(NEAR_PACKED))
-    got = place("New", observed, MEMBERS, ASSOCIATIONS, FORMATIONS, PARTITION, threshold)
+    got = place("New", observed, MEMBERS, ASSOCIATIONS, FORMATIONS, BLOCKS, threshold)
     assert got.beyond_threshold is beyond
     assert ("farther than the clustering threshold" in got.describe()) is beyond
 
@@ -120,7 +129,7 @@ def test_the_nearest_cluster_needs_an_association() -> None:
     members = (Member("Lone", "c3", counts(PACKED)), *MEMBERS[2:3])
     observed = TeamDistribution("New", 2, counts(PACKED))
     with pytest.raises(SelectionError, match=r"cluster 'c3'.*status running: too few games"):
-        place("New", observed, members, ASSOCIATIONS, FORMATIONS, PARTITION)
+        place("New", observed, members, ASSOCIATIONS, FORMATIONS, BLOCKS)
 
 
 # --- the database and the command -------------------------------------------------------
@@ -274,11 +283,11 @@ def test_the_command_json_and_text(tmp_path: Path) -> None:
     assert result.returncode == 0, result.stderr
     answer = json.loads(result.stdout)
     assert answer["team"] == "New"
-    assert answer["placed_by"] == "nearest cluster by mean EMD to members"
+    assert answer["placed_by"] == "nearest cluster by mean distance to members"
     assert answer["formation_spec"] == FORMATIONS["F2"]
     assert answer["hdi"] == [0.20, 0.24]
     text = run_select("--db", "farm.db", "--log", "g.rcg", cwd=tmp_path).stdout
-    assert "nearest cluster by mean EMD to members" in text
+    assert "nearest cluster by mean distance to members" in text
     assert "HDI [0.200, 0.240]" in text
     assert "ratio 1.73" in text
 
@@ -287,4 +296,63 @@ def test_the_command_wants_a_team_or_a_log(tmp_path: Path) -> None:
     make_db(tmp_path / "farm.db")
     result = run_select("--db", "farm.db", cwd=tmp_path)
     assert result.returncode == 2
-    assert "--team NAME or --log" in result.stderr
+    assert "--team NAME, --log GAME.rcg or --live HOST:PORT" in result.stderr
+
+
+# --- a campaign clustered by positions --------------------------------------------------
+
+
+def positions_db(tmp_path: Path) -> Path:
+    """A real campaign database made from staged logs clustered by positions, with its
+    association table filled as a finished campaign's would be."""
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    write_log(logs / "1.rcg", [StagedCorner(PACKED)] * 2, right="PackA")
+    write_log(logs / "2.rcg", [StagedCorner(HIGH)] * 3, right="HighA")
+    collection = collect([logs], PARTITION)
+    clusters = cluster_teams(collection.teams, PARTITION, 3.0).clusters
+    assert clusters.distance is Distance.POSITIONS
+    dump_clusters(clusters, tmp_path / "clusters.yaml")
+    body = {
+        "campaign": "pos",
+        "formations": [{"name": "F1"}, {"name": "F2"}],
+        "backend": {"name": "synthetic"},
+        "clusters_from": "clusters.yaml",
+        "store": {"path": "farm.db"},
+        "opponents": [
+            {"name": n, "true_rates": {"F1": 0.2, "F2": 0.1}} for n in ("PackA", "HighA")
+        ],
+    }
+    (tmp_path / "campaign.yaml").write_text(yaml.safe_dump(body))
+    Store.create_or_resume(tmp_path / "farm.db", load_campaign(tmp_path / "campaign.yaml")).close()
+    with sqlite3.connect(tmp_path / "farm.db") as db:
+        for cluster in clusters.clusters:
+            formation = "F2" if "PackA" in cluster.team_names else "F1"
+            db.execute(
+                "INSERT OR REPLACE INTO association (cluster, formation, mean, games, status)"
+                " VALUES (?, ?, 0.3, 100, 'decided')",
+                (cluster.name, formation),
+            )
+    db.close()
+    return tmp_path / "farm.db"
+
+
+def test_a_positions_campaign_places_a_new_team_by_its_defenders(tmp_path: Path) -> None:
+    db = positions_db(tmp_path)
+    data = read_db(db)
+    assert data.distance is Distance.POSITIONS and data.support == 132
+    log = write_log(tmp_path / "new.rcg", [StagedCorner(NEAR_PACKED)], right="Newcomer")
+    got = select(db, log=log, us="Attack")
+    assert (got.team, got.formation, got.placed_by) == ("Newcomer", "F2", Placement.NEAREST)
+    assert got.distance == pytest.approx(np.hypot(0.5, 0.3), abs=1e-6)  # the whole shift
+
+
+def test_the_bus_query_places_by_corners_and_refuses_a_distribution(tmp_path: Path) -> None:
+    db = positions_db(tmp_path)
+    seen = [[(x + 0.2, y) for x, y in HIGH]] * 2
+    got = select_query(db, SelectQuery("Visitor", corners=[[list(p) for p in c] for c in seen]))
+    assert (got.formation, got.corners) == ("F1", 2)
+    assert got.distance == pytest.approx(0.2, abs=1e-6)
+    assert select_query(db, SelectQuery("PackA")).formation == "F2"  # a known team by name
+    with pytest.raises(SelectionError, match="send the positions of its corners"):
+        select_query(db, SelectQuery("Visitor", distribution=list(counts(HIGH))))

@@ -13,6 +13,7 @@ import pytest
 from cornerfarm.common.campaign.fingerprint import legacy_digest
 from cornerfarm.common.campaign.loader import example_path, load_campaign
 from cornerfarm.common.errors import StoreError
+from cornerfarm.coordinator.schema import SCHEMA_VERSION
 from cornerfarm.coordinator.store import JobCounts, Store
 
 from .farmkit import write_campaign
@@ -182,7 +183,7 @@ def test_a_schema_1_database_is_upgraded_on_resume(tmp_path: Path, campaign, cap
     with caplog.at_level("WARNING"):
         store = Store.create_or_resume(path, campaign)
     assert "schema 1 -> 2: 2 jobs" in caplog.text
-    assert store.meta("schema") == "3"
+    assert store.meta("schema") == str(SCHEMA_VERSION)
     assert store.meta("fingerprint") == campaign.fingerprint
     assert store.counts_by_state() == {"cancelled": 2, "failed": 1}
     given_up = store.conn.execute(
@@ -212,13 +213,31 @@ def test_a_schema_2_database_is_upgraded_to_turns_and_counted_rejections(
     conn.close()
     with caplog.at_level("WARNING"):
         store = Store.create_or_resume(path, campaign)
-    assert "schema 2 -> 3" in caplog.text and store.meta("schema") == "3"
+    assert "schema 2 -> 3" in caplog.text and store.meta("schema") == str(SCHEMA_VERSION)
     turns = store.conn.execute("SELECT cluster, turn FROM jobs ORDER BY seq").fetchall()
     assert turns == [("A", 0), ("A", 1), ("B", 0), ("A", 2)]
     assert [row.cluster for row in store.queued(4)] == ["A", "B", "A", "A"]
     with store.transaction():
         store.add_rejections([(2.0, "jobs", "41 more refused within the minute", 41)])
     assert store.rejection_count() == 42
+    store.close()
+
+
+def test_a_schema_3_database_gains_the_opponents_positions(
+    tmp_path: Path, campaign, caplog
+) -> None:
+    path = tmp_path / "s.db"
+    Store.create_or_resume(path, campaign).close()
+    conn = sqlite3.connect(path)
+    with conn:
+        conn.execute("ALTER TABLE opponents DROP COLUMN positions")
+        conn.execute("UPDATE meta SET value = '3' WHERE key = 'schema'")
+    conn.close()
+    with caplog.at_level("WARNING"):
+        store = Store.create_or_resume(path, campaign)
+    assert "schema 3 -> 4" in caplog.text and store.meta("schema") == "4"
+    columns = {row[1] for row in store.conn.execute("PRAGMA table_info(opponents)")}
+    assert "positions" in columns
     store.close()
 
 
@@ -229,7 +248,7 @@ def test_a_database_of_a_newer_schema_is_refused(tmp_path: Path, campaign) -> No
     with conn:
         conn.execute("UPDATE meta SET value = '99' WHERE key = 'schema'")
     conn.close()
-    with pytest.raises(StoreError, match=r"schema '99'.*schemas 1 to 3"):
+    with pytest.raises(StoreError, match=r"schema '99'.*schemas 1 to 4"):
         Store.create_or_resume(path, campaign)
 
 

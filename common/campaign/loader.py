@@ -142,6 +142,8 @@ class _Reader(ProblemReader):
             members=tuple(members),
             partition=None if clusters is None else clusters.partition.to_dict(),
             threshold=None if clusters is None else clusters.threshold,
+            distance=None if clusters is None else str(clusters.distance),
+            support=0 if clusters is None else clusters.support,
             source=self.source,
         )
         self.jobs_travel(campaign)
@@ -268,10 +270,21 @@ class _Reader(ProblemReader):
                     opponent.true_rates,
                     tuple(team.distribution),
                     team.corners,
+                    team.positions,
+                    team.position_error,
                 )
             )
         members = [
-            Opponent(t.name, c.name, {}, {}, tuple(t.distribution), t.corners)
+            Opponent(
+                t.name,
+                c.name,
+                {},
+                {},
+                tuple(t.distribution),
+                t.corners,
+                t.positions,
+                t.position_error,
+            )
             for c in clusters.clusters
             for t in c.teams
             if t.name not in played

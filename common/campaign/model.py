@@ -87,6 +87,9 @@ class Opponent:
     true_rates: dict[str, float] = field(default_factory=dict)
     distribution: tuple[float, ...] | None = None
     corners: int | None = None
+    positions: tuple[tuple[float, float], ...] = ()
+    """Its defenders' compressed positions, from the clusters file (for the Selector)."""
+    position_error: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -130,6 +133,9 @@ class Campaign:
     """Teams of the clusters file that are not played, kept for the Selector."""
     partition: dict[str, Any] | None = None
     threshold: float | None = None
+    distance: str | None = None
+    """The clusters file's distance between defences ("positions" or "blocks")."""
+    support: int = 0
     source: Path | None = None
     fingerprint: str = ""
     """Hash of what decides the campaign's results; a database of another is refused."""

@@ -1,8 +1,9 @@
-"""Hierarchical clustering of opponents by the EMD between their defending distributions.
+"""Hierarchical clustering of opponents by the distance between their defences.
 
-The distance between two teams is the exact EMD between their distributions (mean metres
-a defender moves, see common/opponents/emd.py). The matrix is exactly symmetric with a zero
-diagonal, as `squareform` needs. Clusters are what `linkage` + `fcluster(criterion=
+The distance between two teams is `distance.py`'s: by default Wasserstein-1 between
+their defenders' positions, else the paper's EMD between block histograms (either in
+mean metres a defender moves). The matrix is exactly symmetric with a zero diagonal, as
+`squareform` needs. Clusters are what `linkage` + `fcluster(criterion=
 "distance")` give: with complete linkage (the default) every pair of teams inside a
 cluster is within the threshold, so the threshold is "the maximum distance between
 clusters before merging" of the paper. Teams are sorted by name before clustering and
@@ -33,18 +34,21 @@ from cornerfarm.common.opponents.clusters_file import (  # noqa: F401 (the Clust
     DEFAULT_METHOD,
     DEFAULT_THRESHOLD,
     METHODS,
+    UNITS,
     Cluster,
     ClusterSet,
     clusters_to_dict,
     dump_clusters,
     load_clusters,
 )
+from cornerfarm.common.opponents.distance import DEFAULT_DISTANCE, Distance, TeamMetric
 from cornerfarm.common.opponents.distributions import TeamDistribution, Unplaced
-from cornerfarm.common.opponents.emd import GroundDistance
 from cornerfarm.common.opponents.partition import Partition
 
 PARALLEL_MIN_PAIRS = 20_000
-"""Below this many pairs the matrix is computed in-process (start-up costs more)."""
+"""Below this many pairs of the block EMD (about 0.1 ms each) the matrix is computed
+in-process (starting processes costs more); a W1 pair costs about ten times as much, so
+positions go parallel at a tenth of it."""
 
 
 @dataclass(frozen=True)
@@ -59,28 +63,28 @@ class Clustering:
 
 
 def distance_matrix(
-    distributions: Sequence[Sequence[float]], ground: np.ndarray, workers: int = 1
+    teams: Sequence[TeamDistribution], metric: TeamMetric, workers: int = 1
 ) -> np.ndarray:
-    """EMD between every pair: exactly symmetric, zero diagonal.
+    """The distance between every pair: exactly symmetric, zero diagonal.
 
     With `workers` > 1 and many pairs, rows are shared among that many processes.
     """
-    rows = [[float(v) for v in d] for d in distributions]
+    rows = metric.rows(teams)
     n = len(rows)
     matrix = np.zeros((n, n))
     pairs = n * (n - 1) // 2
-    if workers > 1 and pairs >= PARALLEL_MIN_PAIRS:
+    weight = 10 if metric.kind is Distance.POSITIONS else 1
+    if workers > 1 and pairs * weight >= PARALLEL_MIN_PAIRS:
         chunks = _balanced_chunks(n, workers * 4)
         with ProcessPoolExecutor(
-            max_workers=workers, initializer=_init_worker, initargs=(rows, ground)
+            max_workers=workers, initializer=_init_worker, initargs=(rows, metric)
         ) as pool:
             for chunk, values in zip(chunks, pool.map(_rows_worker, chunks), strict=True):
                 for i, row in zip(chunk, values, strict=True):
                     matrix[i, i + 1 :] = row
     else:
-        g = GroundDistance(ground)
         for i in range(n):
-            matrix[i, i + 1 :] = [g.emd(rows[i], rows[j]) for j in range(i + 1, n)]
+            matrix[i, i + 1 :] = [metric.pair(rows[i], rows[j]) for j in range(i + 1, n)]
     upper = np.triu(matrix, 1)
     return upper + upper.T
 
@@ -92,14 +96,14 @@ def default_workers() -> int:
 _WORKER_STATE: dict[str, Any] = {}
 
 
-def _init_worker(rows: list[list[float]], ground: np.ndarray) -> None:
+def _init_worker(rows: list[Any], metric: TeamMetric) -> None:
     _WORKER_STATE["rows"] = rows
-    _WORKER_STATE["ground"] = GroundDistance(ground)
+    _WORKER_STATE["metric"] = metric
 
 
 def _rows_worker(chunk: list[int]) -> list[list[float]]:
-    rows, g = _WORKER_STATE["rows"], _WORKER_STATE["ground"]
-    return [[g.emd(rows[i], rows[j]) for j in range(i + 1, len(rows))] for i in chunk]
+    rows, metric = _WORKER_STATE["rows"], _WORKER_STATE["metric"]
+    return [[metric.pair(rows[i], rows[j]) for j in range(i + 1, len(rows))] for i in chunk]
 
 
 def _balanced_chunks(n: int, parts: int) -> list[list[int]]:
@@ -118,8 +122,10 @@ def cluster_teams(
     method: str = DEFAULT_METHOD,
     unplaced: Sequence[Unplaced] = (),
     workers: int = 1,
+    distance: Distance | str = DEFAULT_DISTANCE,
 ) -> Clustering:
-    """Cluster teams by EMD; see the module docstring for the rules and the naming."""
+    """Cluster teams by `distance`; see the module docstring for the rules and naming."""
+    metric = TeamMetric(distance, partition)
     if not (isinstance(threshold, int | float) and math.isfinite(threshold) and threshold >= 0):
         raise InvalidInputError(f"threshold must be a finite number >= 0, got {threshold!r}")
     if method not in METHODS:
@@ -130,15 +136,7 @@ def cluster_teams(
     names = tuple(t.name for t in ordered)
     if len(set(names)) != len(names):
         raise InvalidInputError("each team may appear only once (pool its corners first)")
-    for team in ordered:
-        if len(team.distribution) != partition.size:
-            raise InvalidInputError(
-                f"team {team.name}: distribution has {len(team.distribution)} entries, "
-                f"the partition has {partition.size} blocks"
-            )
-    matrix = distance_matrix(
-        [t.distribution for t in ordered], partition.ground_distance(), workers
-    )
+    matrix = distance_matrix(ordered, metric, workers)
     if len(ordered) == 1:
         labels = np.array([1])
         tree = None
@@ -151,7 +149,15 @@ def cluster_teams(
     ranked = sorted(groups.values(), key=lambda g: (-len(g), g[0].name))
     clusters = tuple(Cluster(f"c{k}", tuple(group)) for k, group in enumerate(ranked, start=1))
     return Clustering(
-        ClusterSet(float(threshold), method, partition, clusters, tuple(unplaced)),
+        ClusterSet(
+            float(threshold),
+            method,
+            partition,
+            clusters,
+            tuple(unplaced),
+            metric.kind,
+            len(ordered[0].positions) if metric.kind is Distance.POSITIONS else 0,
+        ),
         names,
         matrix,
         tree,
@@ -181,8 +187,16 @@ def summary(clustering: Clustering) -> str:
     cs = clustering.clusters
     out = [
         f"{len(clustering.names)} team(s), {cs.method} linkage, threshold {cs.threshold:g} m "
-        f"(mean EMD per player): {len(cs.clusters)} cluster(s)"
+        f"({UNITS[cs.distance]}): {len(cs.clusters)} cluster(s)"
     ]
+    if cs.distance is Distance.POSITIONS:
+        teams = [t for c in cs.clusters for t in c.teams]
+        worst = max(teams, key=lambda t: t.position_error)
+        out.append(
+            f"  positions compressed to {cs.support} points a team; largest stated error "
+            f"{worst.position_error:.2f} m ({worst.name}): a distance is within the sum "
+            "of its two teams' errors of the uncompressed one"
+        )
     width = max(len(c.name) for c in cs.clusters)
     for cluster in cs.clusters:
         members = ", ".join(f"{t.name} ({t.corners})" for t in cluster.teams)

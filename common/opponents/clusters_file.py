@@ -1,7 +1,8 @@
 """The clusters file: the Clusterer's output, and what a campaign reads with `clusters_from:`.
 
-YAML, one team a line, distributions at full float precision. It always carries the
-partition, so a Selector can redo a distribution from a new log. Reading it reports
+YAML, one team a line, distributions and positions at full float precision. It always
+carries the partition and the distance with its support size, so a Selector can place a
+team from a new log the same way. Reading it reports
 every problem with the file, the line and the key. No scipy here: a worker or a
 campaign that reads a clusters file does not pay for the clustering.
 """
@@ -10,13 +11,19 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
 import yaml
 
 from cornerfarm.common.errors import ConfigError
-from cornerfarm.common.opponents.distributions import PLAYERS, TeamDistribution, Unplaced
+from cornerfarm.common.opponents.distributions import (
+    MASS_TOLERANCE,
+    PLAYERS,
+    TeamDistribution,
+    Unplaced,
+)
 from cornerfarm.common.opponents.partition import Partition, default_partition
 from cornerfarm.common.yamlsource import KeyPath, ProblemReader, load_with_lines
 
@@ -25,8 +32,32 @@ METHODS = ("complete", "average", "single", "weighted")
 DEFAULT_METHOD = "complete"
 DEFAULT_THRESHOLD = 3.0
 """Metres of mean EMD: two set-ups whose players stand 3 m apart on average are alike."""
-MASS_TOLERANCE = 1e-6
-CLUSTER_KEYS = {"threshold", "method", "partition", "clusters", "unplaced"}
+TEAM_KEYS = {"name", "corners", "distribution", "positions", "position_error"}
+CLUSTER_KEYS = {
+    "threshold",
+    "method",
+    "distance",
+    "support",
+    "partition",
+    "clusters",
+    "unplaced",
+}
+
+
+class Distance(StrEnum):
+    """Which distance between defences (`distance.py`)."""
+
+    POSITIONS = "positions"
+    BLOCKS = "blocks"
+
+
+DEFAULT_DISTANCE = Distance.POSITIONS
+LEGACY_DISTANCE = Distance.BLOCKS
+"""What a clusters file or a database that names no distance was made with."""
+UNITS = {
+    Distance.POSITIONS: "W1 between positions, m per defender",
+    Distance.BLOCKS: "EMD between blocks, m per player",
+}
 
 
 @dataclass(frozen=True)
@@ -50,6 +81,9 @@ class ClusterSet:
     partition: Partition
     clusters: tuple[Cluster, ...]
     unplaced: tuple[Unplaced, ...] = ()
+    distance: Distance = LEGACY_DISTANCE
+    support: int = 0
+    """Points of every team's compressed positions (0: none stored)."""
 
     def cluster_of(self, team: str) -> Cluster | None:
         for cluster in self.clusters:
@@ -63,6 +97,8 @@ def clusters_to_dict(cluster_set: ClusterSet) -> dict[str, Any]:
     return {
         "threshold": cluster_set.threshold,
         "method": cluster_set.method,
+        "distance": str(cluster_set.distance),
+        "support": cluster_set.support,
         "partition": {
             "blocks": [_Flow(block) for block in partition["blocks"]],
             "rest": _Flow(partition["rest"]),
@@ -70,15 +106,20 @@ def clusters_to_dict(cluster_set: ClusterSet) -> dict[str, Any]:
         "clusters": [
             {
                 "name": cluster.name,
-                "teams": [
-                    _Flow(name=t.name, corners=t.corners, distribution=list(t.distribution))
-                    for t in cluster.teams
-                ],
+                "teams": [_team_entry(t) for t in cluster.teams],
             }
             for cluster in cluster_set.clusters
         ],
         "unplaced": [_Flow(name=u.name, reason=u.reason) for u in cluster_set.unplaced],
     }
+
+
+def _team_entry(team: TeamDistribution) -> dict[str, Any]:
+    entry = _Flow(name=team.name, corners=team.corners, distribution=list(team.distribution))
+    if team.positions:
+        entry["position_error"] = team.position_error
+        entry["positions"] = [[x, y] for x, y in team.positions]
+    return entry
 
 
 class _Flow(dict[str, Any]):
@@ -114,6 +155,8 @@ def load_clusters(path: str | Path) -> ClusterSet:
 
 
 class _Reader(ProblemReader):
+    support = 0
+
     def cluster_set(self, data: Any) -> ClusterSet:
         if not isinstance(data, dict):
             raise ConfigError(f"{self.source}: expected a mapping with 'clusters'")
@@ -127,6 +170,18 @@ class _Reader(ProblemReader):
         if method not in METHODS:
             self.problem(("method",), f"expected one of {', '.join(METHODS)}, got {method!r}")
             method = DEFAULT_METHOD
+        distance = data.get("distance", LEGACY_DISTANCE)
+        if distance not in tuple(Distance):
+            known = ", ".join(d.value for d in Distance)
+            self.problem(("distance",), f"expected one of {known}, got {distance!r}")
+            distance = LEGACY_DISTANCE
+        support = data.get("support", 0)
+        if not isinstance(support, int) or isinstance(support, bool) or support < 0:
+            self.problem(("support",), f"expected a whole number >= 0, got {support!r}")
+            support = 0
+        if Distance(distance) is Distance.POSITIONS and support == 0:
+            self.problem(("support",), "distance 'positions' needs the teams' support size")
+        self.support = support
         partition = default_partition()
         if "partition" in data:
             try:
@@ -135,9 +190,20 @@ class _Reader(ProblemReader):
                 self.problems.extend(exc.problems)
         clusters = self.clusters(data.get("clusters"), partition)
         unplaced = self.unplaced(data.get("unplaced", []))
+        if Distance(distance) is Distance.POSITIONS:
+            for c_index, cluster in enumerate(clusters):
+                for team in cluster.teams:
+                    if not team.positions:
+                        self.problem(
+                            ("clusters", c_index, "teams"),
+                            f"team {team.name!r} has no positions, which distance "
+                            "'positions' needs",
+                        )
         if self.problems:
             raise ConfigError(self.problems)
-        return ClusterSet(float(threshold), method, partition, clusters, unplaced)
+        return ClusterSet(
+            float(threshold), method, partition, clusters, unplaced, Distance(distance), support
+        )
 
     def clusters(self, raw: Any, partition: Partition) -> tuple[Cluster, ...]:
         if not isinstance(raw, list):
@@ -176,8 +242,8 @@ class _Reader(ProblemReader):
         if not isinstance(raw, dict) or "name" not in raw:
             self.problem(key, "expected {name: TEXT, corners: N, distribution: [...]}")
             return None
-        for extra in sorted(set(raw) - {"name", "corners", "distribution"}):
-            self.problem((*key, extra), "unknown key; expected name, corners, distribution")
+        for extra in sorted(set(raw) - TEAM_KEYS):
+            self.problem((*key, extra), f"unknown key; expected one of {sorted(TEAM_KEYS)}")
         name = raw["name"]
         if not isinstance(name, str) or not name:
             self.problem((*key, "name"), f"expected a non-empty text, got {name!r}")
@@ -206,7 +272,33 @@ class _Reader(ProblemReader):
                 )
                 return None
             values = tuple(float(v) for v in distribution)
-        return TeamDistribution(name, corners, values)
+        points, error = self.positions(raw, key)
+        return TeamDistribution(name, corners, values, (), points, error)
+
+    def positions(
+        self, raw: dict[str, Any], key: KeyPath
+    ) -> tuple[tuple[tuple[float, float], ...], float]:
+        """A team's compressed positions and their error bound, checked (none: ())."""
+        points = raw.get("positions")
+        error = raw.get("position_error", 0.0)
+        if not _number(error) or error < 0:
+            self.problem((*key, "position_error"), f"expected a number >= 0, got {error!r}")
+            error = 0.0
+        if points is None:
+            return (), 0.0
+        if (
+            not isinstance(points, list)
+            or len(points) != self.support
+            or not all(
+                isinstance(p, list) and len(p) == 2 and all(_number(v) for v in p) for p in points
+            )
+        ):
+            self.problem(
+                (*key, "positions"),
+                f"expected {self.support} pairs [x, y] of numbers (the file's support)",
+            )
+            return (), 0.0
+        return tuple((float(x), float(y)) for x, y in points), float(error)
 
     def unplaced(self, raw: Any) -> tuple[Unplaced, ...]:
         if not isinstance(raw, list):

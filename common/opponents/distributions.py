@@ -10,7 +10,8 @@ attacker plays towards +x and the corner is on the y < 0 side.
 A team's distribution is the mean, over all the corner kicks it defended in all the
 logs read, of its block counts; it sums to 11. A corner defended by n != 11 players
 (a red card, a player lost) counts each player 11 / n times, so that all corners weigh
-the same.
+the same. Its positions are the same corners' defenders pooled and compressed
+(`positions.py`), for the partition-free distance.
 """
 
 from __future__ import annotations
@@ -23,7 +24,9 @@ from pathlib import Path
 import numpy as np
 
 from cornerfarm.common.errors import LogFormatError
+from cornerfarm.common.opponents import positions
 from cornerfarm.common.opponents.partition import Partition
+from cornerfarm.common.opponents.positions import MASS_TOLERANCE  # noqa: F401 (one for all)
 from cornerfarm.common.opponents.rcglog import (
     LogEvent,
     PlayModeChange,
@@ -53,6 +56,8 @@ class DefendedCorner:
     attacker: str
     positions: tuple[tuple[float, float], ...]
     """The defenders on the field, in the canonical corner frame."""
+    players: tuple[int, ...] = ()
+    """Their uniform numbers, in the same order."""
 
 
 @dataclass(frozen=True)
@@ -63,6 +68,10 @@ class TeamDistribution:
     corners: int
     distribution: tuple[float, ...]
     logs: tuple[str, ...] = ()
+    positions: tuple[tuple[float, float], ...] = ()
+    """Its defenders' positions compressed to equal-mass points (`positions.py`)."""
+    position_error: float = 0.0
+    """Metres per defender: the compression's stated error bound."""
 
 
 @dataclass(frozen=True)
@@ -124,10 +133,10 @@ def _corner(
     snapshot = frame.snapshot()
     sx = 1.0 if kicking == "l" else -1.0
     sy = sx if snapshot.ball[1] * sx <= 0 else -sx
-    positions = tuple(
-        (p.x * sx, p.y * sy) for p in snapshot.players if p.side == defending and p.on_field
-    )
-    return DefendedCorner(frame.source, frame.time, defender, attacker, positions)
+    on_field = [p for p in snapshot.players if p.side == defending and p.on_field]
+    positions = tuple((p.x * sx, p.y * sy) for p in on_field)
+    players = tuple(p.unum for p in on_field)
+    return DefendedCorner(frame.source, frame.time, defender, attacker, positions, players)
 
 
 def corner_counts(corner: DefendedCorner, partition: Partition) -> np.ndarray:
@@ -143,14 +152,50 @@ class _Tally:
     total: np.ndarray
     corners: int = 0
     logs: list[str] = field(default_factory=list)
+    seen: list[DefendedCorner] = field(default_factory=list)
+
+    def add(self, corner: DefendedCorner, partition: Partition) -> None:
+        self.total += corner_counts(corner, partition)
+        self.corners += 1
+        self.seen.append(corner)
+
+    def team(self, name: str, support: int) -> TeamDistribution:
+        return team_from_corners(name, self.seen, self.total / self.corners, support, self.logs)
 
 
-def collect(paths: Sequence[str | Path], partition: Partition) -> Collection:
+def team_from_corners(
+    name: str,
+    corners: Sequence[DefendedCorner],
+    distribution: np.ndarray | Partition,
+    support: int = positions.SUPPORT_POINTS,
+    logs: Sequence[str] = (),
+) -> TeamDistribution:
+    """A team's defence from its corners: `distribution` given, or counted over a
+    partition; positions pooled and compressed to `support` points."""
+    if isinstance(distribution, Partition):
+        distribution = sum(corner_counts(c, distribution) for c in corners) / len(corners)
+    compressed = positions.compress_team(
+        positions.pooled([c.positions for c in corners], [c.players for c in corners]), support
+    )
+    return TeamDistribution(
+        name,
+        len(corners),
+        tuple(float(v) for v in distribution),
+        tuple(logs),
+        tuple((float(x), float(y)) for x, y in compressed.points),
+        compressed.error,
+    )
+
+
+def collect(
+    paths: Sequence[str | Path], partition: Partition, support: int | None = None
+) -> Collection:
     """Read every log (directories: the logs inside) and pool each team's corners.
 
     A log that cannot be read is reported in `problems` and none of its corners is used;
     the others still are. Teams named in the logs without any defended corner kick are
-    reported in `unplaced`.
+    reported in `unplaced`. Each team's positions are compressed to `support` points
+    (`positions.support_for` the number of teams by default).
     """
     tallies: dict[str, _Tally] = {}
     seen: dict[str, int] = {}
@@ -164,8 +209,7 @@ def collect(paths: Sequence[str | Path], partition: Partition) -> Collection:
         try:
             for corner in defended_corners(_named(read_log(path), names)):
                 tally = per_log.setdefault(corner.defender, _Tally(np.zeros(partition.size)))
-                tally.total += corner_counts(corner, partition)
-                tally.corners += 1
+                tally.add(corner, partition)
         except LogFormatError as exc:
             problems.append(LogProblem(source, str(exc)))
             continue
@@ -176,13 +220,10 @@ def collect(paths: Sequence[str | Path], partition: Partition) -> Collection:
             pooled = tallies.setdefault(name, _Tally(np.zeros(partition.size)))
             pooled.total += tally.total
             pooled.corners += tally.corners
+            pooled.seen.extend(tally.seen)
             pooled.logs.append(source)
-    teams = tuple(
-        TeamDistribution(
-            name, t.corners, tuple(float(v) for v in t.total / t.corners), tuple(t.logs)
-        )
-        for name, t in sorted(tallies.items())
-    )
+    size = support if support is not None else positions.support_for(len(tallies))
+    teams = tuple(t.team(name, size) for name, t in sorted(tallies.items()))
     unplaced = tuple(
         Unplaced(name, f"{NO_CORNERS} in {count} log{'s' if count > 1 else ''}")
         for name, count in sorted(seen.items())

@@ -5,7 +5,8 @@ sum f_ij * d_ij, divided by the total mass (Rubner's definition): for two defend
 set-ups of 11 players it is the mean distance, in metres, that a player must move to
 turn one into the other.
 
-Because the ground distance is a metric (Euclidean between block centres), mass that
+Because the ground distance is a metric (Euclidean between block centres; checked, and
+the full problem solved by HiGHS when a matrix is not one), mass that
 both histograms hold in the same block stays there in some optimal flow; only the
 difference a - b is transported, which leaves a small transportation problem with
 disjoint supply and demand blocks. It is solved exactly by the transportation simplex
@@ -22,9 +23,8 @@ import numpy as np
 from scipy.optimize import linprog
 
 from cornerfarm.common.errors import InvalidInputError
+from cornerfarm.common.opponents.distributions import MASS_TOLERANCE
 
-MASS_TOLERANCE = 1e-9
-"""Relative difference of total masses accepted as equal (float round-off)."""
 MAX_PIVOTS_PER_CELL = 20
 """Pivots allowed per cell before handing the problem to HiGHS (guards degenerate cycling)."""
 
@@ -42,6 +42,8 @@ class GroundDistance:
         self.size = m.shape[0]
         self._rows = m.tolist()
         self._scale = float(m.max()) or 1.0
+        self.metric = is_metric(m)
+        """Whether the shortcut (shared mass stays put) is exact; else the full problem."""
 
     def emd(self, a: Sequence[float], b: Sequence[float]) -> float:
         """EMD between two histograms of equal total mass (see the module docstring)."""
@@ -49,6 +51,9 @@ class GroundDistance:
         total = sum(a_list)
         if total <= 0.0:
             return 0.0
+        if not self.metric:
+            scale = sum(b_list) / total
+            return _highs_cost(a_list, [v / scale for v in b_list], self._rows) / total
         eps = MASS_TOLERANCE * total
         supply: list[float] = []
         demand: list[float] = []
@@ -83,6 +88,17 @@ class GroundDistance:
                 f"histograms must have the same total mass, got {ta:.12g} and {tb:.12g}"
             )
         return a_list, b_list
+
+
+def is_metric(matrix: np.ndarray) -> bool:
+    """Zero diagonal, symmetric, and the triangle inequality (to round-off): what makes
+    moving only the difference a - b optimal."""
+    m = np.asarray(matrix, dtype=float)
+    tolerance = 1e-9 * (float(m.max()) or 1.0)
+    if np.any(np.abs(np.diag(m)) > tolerance) or np.any(np.abs(m - m.T) > tolerance):
+        return False
+    through = np.min(m[:, :, None] + m[None, :, :], axis=1)
+    return bool(np.all(m <= through + tolerance))
 
 
 def emd(

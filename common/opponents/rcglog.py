@@ -4,7 +4,11 @@ The reader yields play-mode changes, team-name changes and show frames in file o
 one line at a time, so a 6000-cycle log is read in constant memory. A show frame keeps
 its raw line and is decoded only on request (`ShowFrame.snapshot()`): finding corner
 kicks needs one frame in a few hundred. Gzip is recognised by its magic bytes, not by
-the file name. Any problem raises LogFormatError naming the file and the line.
+the file name. Any problem raises LogFormatError naming the file and the line, except
+at the very end: a log still being written, or cut by a crash, ends in a line without
+its newline, in a compressed stream without its end, or (JSON) without the closing
+']'. Such a log is read up to its last complete record, with a warning, so that its
+complete corners count.
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ from __future__ import annotations
 import gzip
 import io
 import json
+import logging
 import re
 import zlib
 from collections.abc import Iterator
@@ -21,6 +26,8 @@ from pathlib import Path
 from typing import IO
 
 from cornerfarm.common.errors import LogFormatError
+
+log = logging.getLogger(__name__)
 
 GZIP_MAGIC = b"\x1f\x8b"
 TEXT_VERSIONS = ("4", "5", "6")
@@ -149,12 +156,19 @@ def _numbered_lines(stream: IO[str], source: str) -> Iterator[tuple[int, str]]:
     try:
         for number, line in enumerate(stream, start=1):
             yield number, line
-    except EOFError as exc:
-        raise LogFormatError(
-            f"{source}:{number + 1}: the compressed log ends early (truncated file)"
-        ) from exc
+    except EOFError:
+        _ends_early(source, number + 1, "the compressed stream ends early")
     except (gzip.BadGzipFile, zlib.error) as exc:
         raise LogFormatError(f"{source}:{number + 1}: corrupt compressed data ({exc})") from exc
+
+
+def _ends_early(source: str, number: int, what: str) -> None:
+    log.warning(
+        "%s:%d: %s (a log still being written, or cut); read up to its last complete record",
+        source,
+        number,
+        what,
+    )
 
 
 def _first_line(lines: Iterator[tuple[int, str]], source: str) -> tuple[int, str] | None:
@@ -192,6 +206,9 @@ def _text_events(
         text = line.rstrip("\n\r")
         if not text:
             continue
+        if not line.endswith("\n") and not _complete(text):
+            _ends_early(source, number, "the last line is cut short")
+            return
         if text.startswith("(show "):
             if not text.endswith(")"):
                 raise _bad(source, number, "a (show ...) record cut short (truncated line)")
@@ -220,6 +237,11 @@ def _text_events(
                 raise _bad(source, number, "a record cut short (truncated line)")
         else:
             raise _bad(source, number, f"expected a (...) record, got {_excerpt(text)!r}")
+
+
+def _complete(text: str) -> bool:
+    """Whether a text record's parentheses close (a cut record's do not)."""
+    return text.startswith("(") and text.count("(") == text.count(")") and text.endswith(")")
 
 
 _BALL = re.compile(r"\(\(b\) (\S+) (\S+)")
@@ -258,6 +280,9 @@ def _json_events(
         text = item.strip().strip(",").strip()
         if not text:
             continue
+        if not item.endswith("\n") and text != "]" and not _json_complete(text):
+            _ends_early(source, item_number, "the last line is cut short")
+            return
         if text == "]":
             closed = True
             continue
@@ -292,7 +317,15 @@ def _json_events(
                 int(scores[1]),
             )
     if not closed:
-        raise _bad(source, number, "the JSON log has no closing ']' (truncated file)")
+        _ends_early(source, number, "the JSON log has no closing ']'")
+
+
+def _json_complete(text: str) -> bool:
+    try:
+        json.loads(text)
+    except json.JSONDecodeError:
+        return False
+    return True
 
 
 def _chain(

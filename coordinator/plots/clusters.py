@@ -16,6 +16,7 @@ from matplotlib.patches import Circle, Rectangle
 from scipy.cluster.hierarchy import dendrogram, leaves_list
 
 from cornerfarm.common.opponents.clustering import Clustering
+from cornerfarm.common.opponents.clusters_file import UNITS
 from cornerfarm.common.opponents.partition import (
     GOAL_AREA_HALF_WIDTH,
     GOAL_AREA_X,
@@ -57,7 +58,7 @@ def plot_dendrogram(clustering: Clustering, path: str | Path) -> Path:
             va="bottom",
             ha="right",
         )
-        ax.set_ylabel(f"{cs.method} linkage distance (mean EMD, m)")
+        ax.set_ylabel(f"{cs.method} linkage distance ({UNITS[cs.distance]})")
     ax.set_title(f"{len(clustering.names)} teams, {len(cs.clusters)} clusters")
     return _save(fig, path)
 
@@ -75,7 +76,7 @@ def plot_heatmap(clustering: Clustering, path: str | Path) -> Path:
     fig = Figure(figsize=(size + 1, size))
     ax = fig.subplots()
     image = ax.imshow(matrix, cmap="viridis_r")
-    fig.colorbar(image, ax=ax, label="EMD (mean metres per player)")
+    fig.colorbar(image, ax=ax, label=UNITS[clustering.clusters.distance])
     if len(names) <= 60:
         ax.set_xticks(range(len(names)), names, rotation=90, fontsize=8)
         ax.set_yticks(range(len(names)), names, fontsize=8)

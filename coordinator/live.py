@@ -1,0 +1,190 @@
+"""The Selector during a match: a monitor client of rcssserver that places the opponent
+after every corner kick it defends.
+
+`LivePlacer` is the pure part: each corner adds to its defending team's corners, and the
+team is placed again from all of them (a campaign opponent by name, as `place` does).
+`watch` is the I/O: it speaks the monitor protocol over UDP (`common/opponents/monitor.py`)
+and hands each corner, as soon as it is kicked, to the placer.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import logging
+import socket
+import threading
+import time
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+
+from cornerfarm.common.errors import BusError, SelectionError
+from cornerfarm.common.opponents.distributions import (
+    DefendedCorner,
+    defended_corners,
+    team_from_corners,
+)
+from cornerfarm.common.opponents.monitor import DISPBYE, DISPINIT, MonitorEvents
+from cornerfarm.common.opponents.positions import SUPPORT_POINTS
+from cornerfarm.common.opponents.rcglog import LogEvent, PlayModeChange
+from cornerfarm.coordinator.selector import Selection, SelectorData, place
+
+log = logging.getLogger(__name__)
+
+FIRST_REPLY_S = 10.0
+"""How long `watch` keeps asking a server that does not answer."""
+QUIET_S = 30.0
+"""A server silent this long is gone (the match ended, or it was killed)."""
+GAME_OVER = "time_over"
+
+
+@dataclass(frozen=True)
+class LivePlacement:
+    """One placement after a corner: the Selector's answer and what it came from."""
+
+    selection: Selection
+    corner: DefendedCorner
+    corners_seen: int
+    """Corners of this team seen so far in the match."""
+    kicked_at: float
+    """time.monotonic() when the monitor message with the kick arrived."""
+
+    def describe(self) -> str:
+        s = self.selection
+        where = (
+            f"{s.cluster} (known team)"
+            if s.distance is None
+            else f"{s.cluster} at {s.distance:.2f} m"
+            + (" (beyond the clustering threshold)" if s.beyond_threshold else "")
+        )
+        sure = f", posterior mean {s.mean:.3f}" if s.mean is not None else ""
+        return (
+            f"cycle {self.corner.time}: {s.team} defended corner {self.corners_seen}; "
+            f"cluster {where}; formation {s.formation}{sure}"
+        )
+
+    def to_dict(self) -> dict:
+        return {
+            **self.selection.to_dict(),
+            "cycle": self.corner.time,
+            "corners_seen": self.corners_seen,
+        }
+
+
+class LivePlacer:
+    """Corners in, placements out; see the module docstring."""
+
+    def __init__(self, data: SelectorData, team: str | None = None, us: str | None = None):
+        self.data = data
+        self.team = team
+        self.us = us
+        self.seen: dict[str, list[DefendedCorner]] = {}
+        self.known = {m.name for m in data.members}
+
+    def watched(self, defender: str) -> bool:
+        return (self.team is None or defender == self.team) and defender != self.us
+
+    def corner(self, corner: DefendedCorner, kicked_at: float) -> LivePlacement | None:
+        """The placement of the corner's defending team, if it is watched and can be
+        placed (a team the Selector cannot place is logged, and watched on)."""
+        if not self.watched(corner.defender) or not corner.positions:
+            return None
+        corners = self.seen.setdefault(corner.defender, [])
+        corners.append(corner)
+        name = corner.defender
+        observed = None
+        if name not in self.known:
+            support = self.data.support or SUPPORT_POINTS
+            observed = team_from_corners(name, corners, self.data.partition, support)
+        d = self.data
+        try:
+            selection = place(
+                name, observed, d.members, d.associations, d.formations, d.metric, d.threshold
+            )
+        except SelectionError as exc:
+            log.warning("live: %s after corner %d: %s", name, len(corners), exc)
+            return None
+        return LivePlacement(selection, corner, len(corners), kicked_at)
+
+
+def watch(
+    host: str,
+    port: int,
+    placer: LivePlacer,
+    on_placement: Callable[[LivePlacement], None],
+    *,
+    stop: threading.Event | None = None,
+    first_reply_s: float = FIRST_REPLY_S,
+    quiet_s: float = QUIET_S,
+) -> int:
+    """Watch one match until it ends (time over, the server silent `quiet_s`, or `stop`);
+    returns the corners placed. BusError when no server answers at host:port."""
+    stop = stop or threading.Event()
+    arrivals: list[float] = []
+    placed = 0
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.settimeout(0.2)
+        server = _connect(sock, host, port, first_reply_s, stop)
+        log.info("live: watching the match on %s:%d as a monitor", host, port)
+        try:
+            events = _events(sock, server, quiet_s, stop, arrivals)
+            for corner in defended_corners(events):
+                placement = placer.corner(corner, arrivals[-1])
+                if placement is not None:
+                    placed += 1
+                    on_placement(placement)
+        finally:
+            with contextlib.suppress(OSError):
+                sock.sendto(DISPBYE, server[0])
+    return placed
+
+
+def _connect(
+    sock: socket.socket, host: str, port: int, patience: float, stop: threading.Event
+) -> list[tuple[str, int]]:
+    """Send dispinit until the server answers; returns [its address] (it answers from a
+    port of its own for this monitor), kept in a list so that it may change."""
+    deadline = time.monotonic() + patience
+    while not stop.is_set():
+        try:
+            sock.sendto(DISPINIT, (host, port))
+            _, address = sock.recvfrom(65536)
+            return [address]
+        except TimeoutError:
+            if time.monotonic() > deadline:
+                break
+        except OSError as exc:  # e.g. ECONNREFUSED from a port nobody holds
+            if time.monotonic() > deadline:
+                raise BusError(f"no rcssserver at {host}:{port}: {exc}") from exc
+            time.sleep(0.2)
+    raise BusError(
+        f"no rcssserver answered at {host}:{port} within {patience:g} s (is it running, "
+        "and is this its player port?)"
+    )
+
+
+def _events(
+    sock: socket.socket,
+    server: list[tuple[str, int]],
+    quiet_s: float,
+    stop: threading.Event,
+    arrivals: list[float],
+) -> Iterator[LogEvent]:
+    parser = MonitorEvents(f"monitor {server[0][0]}:{server[0][1]}")
+    last = time.monotonic()
+    while not stop.is_set():
+        try:
+            data, address = sock.recvfrom(65536)
+        except TimeoutError:
+            if time.monotonic() - last > quiet_s:
+                log.info("live: the server has been silent for %g s; the match is over", quiet_s)
+                return
+            continue
+        last = time.monotonic()
+        server[0] = address
+        arrivals.append(last)
+        del arrivals[:-1]
+        for event in parser.feed(data):
+            yield event
+            if isinstance(event, PlayModeChange) and event.mode == GAME_OVER:
+                log.info("live: time over")
+                return

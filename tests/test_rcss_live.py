@@ -1,0 +1,151 @@
+"""The live Selector on a real rcssserver match (skipped when rcssserver or the logs are absent).
+
+A real corner-kick game with helios-base teams is played by the worker's rcss backend;
+`cornerfarm select --live` watches it as a monitor, and so does the test, which notes
+when each corner kick is taken. The opponent (its defence staged with the HighA set-up,
+under a team name the campaign does not know) must be placed after every corner, in
+HighA's cluster, within one second of the kick.
+"""
+
+from __future__ import annotations
+
+import json
+import socket
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from cornerfarm.common.campaign.loader import load_campaign
+from cornerfarm.common.opponents.clustering import cluster_teams, dump_clusters
+from cornerfarm.common.opponents.distributions import collect
+from cornerfarm.common.opponents.monitor import DISPINIT, MonitorEvents
+from cornerfarm.common.opponents.partition import default_partition
+from cornerfarm.common.opponents.rcglog import PlayModeChange
+from cornerfarm.coordinator.store import Store
+from cornerfarm.worker.rcss.backend import RcssBackend
+from cornerfarm.worker.rcss.ports import lease_ports
+from tests import rcsskit
+
+from .test_rcglog import rcg_dir
+
+PARAMS, WHY = rcsskit.find_rcss()
+LOGS = rcg_dir()
+pytestmark = [
+    pytest.mark.rcss,
+    pytest.mark.skipif(PARAMS is None, reason=WHY),
+    pytest.mark.skipif(LOGS is None, reason="real logs absent (../shared/rcg)"),
+]
+CORNERS = 3
+
+
+def campaign_db(tmp: Path) -> tuple[Path, str]:
+    """A campaign database whose clusters come from the real trainer logs; returns it and
+    HighA's cluster."""
+    logs = sorted(LOGS.glob("F1__*.rcg.gz"))  # type: ignore[union-attr]
+    collection = collect(logs, default_partition())
+    clusters = cluster_teams(collection.teams, default_partition(), 3.0).clusters
+    dump_clusters(clusters, tmp / "clusters.yaml")
+    names = {c.name: c.team_names for c in clusters.clusters}
+    high = next(c for c, teams in names.items() if "HighA" in teams)
+    body = {
+        "campaign": "live",
+        "formations": [{"name": "F1"}, {"name": "F2"}],
+        "backend": {"name": "synthetic"},
+        "clusters_from": "clusters.yaml",
+        "store": {"path": "farm.db"},
+        "opponents": [
+            {"name": t, "true_rates": {"F1": 0.2, "F2": 0.1}}
+            for teams in names.values()
+            for t in teams
+        ],
+    }
+    (tmp / "campaign.yaml").write_text(yaml.safe_dump(body))
+    store = Store.create_or_resume(tmp / "farm.db", load_campaign(tmp / "campaign.yaml"))
+    store.close()
+    with __import__("sqlite3").connect(tmp / "farm.db") as db:
+        for cluster in names:
+            db.execute(
+                "INSERT OR REPLACE INTO association (cluster, formation, mean, games, status)"
+                " VALUES (?, ?, ?, ?, ?)",
+                (cluster, "F1" if cluster == high else "F2", 0.3, 100, "decided"),
+            )
+    return tmp / "farm.db", high
+
+
+def watch_kicks(port: int, kicks: list[float], stop: threading.Event) -> None:
+    """The test's own monitor: the time each corner kick is taken (play_on after a corner)."""
+    parser = MonitorEvents()
+    corner = False
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.settimeout(0.2)
+        server = None
+        while not stop.is_set():
+            try:
+                if server is None:
+                    sock.sendto(DISPINIT, ("127.0.0.1", port))
+                data, server = sock.recvfrom(65536)
+            except (TimeoutError, ConnectionRefusedError):
+                continue
+            now = time.monotonic()
+            for event in parser.feed(data):
+                if isinstance(event, PlayModeChange):
+                    if corner and event.mode == "play_on":
+                        kicks.append(now)
+                    corner = event.mode.startswith("corner_kick")
+
+
+def test_the_live_selector_places_the_opponent_after_every_corner(tmp_path: Path) -> None:
+    db, high = campaign_db(tmp_path)
+    with lease_ports(30000) as lease:  # a free triple, released for the game to take
+        port = lease.triple.port
+    _, theirs = rcsskit.formation_dirs()
+    job = rcsskit.job(
+        {**PARAMS, "port_base": port},  # type: ignore[dict-item]
+        corners=CORNERS,
+        opponent_spec={"name": "HighA", "team": "Stranger", "formation_dir": str(theirs)},
+    )
+    live = subprocess.Popen(
+        [sys.executable, "-m", "cornerfarm.cli.main", "select", "--db", str(db),
+         "--live", f"127.0.0.1:{port}", "--us", "Attack", "--print", "json"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    printed: list[tuple[float, dict]] = []
+    reader = threading.Thread(
+        target=lambda: printed.extend(
+            (time.monotonic(), json.loads(line))
+            for line in live.stdout  # type: ignore[union-attr]
+        ),
+        daemon=True,
+    )
+    reader.start()
+    kicks: list[float] = []
+    stop = threading.Event()
+    monitor = threading.Thread(target=watch_kicks, args=(port, kicks, stop), daemon=True)
+    monitor.start()
+    try:
+        outcome = RcssBackend().play(job, tmp_path / "game")
+    finally:
+        stop.set()
+        monitor.join(5)
+        live.terminate()
+        _, err = live.communicate(timeout=20)
+        reader.join(5)
+    assert outcome.n == CORNERS
+    assert "watching 127.0.0.1" in err, err
+    assert len(printed) == CORNERS, (printed, err)
+    assert len(kicks) >= CORNERS, kicks
+    print(
+        "kick to printed placement, s:",
+        [round(at - kicks[k], 3) for k, (at, _) in enumerate(printed)],
+    )
+    for k, (at, answer) in enumerate(printed):
+        assert answer["team"] == "Stranger"
+        assert answer["corners_seen"] == k + 1
+        assert answer["placed_by"] == "nearest cluster by mean distance to members"
+        assert answer["cluster"] == high and answer["formation"] == "F1"
+        assert at - kicks[k] < 1.0, (at - kicks[k], k)
