@@ -207,7 +207,14 @@ def bench_matrix(sizes: list[int], workers: int, sources: list[list[DefendedCorn
         made = time.perf_counter() - start
         pairs = n * (n - 1) // 2
         print(f"{n:5d} teams, {pairs:7d} pairs (teams made and compressed in {made:5.2f} s):")
-        for kind in kinds:
+        runs = [(kind, teams, kind.value) for kind in kinds]
+        if sources:  # the histograms of earlier runs, for a figure comparable with them
+            histograms = [
+                TeamDistribution(f"t{i}", 1, tuple(d))
+                for i, d in enumerate(random_distributions(n, seed=n))
+            ]
+            runs.append((Distance.BLOCKS, histograms, "blocks (random histograms)"))
+        for kind, teams, name in runs:
             metric = TeamMetric(kind, partition)
             timings = {}
             weight = 10 if kind is Distance.POSITIONS else 1
@@ -225,7 +232,7 @@ def bench_matrix(sizes: list[int], workers: int, sources: list[list[DefendedCorn
             )
             support = f", {len(teams[0].positions)} points" if kind is Distance.POSITIONS else ""
             print(
-                f"  {kind.value:9s}{support:12s} matrix {parts}; linkage + fcluster "
+                f"  {name:28s}{support:12s} matrix {parts}; linkage + fcluster "
                 f"{clustering * 1e3:6.1f} ms ({labels.max()} clusters at 3 m)",
                 flush=True,
             )

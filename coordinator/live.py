@@ -98,7 +98,14 @@ class LivePlacer:
         d = self.data
         try:
             selection = place(
-                name, observed, d.members, d.associations, d.formations, d.metric, d.threshold
+                name,
+                observed,
+                d.members,
+                d.associations,
+                d.formations,
+                d.metric,
+                d.threshold,
+                d.estimates,
             )
         except SelectionError as exc:
             log.warning("live: %s after corner %d: %s", name, len(corners), exc)

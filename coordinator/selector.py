@@ -19,7 +19,7 @@ import json
 import math
 import sqlite3
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 from pathlib import Path
 from typing import Any
@@ -41,6 +41,7 @@ from cornerfarm.common.opponents.distributions import (
 )
 from cornerfarm.common.opponents.partition import Partition, default_partition
 from cornerfarm.common.opponents.positions import SUPPORT_POINTS
+from cornerfarm.common.stats.pooling import TeamEstimate, pool
 
 FORMATION_PATH_KEYS = ("formation_dir", "formation_file")
 """Keys of a formation's spec that `--print formation-dir` prints (the first present)."""
@@ -51,6 +52,13 @@ class Placement(StrEnum):
 
     KNOWN = "known team"
     NEAREST = "nearest cluster by mean distance to members"
+
+
+class Evidence(StrEnum):
+    """What decided a known team's formation."""
+
+    CLUSTER = "its cluster's games"
+    TEAM = "its own games, pooled with its cluster's"
 
 
 @dataclass(frozen=True)
@@ -116,6 +124,10 @@ class Selection:
     threshold: float | None = None
     """The clustering threshold (m) when the campaign stored one: a placement farther than
     this joins a cluster the opponent would not have been merged into."""
+    evidence: Evidence = Evidence.CLUSTER
+    pooled: tuple[tuple[str, float, int], ...] = ()
+    """A known team with games of its own: (formation, pooled mean, its corner kicks),
+    best first (`common/stats/pooling.py`)."""
 
     @property
     def beyond_threshold(self) -> bool:
@@ -154,6 +166,8 @@ class Selection:
             "reason": self.reason,
             "threshold": self.threshold,
             "beyond_threshold": self.beyond_threshold,
+            "evidence": str(self.evidence),
+            "pooled": [{"formation": f, "mean": m, "corner_kicks": n} for f, m, n in self.pooled],
         }
 
     def describe(self) -> str:
@@ -184,6 +198,9 @@ class Selection:
         if self.games is not None:
             sure.append(f"{self.games} games")
         lines.append("success    " + (", ".join(sure) or "no estimate stored"))
+        if self.pooled:
+            pooled = ", ".join(f"{f} {m:.3f} ({n} kicks)" for f, m, n in self.pooled)
+            lines.append(f"decided by {self.evidence}: pooled means {pooled}")
         status = self.status + (f" ({self.reason})" if self.reason else "")
         if status:
             lines.append(f"status     {status}")
@@ -198,16 +215,20 @@ def place(
     formations: Mapping[str, Mapping[str, Any]],
     metric: TeamMetric,
     threshold: float | None = None,
+    estimates: Mapping[tuple[str, str], TeamEstimate] | None = None,
 ) -> Selection:
     """Place `team` (by name, else by its `observed` defence) and give its formation.
 
     `threshold` (the clustering threshold, if known) only marks a far placement.
+    `estimates` (a campaign's `pooling.pool`): a known team with games of its own gets
+    the formation its pooled estimates put first, which may not be its cluster's.
     """
     by_name = {m.name: m for m in members}
     if team in by_name:
-        return _with_formation(
+        chosen = _with_formation(
             team, by_name[team].cluster, Placement.KNOWN, associations, formations
         )
+        return _pooled(chosen, estimates or {}, formations, associations)
     if observed is None:
         raise SelectionError(
             f"unknown team {team!r}: it is not one of the {len(by_name)} opponents of the "
@@ -253,6 +274,37 @@ def nearest_clusters(
             raise SelectionError(f"opponent {member.name!r}: stored defence: {exc}") from exc
     means = ((cluster, math.fsum(d) / len(d)) for cluster, d in sums.items())
     return tuple(sorted(means, key=lambda item: (item[1], item[0])))
+
+
+def _pooled(
+    selection: Selection,
+    estimates: Mapping[tuple[str, str], TeamEstimate],
+    formations: Mapping[str, Mapping[str, Any]],
+    associations: Sequence[Association],
+) -> Selection:
+    """The known team's formation by its pooled estimates, when it has games of its own."""
+    mine = [e for (team, _), e in estimates.items() if team == selection.team]
+    if not any(e.n for e in mine):
+        return selection
+    ranked = sorted(mine, key=lambda e: (-e.mean, e.formation))
+    pooled = tuple((e.formation, e.mean, e.n) for e in ranked)
+    best = ranked[0]
+    if best.formation == selection.formation:
+        return replace(selection, pooled=pooled)
+    spec = formations.get(best.formation, {"name": best.formation})
+    return replace(
+        selection,
+        formation=best.formation,
+        formation_spec_json=json.dumps(dict(spec), sort_keys=True),
+        mean=best.mean,
+        hdi=None,
+        ratio=None,
+        games=None,
+        status="",
+        reason=f"the cluster's formation is {selection.formation}",
+        evidence=Evidence.TEAM,
+        pooled=pooled,
+    )
 
 
 def _with_formation(
@@ -301,6 +353,9 @@ class SelectorData:
     """meta 'threshold', when the campaign stored the clustering threshold."""
     distance: Distance = LEGACY_DISTANCE
     """meta 'distance': how the clusters file placed teams."""
+    estimates: Mapping[tuple[str, str], TeamEstimate] = field(default_factory=dict)
+    """Known teams' pooled estimates (`pooling.pool`)."""
+    pooling_strength: float | None = None
 
     @property
     def support(self) -> int | None:
@@ -371,7 +426,41 @@ def _read_tables(connection: sqlite3.Connection, path: Path) -> SelectorData:
             distance = Distance(row[0])
         except ValueError as exc:
             raise StoreError(f"{path}: meta['distance'] is unknown: {row[0]!r}") from exc
-    return SelectorData(members, associations, formations, partition, threshold, distance)
+    kappa, estimates = _pooled_estimates(connection, path, members)
+    return SelectorData(
+        members, associations, formations, partition, threshold, distance, estimates, kappa
+    )
+
+
+def _pooled_estimates(
+    connection: sqlite3.Connection, path: Path, members: Sequence[Member]
+) -> tuple[float | None, dict[tuple[str, str], TeamEstimate]]:
+    """The played teams' games pooled with their clusters' (none without a ledger)."""
+    tables = {row[0] for row in connection.execute("SELECT name FROM sqlite_master")}
+    if not {"ledger", "posteriors"} <= tables:
+        return None, {}
+    row = connection.execute("SELECT value FROM meta WHERE key = 'prior'").fetchone()
+    prior = tuple(_json_value(row[0], path, "meta['prior']", list)) if row else (2.0, 2.0)
+    clusters = {m.name: m.cluster for m in members}
+    cluster_counts = {
+        (c, f): (int(n), int(k))
+        for c, f, n, k in connection.execute("SELECT cluster, formation, n, k FROM posteriors")
+    }
+    team_counts = {
+        (o, f): (int(n), int(k))
+        for c, o, f, n, k in connection.execute(
+            "SELECT cluster, opponent, formation, SUM(n), SUM(k) FROM ledger"
+            " GROUP BY cluster, opponent, formation"
+        )
+        if clusters.get(o) == c
+    }
+    played = {t: c for t, c in clusters.items() if any(o == t for o, _ in team_counts)}
+    if not played:
+        return None, {}
+    try:
+        return pool((float(prior[0]), float(prior[1])), played, cluster_counts, team_counts)
+    except InvalidInputError as exc:
+        raise StoreError(f"{path}: the ledger and the posteriors disagree: {exc}") from exc
 
 
 def _member(
@@ -423,7 +512,7 @@ def select(
     data = read_db(db_path)
     known = {m.name for m in data.members}
     if team is not None and (log is None or team in known):
-        return place(team, None, data.members, data.associations, data.formations, data.metric)
+        return _place_known(team, data)
     if log is None:
         raise SelectionError("name the opponent (team) or give a game log it played (log)")
     collection = collect([log], data.partition, data.support)
@@ -441,7 +530,7 @@ def select(
             )
         team = theirs[0]
         if team in known:
-            return place(team, None, data.members, data.associations, data.formations, data.metric)
+            return _place_known(team, data)
     if team not in observed:
         reason = (
             "defends no corner kick in it"
@@ -460,14 +549,24 @@ def select(
     )
 
 
+def _place_known(team: str, data: SelectorData) -> Selection:
+    return place(
+        team,
+        None,
+        data.members,
+        data.associations,
+        data.formations,
+        data.metric,
+        estimates=data.estimates,
+    )
+
+
 def select_query(db_path: str | Path, query: SelectQuery) -> Selection:
     """The bus Selector: a team by name, else placed by the defence the query carries
     (its defenders' positions at one or more corners, or its block distribution)."""
     data = read_db(db_path)
     if query.team in {m.name for m in data.members} or not (query.corners or query.distribution):
-        return place(
-            query.team, None, data.members, data.associations, data.formations, data.metric
-        )
+        return _place_known(query.team, data)
     return place(
         query.team,
         observed_defence(query, data),

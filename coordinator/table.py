@@ -32,6 +32,9 @@ PER_TEAM_COLUMNS = (
     "best_hdi_hi",
     "ratio",
     "games",
+    "selected_pooled",
+    "best_pooled",
+    "pooled_choice",
 )
 
 
@@ -95,13 +98,25 @@ def association_table(store: Store, mass: float = 0.95) -> dict[str, Any]:
 
 
 def per_team_table(store: Store, mass: float = 0.95) -> dict[str, Any]:
-    """Teams whose own best formation differs from their cluster's (the paper's Table 2).
+    """Teams whose own best formation differs from their cluster's (the paper's Table 2),
+    with the pooled estimates beside the raw ones.
 
-    Per-team posteriors come straight from the ledger (every game names its opponent).
+    Per-team posteriors come straight from the ledger (every game names its opponent);
+    the pooled ones are `common/stats/pooling.py`'s (the pooling strength in `kappa`).
+    A team is listed when its own best, or its pooled choice, is not its cluster's.
     """
+    from cornerfarm.common.stats.pooling import pool  # scipy only when a table is built
+
     prior = _prior(store)
     selected = {row["cluster"]: row["formation"] for row in association_table(store, mass)["rows"]}
     sums = store.per_team_sums()
+    teams = dict(store.opponents())
+    kappa, pooled = pool(
+        prior,
+        teams,
+        {key: (n, k) for key, (_, n, k) in store.posteriors().items()},
+        {(o, f): (n, k) for (c, o, f), (_, n, k) in sums.items() if teams.get(o) == c},
+    )
     rows: list[dict[str, Any]] = []
     for team, cluster in store.opponents():
         arms = {
@@ -113,7 +128,9 @@ def per_team_table(store: Store, mass: float = 0.95) -> dict[str, Any]:
             continue
         best = max(arms, key=lambda f, arms=arms: arms[f].mean)
         chosen = selected[cluster]
-        if best == chosen:
+        mine_pooled = {f: e.mean for (t, f), e in pooled.items() if t == team}
+        choice = min(mine_pooled, key=lambda f: (-mine_pooled[f], f))
+        if best == chosen and choice == chosen:
             continue
         mine = arms.get(chosen) or _summary(prior, (0, 0, 0), mass)
         theirs = arms[best]
@@ -131,9 +148,12 @@ def per_team_table(store: Store, mass: float = 0.95) -> dict[str, Any]:
                 "best_hdi_hi": theirs.hdi[1],
                 "ratio": theirs.mean / mine.mean,
                 "games": sum(p.games for p in arms.values()),
+                "selected_pooled": mine_pooled.get(chosen),
+                "best_pooled": mine_pooled.get(best),
+                "pooled_choice": choice,
             }
         )
-    return {"campaign": store.meta("campaign"), "rows": rows}
+    return {"campaign": store.meta("campaign"), "kappa": kappa, "rows": rows}
 
 
 def _summary(
