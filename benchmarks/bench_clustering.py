@@ -230,7 +230,7 @@ def bench_matrix(sizes: list[int], workers: int, sources: list[list[DefendedCorn
                 f"{w} process(es) {t:7.2f} s ({t / pairs * 1e6:4.0f} us/pair)"
                 for w, t in timings.items()
             )
-            support = f", {len(teams[0].positions)} points" if kind is Distance.POSITIONS else ""
+            support = f"{len(teams[0].positions)} points" if kind is Distance.POSITIONS else ""
             print(
                 f"  {name:28s}{support:12s} matrix {parts}; linkage + fcluster "
                 f"{clustering * 1e3:6.1f} ms ({labels.max()} clusters at 3 m)",

@@ -20,6 +20,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from cornerfarm.common.bus import BusConfig, open_session
 from cornerfarm.common.campaign.loader import load_campaign
 from cornerfarm.common.opponents.clustering import cluster_teams, dump_clusters
 from cornerfarm.common.opponents.distributions import collect
@@ -31,6 +32,7 @@ from cornerfarm.worker.rcss.backend import RcssBackend
 from cornerfarm.worker.rcss.ports import lease_ports
 from tests import rcsskit
 
+from .farmkit import free_port
 from .test_rcglog import rcg_dir
 
 PARAMS, WHY = rcsskit.find_rcss()
@@ -109,9 +111,19 @@ def test_the_live_selector_places_the_opponent_after_every_corner(tmp_path: Path
         corners=CORNERS,
         opponent_spec={"name": "HighA", "team": "Stranger", "formation_dir": str(theirs)},
     )
+    bus_port = free_port()
+    router = open_session(BusConfig(mode="router", listen=(f"tcp/127.0.0.1:{bus_port}",)))
+    published: list[dict] = []
+    subscriber = router.declare_subscriber(
+        "cornerfarm/select/live/*",
+        lambda sample: published.append(
+            {"key": str(sample.key_expr), **json.loads(sample.payload.to_bytes())}
+        ),
+    )
     live = subprocess.Popen(
         [sys.executable, "-m", "cornerfarm.cli.main", "select", "--db", str(db),
-         "--live", f"127.0.0.1:{port}", "--us", "Attack", "--print", "json"],
+         "--live", f"127.0.0.1:{port}", "--us", "Attack", "--print", "json",
+         "--connect", f"tcp/127.0.0.1:{bus_port}"],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     printed: list[tuple[float, dict]] = []
@@ -135,6 +147,8 @@ def test_the_live_selector_places_the_opponent_after_every_corner(tmp_path: Path
         live.terminate()
         _, err = live.communicate(timeout=20)
         reader.join(5)
+        subscriber.undeclare()
+        router.close()
     assert outcome.n == CORNERS
     assert "watching 127.0.0.1" in err, err
     assert len(printed) == CORNERS, (printed, err)
@@ -149,3 +163,6 @@ def test_the_live_selector_places_the_opponent_after_every_corner(tmp_path: Path
         assert answer["placed_by"] == "nearest cluster by mean distance to members"
         assert answer["cluster"] == high and answer["formation"] == "F1"
         assert at - kicks[k] < 1.0, (at - kicks[k], k)
+    assert [(b["key"], b["corners_seen"]) for b in published] == [
+        ("cornerfarm/select/live/Stranger", k) for k in range(1, CORNERS + 1)
+    ]
