@@ -18,22 +18,18 @@ import time
 from pathlib import Path
 
 import pytest
-import yaml
 
 from cornerfarm.common.bus import BusConfig, open_session
-from cornerfarm.common.campaign.loader import load_campaign
-from cornerfarm.common.opponents.clustering import cluster_teams, dump_clusters
-from cornerfarm.common.opponents.distributions import collect
 from cornerfarm.common.opponents.monitor import DISPINIT, MonitorEvents
-from cornerfarm.common.opponents.partition import default_partition
 from cornerfarm.common.opponents.rcglog import PlayModeChange
-from cornerfarm.coordinator.store import Store
+from cornerfarm.coordinator.selector import read_db
 from cornerfarm.worker.rcss.backend import RcssBackend
 from cornerfarm.worker.rcss.ports import lease_ports
 from tests import rcsskit
 
 from .farmkit import free_port
 from .test_rcglog import rcg_dir
+from .test_selector import campaign_db
 
 PARAMS, WHY = rcsskit.find_rcss()
 LOGS = rcg_dir()
@@ -45,38 +41,12 @@ pytestmark = [
 CORNERS = 3
 
 
-def campaign_db(tmp: Path) -> tuple[Path, str]:
-    """A campaign database whose clusters come from the real trainer logs; returns it and
-    HighA's cluster."""
+def trainer_campaign_db(tmp: Path) -> tuple[Path, str]:
+    """A campaign database whose clusters come from the real trainer logs (HighA's cluster
+    plays F1, the others F2); returns it and HighA's cluster."""
     logs = sorted(LOGS.glob("F1__*.rcg.gz"))  # type: ignore[union-attr]
-    collection = collect(logs, default_partition())
-    clusters = cluster_teams(collection.teams, default_partition(), 3.0).clusters
-    dump_clusters(clusters, tmp / "clusters.yaml")
-    names = {c.name: c.team_names for c in clusters.clusters}
-    high = next(c for c, teams in names.items() if "HighA" in teams)
-    body = {
-        "campaign": "live",
-        "formations": [{"name": "F1"}, {"name": "F2"}],
-        "backend": {"name": "synthetic"},
-        "clusters_from": "clusters.yaml",
-        "store": {"path": "farm.db"},
-        "opponents": [
-            {"name": t, "true_rates": {"F1": 0.2, "F2": 0.1}}
-            for teams in names.values()
-            for t in teams
-        ],
-    }
-    (tmp / "campaign.yaml").write_text(yaml.safe_dump(body))
-    store = Store.create_or_resume(tmp / "farm.db", load_campaign(tmp / "campaign.yaml"))
-    store.close()
-    with __import__("sqlite3").connect(tmp / "farm.db") as db:
-        for cluster in names:
-            db.execute(
-                "INSERT OR REPLACE INTO association (cluster, formation, mean, games, status)"
-                " VALUES (?, ?, ?, ?, ?)",
-                (cluster, "F1" if cluster == high else "F2", 0.3, 100, "decided"),
-            )
-    return tmp / "farm.db", high
+    db = campaign_db(tmp, logs, {"HighA": "F1", "ManA": "F2", "ZoneA": "F2"})
+    return db, next(m.cluster for m in read_db(db).members if m.name == "HighA")
 
 
 def watch_kicks(port: int, kicks: list[float], stop: threading.Event) -> None:
@@ -102,7 +72,7 @@ def watch_kicks(port: int, kicks: list[float], stop: threading.Event) -> None:
 
 
 def test_the_live_selector_places_the_opponent_after_every_corner(tmp_path: Path) -> None:
-    db, high = campaign_db(tmp_path)
+    db, high = trainer_campaign_db(tmp_path)
     with lease_ports(30000) as lease:  # a free triple, released for the game to take
         port = lease.triple.port
     _, theirs = rcsskit.formation_dirs()

@@ -302,16 +302,12 @@ def test_the_command_wants_a_team_or_a_log(tmp_path: Path) -> None:
 # --- a campaign clustered by positions --------------------------------------------------
 
 
-def positions_db(tmp_path: Path) -> Path:
-    """A real campaign database made from staged logs clustered by positions, with its
-    association table filled as a finished campaign's would be."""
-    logs = tmp_path / "logs"
-    logs.mkdir()
-    write_log(logs / "1.rcg", [StagedCorner(PACKED)] * 2, right="PackA")
-    write_log(logs / "2.rcg", [StagedCorner(HIGH)] * 3, right="HighA")
-    collection = collect([logs], PARTITION)
+def campaign_db(tmp_path: Path, logs: list[Path], played: dict[str, str]) -> Path:
+    """A real campaign database whose clusters come from `logs` (clustered as `cornerfarm
+    cluster` does), its association table filled as a finished campaign's would be:
+    `played` team -> the formation of its cluster."""
+    collection = collect(logs, PARTITION)
     clusters = cluster_teams(collection.teams, PARTITION, 3.0).clusters
-    assert clusters.distance is Distance.POSITIONS
     dump_clusters(clusters, tmp_path / "clusters.yaml")
     body = {
         "campaign": "pos",
@@ -319,22 +315,28 @@ def positions_db(tmp_path: Path) -> Path:
         "backend": {"name": "synthetic"},
         "clusters_from": "clusters.yaml",
         "store": {"path": "farm.db"},
-        "opponents": [
-            {"name": n, "true_rates": {"F1": 0.2, "F2": 0.1}} for n in ("PackA", "HighA")
-        ],
+        "opponents": [{"name": n, "true_rates": {"F1": 0.2, "F2": 0.1}} for n in played],
     }
     (tmp_path / "campaign.yaml").write_text(yaml.safe_dump(body))
     Store.create_or_resume(tmp_path / "farm.db", load_campaign(tmp_path / "campaign.yaml")).close()
     with sqlite3.connect(tmp_path / "farm.db") as db:
-        for cluster in clusters.clusters:
-            formation = "F2" if "PackA" in cluster.team_names else "F1"
+        for team, formation in played.items():
             db.execute(
                 "INSERT OR REPLACE INTO association (cluster, formation, mean, games, status)"
                 " VALUES (?, ?, 0.3, 100, 'decided')",
-                (cluster.name, formation),
+                (clusters.cluster_of(team).name, formation),  # type: ignore[union-attr]
             )
     db.close()
     return tmp_path / "farm.db"
+
+
+def positions_db(tmp_path: Path) -> Path:
+    """`campaign_db` of staged logs: PackA's cluster plays F2, HighA's F1."""
+    logs = tmp_path / "logs"
+    logs.mkdir()
+    write_log(logs / "1.rcg", [StagedCorner(PACKED)] * 2, right="PackA")
+    write_log(logs / "2.rcg", [StagedCorner(HIGH)] * 3, right="HighA")
+    return campaign_db(tmp_path, [logs], {"PackA": "F2", "HighA": "F1"})
 
 
 def test_a_positions_campaign_places_a_new_team_by_its_defenders(tmp_path: Path) -> None:
