@@ -10,6 +10,7 @@ from pathlib import Path
 
 from cornerfarm.cli import exitcodes
 from cornerfarm.cli.busopts import add_bus_options, client_bus
+from cornerfarm.cli.paths import plot_directory, replaceable
 from cornerfarm.common.bus import open_session
 from cornerfarm.common.errors import ConfigError, SelectionError
 from cornerfarm.common.keys import Keys
@@ -20,6 +21,7 @@ from cornerfarm.common.opponents.clustering import (
     cluster_teams,
     default_workers,
     dump_clusters,
+    load_clusters,
     summary,
     write_distance_csv,
 )
@@ -79,6 +81,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     cluster.add_argument("--plot", type=Path, default=None, metavar="DIR", help="write PNGs here")
     cluster.add_argument(
+        "--force",
+        action="store_true",
+        help="replace --out or --matrix even if they are not files cornerfarm cluster wrote",
+    )
+    cluster.add_argument(
         "--partition", type=Path, default=None, help="YAML file with a 'partition' mapping"
     )
     cluster.add_argument(
@@ -120,6 +127,11 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run_cluster(args: argparse.Namespace) -> int:
     partition = _partition(args.partition) if args.partition else default_partition()
+    if args.plot is not None:
+        plot_directory(args.plot, "--plot")
+    matrix_path = args.matrix or args.out.with_name("distances.csv")
+    replaceable(args.out, _clusters_file, args.force, "--out")
+    replaceable(matrix_path, _distance_csv, args.force, "--matrix")
     if args.support is not None and args.support < 1:
         print("cornerfarm cluster: --support must be at least 1", file=sys.stderr)
         return exitcodes.USAGE
@@ -138,7 +150,6 @@ def run_cluster(args: argparse.Namespace) -> int:
     )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     dump_clusters(clustering.clusters, args.out)
-    matrix_path = args.matrix or args.out.with_name("distances.csv")
     write_distance_csv(matrix_path, clustering.names, clustering.matrix)
     written = [args.out, matrix_path]
     if args.plot is not None:
@@ -157,6 +168,23 @@ def run_cluster(args: argparse.Namespace) -> int:
     print(summary(clustering))
     print("wrote " + ", ".join(str(p) for p in written))
     return exitcodes.OK
+
+
+def _clusters_file(path: Path) -> bool:
+    """Whether `path` is a clusters file (one that `cornerfarm cluster` wrote)."""
+    try:
+        load_clusters(path)
+    except (ConfigError, OSError):
+        return False
+    return True
+
+
+def _distance_csv(path: Path) -> bool:
+    try:
+        with open(path, encoding="utf-8") as handle:
+            return handle.readline().startswith("team,")
+    except (OSError, UnicodeDecodeError):
+        return False
 
 
 def _partition(path: Path) -> Partition:

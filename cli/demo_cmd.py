@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import shutil
+import signal
 import socket
+import sqlite3
 import subprocess
 import sys
 import tempfile
@@ -14,10 +17,14 @@ from pathlib import Path
 from typing import Any
 
 from cornerfarm.cli import exitcodes
+from cornerfarm.cli.paths import plot_directory, replaceable
 from cornerfarm.cli.watch_cmd import file_progress
 from cornerfarm.common.bus import BusConfig
-from cornerfarm.common.errors import InvalidInputError
+from cornerfarm.common.errors import InvalidInputError, StoreError
 from cornerfarm.coordinator.table import render
+
+WORKER_GRACE_S = 10.0
+"""How long the finished demo waits for its workers to leave before stopping them."""
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -38,8 +45,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--db",
         type=Path,
         default=Path("cornerfarm-demo.db"),
-        help="the demo's database, replaced at each run",
+        help="the demo's database, replaced at each run (another campaign's only with --force)",
     )
+    p.add_argument("--force", action="store_true", help="replace --db whatever it holds")
     p.add_argument("--plot", type=Path, default=None, help="also write posterior plots here")
     p.add_argument("--quiet", action="store_true", help="no live dashboard")
     p.set_defaults(func=cmd_demo)
@@ -64,8 +72,12 @@ def cmd_demo(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise InvalidInputError(f"--workers must be at least 1, got {args.workers}")
     campaign = load_campaign(args.campaign or example_path("paper.yaml"))
+    if args.plot is not None:
+        plot_directory(args.plot, "--plot")
+    replaceable(args.db, lambda path: _campaign_of(path) == campaign.name, args.force, "--db")
     for suffix in ("", "-wal", "-shm"):
         Path(f"{args.db}{suffix}").unlink(missing_ok=True)
+    signal.signal(signal.SIGTERM, _interrupt)  # so that the cleanup below runs
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     store = open_store(campaign, args.db)
     node = CoordinatorNode(
@@ -121,12 +133,20 @@ def cmd_demo(args: argparse.Namespace) -> int:
                     thread.join(0.25)
                     items = _demo_state(node)
                     live.update(render_dashboard(*items))
-        for w in workers:
-            w.wait(timeout=30)
+        deadline = time.monotonic() + WORKER_GRACE_S
+        for w in workers:  # a worker that never met the coordinator before it ended waits
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                w.wait(timeout=max(deadline - time.monotonic(), 0.1))
     finally:
+        node.stop()
         for w in workers:
             if w.poll() is None:
                 w.terminate()
+        for w in workers:
+            try:
+                w.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                w.kill()
         shutil.rmtree(scratch, ignore_errors=True)
     if errors:
         raise errors[0]
@@ -146,6 +166,26 @@ def cmd_demo(args: argparse.Namespace) -> int:
             print(path)
     store.close()
     return exitcodes.OK
+
+
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
+def _campaign_of(path: Path) -> str | None:
+    """The campaign a database holds (None if it is none cornerfarm can read)."""
+    from cornerfarm.coordinator.store import Store
+
+    try:
+        store = Store.read_only(path)
+    except StoreError:
+        return None
+    try:
+        return store.meta("campaign")
+    except sqlite3.DatabaseError:
+        return None
+    finally:
+        store.close()
 
 
 def _demo_state(node: Any) -> tuple[Any, dict[str, Any], dict[str, Any]]:

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import importlib
 import logging
+import os
 import sys
 from collections.abc import Sequence
 
@@ -14,6 +15,7 @@ from cornerfarm.common.errors import (
     BusError,
     ConfigError,
     CornerfarmError,
+    Interrupted,
     SelectionError,
     StoreError,
 )
@@ -49,7 +51,15 @@ def build_parser(modules: Sequence[str] = SUBCOMMAND_MODULES) -> argparse.Argume
     )
     parser.add_argument("--version", action="version", version=f"cornerfarm {__version__}")
     parser.add_argument(
-        "-v", "--verbose", action="count", default=0, help="more log output (-vv: debug)"
+        "-v", "--verbose", action="count", default=0, help="more log output (-v: debug)"
+    )
+    parser.add_argument(
+        "-q",
+        "--quiet",
+        dest="less_log",
+        action="count",
+        default=0,
+        help="less log output (warnings only)",
     )
     subparsers = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     for name in modules:
@@ -63,14 +73,33 @@ def build_parser(modules: Sequence[str] = SUBCOMMAND_MODULES) -> argparse.Argume
     return parser
 
 
+LONG_RUNNING = frozenset({"coordinator", "worker"})
+"""Commands that log what they do at INFO by default (the others: warnings only)."""
+
+
+def log_level(args: argparse.Namespace) -> int:
+    """INFO for a long-running command (or `select --live`), else WARNING; each -v one
+    step more, each -q one step less."""
+    live = getattr(args, "live", None) is not None
+    base = logging.INFO if args.command in LONG_RUNNING or live else logging.WARNING
+    return max(logging.DEBUG, min(logging.ERROR, base - 10 * args.verbose + 10 * args.less_log))
+
+
+def os_problem(exc: OSError) -> str:
+    """One line for a file the command could not use: what, which, why."""
+    where = f" {exc.filename}" if exc.filename else ""
+    return f"cannot use{where}: {exc.strerror or exc}"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = sys.argv[1:] if argv is None else list(argv)
     parser = build_parser(_modules_for(argv))
     args = parser.parse_args(argv)
-    level = logging.WARNING - 10 * min(args.verbose, 2)
-    logging.basicConfig(level=level, format="%(asctime)s %(levelname)s %(name)s: %(message)s")
+    logging.basicConfig(level=log_level(args), format="%(asctime)s %(levelname)s %(message)s")
     try:
-        return int(args.func(args) or exitcodes.OK)
+        code = int(args.func(args) or exitcodes.OK)
+        sys.stdout.flush()  # here, so that a closed pipe is met inside the try
+        return code
     except ConfigError as exc:
         for problem in exc.problems:
             print(f"cornerfarm: {problem}", file=sys.stderr)
@@ -84,12 +113,21 @@ def main(argv: Sequence[str] | None = None) -> int:
     except StoreError as exc:
         print(f"cornerfarm: {exc}", file=sys.stderr)
         return exitcodes.STORE
+    except Interrupted as exc:
+        print(f"cornerfarm: {exc}", file=sys.stderr)
+        return exitcodes.INTERRUPTED
     except CornerfarmError as exc:
         print(f"cornerfarm: {exc}", file=sys.stderr)
         return exitcodes.FAILURE
     except KeyboardInterrupt:
         print("cornerfarm: interrupted", file=sys.stderr)
         return exitcodes.INTERRUPTED
+    except BrokenPipeError:  # `... | head` read what it wanted: no traceback, no noise
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return exitcodes.OK
+    except OSError as exc:  # a path that cannot be read or written, a permission
+        print(f"cornerfarm: {os_problem(exc)}", file=sys.stderr)
+        return exitcodes.FAILURE
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import threading
 import time
 from pathlib import Path
@@ -11,6 +12,7 @@ from typing import Any
 
 from cornerfarm.cli import exitcodes
 from cornerfarm.cli.busopts import add_bus_options, client_bus
+from cornerfarm.cli.paths import plot_directory
 from cornerfarm.common.bus import BusConfig, ask_until_answered, open_session
 from cornerfarm.common.errors import BusError, InvalidInputError
 from cornerfarm.common.keys import Keys
@@ -108,6 +110,11 @@ def cmd_monitor(args: argparse.Namespace) -> int:
                             state["summary"], dict(state["clusters"]), dict(state["workers"])
                         )
                     )
+                    finished = bool((state["summary"] or {}).get("finished"))
+                if finished:
+                    break
+    print("cornerfarm monitor: the campaign is finished", file=sys.stderr)
+    return exitcodes.OK
 
 
 # -- table and plot -------------------------------------------------------------------
@@ -116,7 +123,8 @@ def cmd_table(args: argparse.Namespace) -> int:
     from cornerfarm.coordinator.table import association_table, per_team_table
 
     if args.db is None and not args.connect:
-        raise InvalidInputError("table needs --db PATH or --connect ENDPOINT")
+        print("cornerfarm table: give --db PATH or --connect ENDPOINT", file=sys.stderr)
+        return exitcodes.USAGE
     if args.db is not None:
         store = Store.read_only(args.db)
         try:
@@ -137,7 +145,11 @@ def cmd_table(args: argparse.Namespace) -> int:
         args.out.write_text(text)
     else:
         print(text, end="")
-    return exitcodes.OK if table["rows"] or args.per_team else exitcodes.NOT_FOUND
+    if not table["rows"]:
+        what = "no team's own best differs from its cluster's" if args.per_team else "no rows yet"
+        print(f"cornerfarm table: empty: {what}", file=sys.stderr)
+        return exitcodes.NOT_FOUND
+    return exitcodes.OK
 
 
 def fetch_table(bus: BusConfig, prefix: str, timeout: float = 5.0) -> dict[str, Any]:
@@ -152,9 +164,10 @@ def cmd_plot(args: argparse.Namespace) -> int:
     from cornerfarm.coordinator.plots.posteriors import plot_posteriors
     from cornerfarm.coordinator.store import Store
 
+    out = plot_directory(args.out, "--out")
     store = Store.read_only(args.db)
     try:
-        for path in plot_posteriors(store, args.out, json.loads(store.meta("mass") or "0.95")):
+        for path in plot_posteriors(store, out, json.loads(store.meta("mass") or "0.95")):
             print(path)
     finally:
         store.close()

@@ -45,6 +45,11 @@ def zenoh_config(bus: BusConfig) -> zenoh.Config:
         conf = zenoh.Config.from_file(str(bus.config_file)) if bus.config_file else zenoh.Config()
     except (zenoh.ZError, OSError) as exc:
         raise ConfigError(f"cannot use Zenoh config file {bus.config_file}: {exc}") from exc
+    for endpoint in (*bus.listen, *bus.connect):
+        if "/" not in endpoint:
+            raise ConfigError(
+                f"endpoint {endpoint!r} needs its protocol: e.g. tcp/{endpoint} (or tls/...)"
+            )
     settings: list[tuple[str, Any]] = [("mode", bus.mode), ("scouting/multicast/enabled", False)]
     if bus.mode == "router":
         settings.append(("scouting/delay", 0))
@@ -62,7 +67,7 @@ def zenoh_config(bus: BusConfig) -> zenoh.Config:
             conf.insert_json5(key, json.dumps(value))
         except zenoh.ZError as exc:  # a wrong key or value: retrying cannot help
             raise ConfigError(
-                f"bad Zenoh setting {key} = {json.dumps(value)}: {str(exc).split(' at ')[0]} "
+                f"bad Zenoh setting {key} = {json.dumps(value)}: {zenoh_reason(exc)} "
                 "(a key under a section Zenoh leaves empty must be set as a whole, e.g. "
                 "'connect/retry:{\"period_init_ms\": 50}')"
             ) from exc
@@ -78,9 +83,14 @@ def open_session(bus: BusConfig) -> zenoh.Session:
         where = ", ".join(bus.listen) if bus.mode == "router" else ", ".join(bus.connect)
         verb = "listen on" if bus.mode == "router" else "connect to"
         raise BusError(
-            f"cannot {verb} {where or 'the bus'}: {exc} (is the coordinator running, the "
-            f"endpoint right, and are TLS/credentials as the router expects?)"
+            f"cannot {verb} {where or 'the bus'}: {zenoh_reason(exc)} (is the coordinator "
+            "running, the endpoint right, and are TLS/credentials as the router expects?)"
         ) from exc
+
+
+def zenoh_reason(exc: Exception) -> str:
+    """Zenoh's message without the Rust source location it ends with."""
+    return str(exc).split(" at /")[0].strip().rstrip("!.") or type(exc).__name__
 
 
 def reply_payload(reply: zenoh.Reply) -> bytes | None:

@@ -49,3 +49,8 @@ class LogFormatError(CornerfarmError):
 
 class SelectionError(CornerfarmError):
     """Raised when the Selector cannot place an opponent in any cluster."""
+
+
+class Interrupted(CornerfarmError):
+    """Raised when a signal stopped a command before its work was done (exit code 130);
+    its message says how to resume."""

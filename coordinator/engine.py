@@ -20,7 +20,7 @@ from cornerfarm.common.stats.association import Association
 from cornerfarm.common.stats.beta import PosteriorSummary
 from cornerfarm.common.stats.compare import Verdict
 from cornerfarm.common.stats.planner import ArmCounts, ClusterPlan, PairVerdict, plan_cluster
-from cornerfarm.common.stats.policy import Allocation
+from cornerfarm.common.stats.policy import Allocation, Goal
 from cornerfarm.coordinator.admission import Refusal, checked_provenance, final_refusal
 from cornerfarm.coordinator.rejections import RejectionLog
 from cornerfarm.coordinator.store import JobRow, JobState, Store
@@ -121,15 +121,21 @@ class Engine:
             failed=self.store.failed_attempts(cluster),
         )
         known = {(d.better, d.worse) for d in decided}
+        new = [d for d in plan.decided if (d.better, d.worse) not in known]
         self.store.add_decided(
-            cluster,
-            [
-                (d.better, d.worse, d.verdict, d.detail)
-                for d in plan.decided
-                if (d.better, d.worse) not in known
-            ],
-            now,
+            cluster, [(d.better, d.worse, d.verdict, d.detail) for d in new], now
         )
+        retires = self.campaign.decision.goal == Goal.BEST
+        for d in new:
+            log.info(
+                "coordinator: cluster %s: %s %s %s (%s)%s",
+                cluster,
+                d.better,
+                "=" if d.verdict == Verdict.EQUAL else ">",
+                d.worse,
+                d.detail,
+                f"; {d.worse} retired" if retires else "",
+            )
         stored = self.associations.get(cluster)
         if stored is None and plan.finished and plan.association is not None:
             stored = a = plan.association
@@ -326,6 +332,20 @@ class Engine:
         if rows:
             self.store.add_rejections(rows)
         self.workers.expire(now, self._unforgettable())
+        if not final:
+            log.info("coordinator: %s", self.summary_line(now))
+
+    def summary_line(self, now: float) -> str:
+        """The periodic one-line summary: games, rate, clusters, workers, jobs."""
+        counts = self.store.counts_by_state()
+        clusters = self.campaign.clusters
+        done = sum(self.cluster_finished(c) for c in clusters)
+        return (
+            f"campaign {self.campaign.name}: {counts.get('done', 0)} games folded "
+            f"({self.games_per_hour(now):.0f}/h), {done} of {len(clusters)} clusters finished, "
+            f"{len(self.alive)} workers up, {counts.get('leased', 0)} games leased, "
+            f"{counts.get('queued', 0)} queued"
+        )
 
     def _unforgettable(self) -> set[str]:
         """Workers whose record stays: they hold a lease or a liveliness token."""

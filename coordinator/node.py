@@ -154,9 +154,11 @@ class CoordinatorNode:
             if self.options.selector is not None:
                 entities.append(session.declare_queryable(self.keys.select, self._on_select))
             self.session = session
+            done = self.store.counts_by_state().get("done", 0)
             log.info(
-                "coordinator: campaign %s on %s, store %s",
+                "coordinator: campaign %s (%s) on %s, store %s",
                 self.campaign.name,
+                f"resumed, {done} games folded" if self.store.resumed else "new",
                 ", ".join(self.bus.listen or self.bus.connect),
                 self.store.path,
             )

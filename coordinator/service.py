@@ -11,6 +11,7 @@ from typing import Any
 
 from cornerfarm.common.bus import BusConfig
 from cornerfarm.common.campaign.model import Campaign
+from cornerfarm.common.errors import Interrupted
 from cornerfarm.common.messages import SelectQuery
 from cornerfarm.coordinator.node import CoordinatorNode, CoordinatorOptions
 from cornerfarm.coordinator.selector import select_query
@@ -30,18 +31,25 @@ def run_coordinator(
 ) -> dict[str, Any]:
     """Run until every cluster is finished (or SIGTERM/SIGINT); return the association table."""
     store = open_store(campaign, db_path)
+    signalled: list[int] = []
     try:
         options = CoordinatorOptions(serve=serve, selector=_selector(store) if serve else None)
         node = CoordinatorNode(campaign, store, bus, options)
         if threading.current_thread() is threading.main_thread():
 
             def on_signal(signum: int, frame: object) -> None:
-                log.warning("coordinator: signal %d, stopping (state is in %s)", signum, db_path)
+                log.info("coordinator: signal %d, stopping (state is in %s)", signum, db_path)
+                signalled.append(signum)
                 node.stop()
 
             signal.signal(signal.SIGTERM, on_signal)
             signal.signal(signal.SIGINT, on_signal)
         node.run()
+        if signalled and not node.engine.finished:
+            raise Interrupted(
+                f"interrupted by signal {signalled[0]} before campaign {campaign.name!r} "
+                f"ended; every folded game is in {db_path}: resumable with the same command"
+            )
         return association_table(store, campaign.decision.mass)
     finally:
         store.close()

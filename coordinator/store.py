@@ -50,6 +50,9 @@ ASSOCIATION_STATUS = "best"
 class Store(JobTable):
     """The campaign database. Open with `Store.create_or_resume` or `Store.read_only`."""
 
+    resumed = False
+    """Whether `create_or_resume` found the campaign's database already there."""
+
     def __init__(self, conn: sqlite3.Connection, path: Path) -> None:
         self.conn = conn
         self.path = path
@@ -74,6 +77,7 @@ class Store(JobTable):
         if existing is None:
             store._initialise(campaign)
         else:
+            store.resumed = True
             if existing != campaign.fingerprint and not store._legacy_match(existing, campaign):
                 raise StoreError(store._refusal(existing, campaign))
             store._upgrade(campaign)

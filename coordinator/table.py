@@ -71,6 +71,22 @@ def association_table(store: Store, mass: float = 0.95) -> dict[str, Any]:
             for (c, f), counts in posteriors.items()
             if c == cluster
         }
+        games = sum(p.games for p in arms.values())
+        if games == 0:  # no evidence: no leader (the prior would pick one by name)
+            rows.append(
+                {
+                    "cluster": cluster,
+                    "formation": None,
+                    "mean": None,
+                    "hdi_lo": None,
+                    "hdi_hi": None,
+                    "ratio": None,
+                    "games": 0,
+                    "status": "running",
+                    "reason": "no games yet",
+                }
+            )
+            continue
         order = sorted(arms, key=lambda f: (arms[f].mean, f), reverse=True)
         leader = arms[order[0]]
         second = arms[order[1]].mean if len(order) > 1 else 0.0

@@ -1,6 +1,7 @@
 """The books of a farm run: games played by workers against games folded by the coordinator.
 
-Workers log every game they finish (`worker W: JOB done, k=K of n=N`); the coordinator's
+Workers log every game they finish (`worker W: game JOB (...): K of N corner kicks
+succeeded`); the coordinator's
 ledger holds every game it counted. A run loses nothing and doubles nothing when every
 ledger entry was played by the worker it names, every played game is in the ledger
 unless its job was re-issued (then another attempt counts, exactly once), no result is
@@ -18,7 +19,7 @@ from pathlib import Path
 
 from cornerfarm.coordinator.store import Store
 
-PLAYED = re.compile(r"worker (\S+): (j\d+) done, k=(\d+) of n=(\d+)")
+PLAYED = re.compile(r"worker (\S+): game (j\d+) \([^)]*\): (\d+) of (\d+) corner kicks succeeded")
 
 
 @dataclass(frozen=True)

@@ -123,6 +123,10 @@ def db_value(db: Path, sql: str, args: tuple = ()) -> object:
         store.close()
 
 
+INTERRUPTED = 130
+"""The exit code of a coordinator stopped by a signal before its campaign ended."""
+
+
 def stop(process: subprocess.Popen[bytes], sig: int = signal.SIGTERM, timeout: float = 20) -> int:
     if process.poll() is None:
         with contextlib.suppress(ProcessLookupError):

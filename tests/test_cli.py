@@ -10,7 +10,7 @@ import pytest
 
 from cornerfarm.cli.main import MODULE_OF, build_parser
 
-from .farmkit import free_port, start_coordinator, stop, write_campaign
+from .farmkit import INTERRUPTED, free_port, start_coordinator, stop, write_campaign
 
 
 def run(*args: str) -> subprocess.CompletedProcess[str]:
@@ -61,7 +61,7 @@ def test_a_resume_with_a_changed_rope_is_refused_naming_it(tmp_path: Path) -> No
     ROPE, it refuses with exit code 6 and names the key, its old and its new value."""
     port = free_port()
     campaign = write_campaign(tmp_path, port, decision={"rope": [-0.015, 0.015]})
-    assert stop(start_coordinator(campaign, tmp_path)) == 0
+    assert stop(start_coordinator(campaign, tmp_path)) == INTERRUPTED
     write_campaign(tmp_path, port, decision={"rope": [-0.05, 0.05]})
     done = run("coordinator", str(campaign))
     assert done.returncode == 6, done.stderr

@@ -24,6 +24,7 @@ from cornerfarm.coordinator.store import Store
 from cornerfarm.worker.spool import Spool
 
 from .farmkit import (
+    INTERRUPTED,
     ask,
     association,
     db_value,
@@ -159,7 +160,7 @@ def test_malformed_and_duplicate_messages_are_rejected_never_folded(tmp_path: Pa
         assert ledger_matches_posteriors(db)
         assert coordinator.poll() is None
     finally:
-        assert stop(coordinator) == 0
+        assert stop(coordinator) == INTERRUPTED
 
 
 def test_table_and_monitor_over_the_bus(tmp_path: Path) -> None:
@@ -313,7 +314,7 @@ def test_a_poisoned_result_in_a_spool_is_refused_once_and_dropped(tmp_path: Path
     port = free_port()
     campaign = write_campaign(tmp_path, port)
     db = tmp_path / "farm.db"
-    assert stop(start_coordinator(campaign, tmp_path)) == 0  # the jobs exist; nobody plays
+    assert stop(start_coordinator(campaign, tmp_path)) == INTERRUPTED  # jobs exist, unplayed
     job = m.Job("j0000000", 1, "farmtest", "A", "F1", "a1", 1, 37, ["goal"], "synthetic", 30.0)
     poisoned = msgspec.structs.replace(result_for(job, "w0"), provenance={"x": float("nan")})
     spool = Spool(tmp_path / "spool-w0.db")
@@ -329,7 +330,7 @@ def test_a_poisoned_result_in_a_spool_is_refused_once_and_dropped(tmp_path: Path
             "the worker to drop the poisoned result",
         )
         assert db_value(db, refused) == 1
-        assert stop(coordinator) == 0
+        assert stop(coordinator) == INTERRUPTED
         coordinator = start_coordinator(campaign, tmp_path)  # a restart: nothing re-sent
         assert coordinator.wait(timeout=120) == 0, logs(tmp_path)
         assert worker.wait(timeout=60) == 0, logs(tmp_path)

@@ -23,6 +23,7 @@ from cornerfarm.coordinator.node import CoordinatorNode, CoordinatorOptions
 from cornerfarm.coordinator.service import open_store
 
 from .farmkit import (
+    INTERRUPTED,
     ask,
     db_value,
     free_port,
@@ -101,7 +102,7 @@ def test_out_of_range_values_are_refused_and_the_coordinator_goes_on(tmp_path: P
         assert ledger_matches_posteriors(db)
         assert coordinator.poll() is None
     finally:
-        assert stop(coordinator) == 0
+        assert stop(coordinator) == INTERRUPTED
 
 
 def _refusal(result: m.Result) -> str | None:

@@ -26,6 +26,7 @@ from cornerfarm.coordinator.store import Store
 from . import netnskit
 from .accounting import Books, books, record, spooled_results
 from .farmkit import (
+    INTERRUPTED,
     SERVING,
     association,
     db_value,
@@ -212,7 +213,7 @@ def test_cut_link_longer_than_the_lease_then_restored(lab, tmp_path: Path) -> No
     wait_for(lambda: len(association(db)) == 2, 90, "the campaign's end")
     assert all(r.wait(timeout=30) == 0 for r in rescuers), logs(tmp_path)
     assert victim.wait(timeout=30) == 0, logs(tmp_path)
-    assert stop(coordinator) == 0
+    assert stop(coordinator) == 0  # the campaign had ended
     assert db_value(db, "SELECT COUNT(*) FROM ledger WHERE job_id = ?", (job,)) == 1
     assert db_value(db, "SELECT attempt FROM jobs WHERE job_id = ?", (job,)) >= 2
     refused = db_value(
@@ -414,7 +415,7 @@ def test_load_64_workers_nothing_lost_nothing_doubled(lab, tmp_path: Path) -> No
     elapsed = time.monotonic() - started
     folded_under_load = db_value(db, "SELECT COUNT(*) FROM ledger") - folded_at_start
     assert coordinator.poll() is None, "the coordinator should still be running"
-    assert stop(coordinator) == 0
+    assert stop(coordinator) == INTERRUPTED
     assert db_value(db, "SELECT COUNT(*) FROM jobs WHERE state = 'leased'") == 0
     result = close_books(tmp_path)
     assert (result.lost, result.doubled, result.impossible) == (0, 0, 0), result

@@ -33,6 +33,7 @@ from cornerfarm.common.keys import Keys
 from cornerfarm.coordinator.store import Store
 
 from .farmkit import (
+    INTERRUPTED,
     ask,
     association,
     db_value,
@@ -361,7 +362,7 @@ def test_a_lease_holders_result_is_folded_exactly_when_its_counts_are_possible(
             token.undeclare()
         assert folded[0] >= 5 and refused[0] >= 5, (folded, refused)  # both ways were tried
     finally:
-        assert stop(coordinator) == 0, logs(tmp_path)
+        assert stop(coordinator) == INTERRUPTED, logs(tmp_path)
     assert ledger_matches_posteriors(db)
     _assert_only_possible_games(db)
 

@@ -24,6 +24,7 @@ from cornerfarm.common.errors import BusError
 from cornerfarm.common.keys import Keys
 
 from .farmkit import (
+    INTERRUPTED,
     cornerfarm,
     db_value,
     free_port,
@@ -200,7 +201,7 @@ def test_tls_bus_admits_only_clients_that_trust_the_farm_ca(
                 open_session(bus_config)
         assert coordinator.poll() is None
     finally:
-        assert stop(coordinator) == 0
+        assert stop(coordinator) == INTERRUPTED
 
 
 def test_secured_farm_runs_a_campaign_over_tls_with_passwords(tmp_path: Path, pki: Path) -> None:
@@ -291,7 +292,7 @@ def test_result_for_a_job_leased_to_another_worker_is_rejected_and_counted(
             assert db_value(db, "SELECT k FROM ledger") == 9
             token.undeclare()
     finally:
-        assert stop(coordinator) == 0
+        assert stop(coordinator) == INTERRUPTED
 
 
 def test_results_after_the_campaign_finished_are_rejected_and_counted(tmp_path: Path) -> None:
@@ -322,7 +323,7 @@ def test_results_after_the_campaign_finished_are_rejected_and_counted(tmp_path: 
             token.undeclare()
             stop(worker)
     finally:
-        assert stop(coordinator) == 0
+        assert stop(coordinator) == 0  # it had finished
 
 
 # -- messages that must not crash or stall ----------------------------------------------
@@ -370,4 +371,4 @@ def test_oversized_and_malformed_messages_neither_crash_nor_stall_the_coordinato
             assert answered_after < STALL_S, f"{what}: the coordinator took {answered_after:.1f} s"
             assert coordinator.poll() is None
     finally:
-        assert stop(coordinator) == 0
+        assert stop(coordinator) == INTERRUPTED

@@ -127,7 +127,7 @@ class WorkerNode:
                 log.warning("worker %s: second signal, stopping now", self.id)
                 self.stopping.set()
             else:
-                log.warning(
+                log.info(
                     "worker %s: draining (finishing %d running games)", self.id, self.running()
                 )
                 self.draining.set()
@@ -174,10 +174,21 @@ class WorkerNode:
             reason=str(answer.get("reason", "")),
             provenance=provenance,
         )
+        game = f"{job.job_id} (cluster {job.cluster}, {job.formation} against {job.opponent})"
+        seconds = time.monotonic() - started
         if ok:
-            log.info("worker %s: %s done, k=%d of n=%d", self.id, job.job_id, result.k, result.n)
+            log.info(
+                "worker %s: game %s: %d of %d corner kicks succeeded, %.1f s",
+                self.id,
+                game,
+                result.k,
+                result.n,
+                seconds,
+            )
         else:
-            log.warning("worker %s: %s failed: %s", self.id, job.job_id, result.reason)
+            log.warning(
+                "worker %s: game %s failed after %.1f s: %s", self.id, game, seconds, result.reason
+            )
         return result
 
     # -- bus ---------------------------------------------------------------------------

@@ -6,6 +6,7 @@ Each problem names the file, the line and the key, so a user fixes them all in o
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -13,7 +14,7 @@ from typing import Any
 import msgspec
 
 from cornerfarm.common import messages as wire
-from cornerfarm.common.campaign import rcss_spec
+from cornerfarm.common.campaign import rcss_spec, synthetic_spec
 from cornerfarm.common.campaign.fingerprint import digest, fingerprint_body
 from cornerfarm.common.campaign.jobs import probe_jobs
 from cornerfarm.common.campaign.model import (
@@ -41,6 +42,12 @@ from cornerfarm.common.errors import ConfigError, DecodeError, InvalidInputError
 from cornerfarm.common.opponents.clusters_file import load_clusters
 from cornerfarm.common.stats.policy import DecisionPolicy
 from cornerfarm.common.yamlsource import KeyPath, ProblemReader, load_with_lines
+
+BACKEND_SPECS: dict[str, Callable[[str, dict[str, Any]], list[str]]] = {
+    "synthetic": synthetic_spec.check_spec,
+    "rcss": rcss_spec.check_spec,
+}
+"""Each backend's declaration of its settings (params, formation and opponent entries)."""
 
 
 def example_path(name: str = "paper.yaml") -> Path:
@@ -121,8 +128,8 @@ class _Reader(ProblemReader):
         per_team, per_team_min = self.per_team(top.get("per_team"))
         clusters = self.clusters_from(top.get("clusters_from"))
         opponents, members = self.apply_clusters(opponents, clusters)
-        if backend == "rcss":
-            self.rcss_specs(params, formations, opponents)
+        if backend in BACKEND_SPECS:
+            self.backend_specs(BACKEND_SPECS[backend], params, formations, opponents)
         if self.problems:
             raise ConfigError(self.problems)
         assert decision is not None
@@ -291,16 +298,21 @@ class _Reader(ProblemReader):
         ]
         return out, members
 
-    def rcss_specs(
-        self, params: dict[str, Any], formations: list[Formation], opponents: list[Opponent]
+    def backend_specs(
+        self,
+        check: Callable[[str, dict[str, Any]], list[str]],
+        params: dict[str, Any],
+        formations: list[Formation],
+        opponents: list[Opponent],
     ) -> None:
-        for problem in rcss_spec.check_spec("params", params):
+        """The backend's own declaration of its params and its teams' entries."""
+        for problem in check("params", params):
             self.problem(("backend", "params"), problem)
         for i, f in enumerate(formations):
-            for problem in rcss_spec.check_spec("formation", f.spec):
+            for problem in check("formation", f.spec):
                 self.problem(("formations", i), problem)
         for i, o in enumerate(opponents):
-            for problem in rcss_spec.check_spec("opponent", o.spec):
+            for problem in check("opponent", o.spec):
                 self.problem(("opponents", i), problem)
 
     def true_rates(
@@ -350,6 +362,18 @@ class _Reader(ProblemReader):
                     self.problem((*key, pair), f"expected two numbers [x, y], got {value!r}")
                     return None
                 values[pair] = (float(value[0]), float(value[1]))
+        # Each setting alone first (with the rule it is read under), so that every bad one
+        # is named in one run; then all together, for the problems of a combination.
+        rule = {"rule": values["rule"]} if "rule" in values else {}
+        found = False
+        for name, value in values.items():
+            try:
+                DecisionPolicy(**{**(rule if name != "rule" else {}), name: value})
+            except (InvalidInputError, TypeError) as exc:
+                self.problem((*key, name), str(exc))
+                found = True
+        if found:
+            return None
         try:
             return DecisionPolicy(**values)
         except InvalidInputError as exc:

@@ -1,0 +1,53 @@
+"""The synthetic backend's settings: what its params and its teams' entries may hold.
+
+Like `rcss_spec`, each backend declares its settings so that the campaign loader can
+name a typo (`duraton_s`) or a wrong type (`duration_s: fast`) at load time instead of
+a game failing, or silently ignoring it, later.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+from cornerfarm.common.campaign.rcss_spec import TEAM_KEYS
+
+PARAM_KEYS = {"duration_s", "fail_rate"}
+FORMATION_KEYS = set(TEAM_KEYS) - {"cluster"}
+"""A formation entry may carry what the Selector prints (formation_dir, ...)."""
+OPPONENT_KEYS = set(TEAM_KEYS) | {"fail_rate"}
+"""(true_rates are the loader's own key, read before the entry comes here.)"""
+
+
+def _number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+
+
+def _unknown(where: str, spec: dict[str, Any], known: set[str]) -> list[str]:
+    return [
+        f"{where}: unknown key {key!r}; known: {', '.join(sorted(known))}"
+        for key in spec
+        if key not in known
+    ]
+
+
+def _fail_rate(where: str, spec: dict[str, Any]) -> list[str]:
+    value = spec.get("fail_rate", 0.0)
+    if not _number(value) or not 0.0 <= value <= 1.0:
+        return [f"{where}.fail_rate: expected a number in [0, 1], got {value!r}"]
+    return []
+
+
+def check_spec(kind: str, spec: dict[str, Any]) -> list[str]:
+    """Problems with one campaign entry: kind is 'params', 'formation' or 'opponent'."""
+    if kind == "params":
+        problems = _unknown("backend.params", spec, PARAM_KEYS)
+        duration = spec.get("duration_s", 0.0)
+        if not _number(duration) or duration < 0:
+            problems.append(f"backend.params.duration_s: expected seconds >= 0, got {duration!r}")
+        return problems + _fail_rate("backend.params", spec)
+    if kind == "formation":
+        return _unknown("formation", spec, FORMATION_KEYS)
+    if kind == "opponent":
+        return _unknown("opponent", spec, OPPONENT_KEYS) + _fail_rate("opponent", spec)
+    return [f"unknown kind {kind!r}: expected params, formation or opponent"]

@@ -1,0 +1,109 @@
+"""A user's mistakes get one line naming the problem and the documented exit code, never
+a traceback; nothing is replaced by surprise; an interrupted campaign says so (130)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from .farmkit import free_port, start_coordinator, write_campaign
+from .rcgfixtures import StagedCorner, write_log
+from .test_selector import PACKED
+
+INTERRUPTED = 130
+
+
+def run(*args: str | Path, cwd: Path) -> subprocess.CompletedProcess[str]:
+    done = subprocess.run(
+        [sys.executable, "-m", "cornerfarm.cli.main", *map(str, args)],
+        cwd=cwd, capture_output=True, text=True, timeout=180, check=False,
+    )  # fmt: skip
+    assert "Traceback" not in done.stderr, done.stderr
+    return done
+
+
+@pytest.fixture(scope="module")
+def finished_db(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A finished campaign's database, made by `cornerfarm demo` on a small campaign."""
+    tmp = tmp_path_factory.mktemp("demo")
+    campaign = write_campaign(tmp, free_port())
+    done = run("demo", "--quiet", "--campaign", campaign, "--db", "farm.db", cwd=tmp)
+    assert done.returncode == 0, done.stderr
+    return tmp / "farm.db"
+
+
+@pytest.mark.parametrize(
+    ("args", "code", "message"),
+    [
+        (("table", "--db", "{db}", "--out", "nodir/t.csv"), 1, "cannot use nodir/t.csv: No such"),
+        (("table",), 2, "give --db PATH or --connect ENDPOINT"),
+        (("table", "--db", "none.db"), 6, "none.db: no such campaign database"),
+        (("table", "--db", "{db}", "--per-team"), 5, "no team's own best differs"),
+        (("plot", "--db", "{db}", "--out", "notes.txt"), 1, "notes.txt is a file"),
+        (("plot", "--db", "{db}", "--out", "post.png"), 1, "looks like an image file"),
+        (("select", "--db", "{db}", "--live", "nohost"), 2, "--live takes HOST:PORT"),
+        (("select", "--db", "none.db", "--team", "x"), 6, "no such campaign database"),
+    ],
+)
+def test_a_mistake_is_one_line_and_its_code(
+    tmp_path: Path, finished_db: Path, args: tuple[str, ...], code: int, message: str
+) -> None:
+    (tmp_path / "notes.txt").write_text("mine\n")
+    done = run(*(a.format(db=finished_db) for a in args), cwd=tmp_path)
+    assert done.returncode == code, (done.returncode, done.stderr)
+    assert message in done.stderr
+    assert not (tmp_path / "post.png").exists()
+    assert (tmp_path / "notes.txt").read_text() == "mine\n"
+
+
+def test_cluster_refuses_a_bad_plot_directory_before_reading_any_log(tmp_path: Path) -> None:
+    (tmp_path / "README.md").write_text("mine\n")
+    done = run("cluster", "missing-log.rcg", "--plot", "README.md", cwd=tmp_path)
+    assert done.returncode == 1 and "README.md is a file" in done.stderr
+
+
+def test_cluster_replaces_only_its_own_outputs_unless_forced(tmp_path: Path) -> None:
+    write_log(tmp_path / "g.rcg", [StagedCorner(PACKED)], right="Pack")
+    (tmp_path / "clusters.yaml").write_text("my notes\n")
+    refused = run("cluster", "g.rcg", cwd=tmp_path)
+    assert refused.returncode == 1
+    assert "clusters.yaml exists and was not written by this command" in refused.stderr
+    assert (tmp_path / "clusters.yaml").read_text() == "my notes\n"
+    assert run("cluster", "g.rcg", "--force", cwd=tmp_path).returncode == 0
+    assert run("cluster", "g.rcg", cwd=tmp_path).returncode == 0  # its own: replaced
+
+
+def test_demo_keeps_another_campaigns_database(tmp_path: Path, finished_db: Path) -> None:
+    before = finished_db.read_bytes()
+    done = run("demo", "--quiet", "--db", finished_db, cwd=tmp_path)
+    assert done.returncode == 1 and "add --force to replace it" in done.stderr
+    assert finished_db.read_bytes() == before
+
+
+def test_a_closed_pipe_ends_quietly(tmp_path: Path, finished_db: Path) -> None:
+    process = subprocess.Popen(
+        [sys.executable, "-m", "cornerfarm.cli.main", "table", "--db", str(finished_db),
+         "--format", "json"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+    )  # fmt: skip
+    process.stdout.close()  # type: ignore[union-attr]
+    _, err = process.communicate(timeout=60)
+    assert b"Traceback" not in err and b"BrokenPipe" not in err, err
+    assert process.returncode == 0
+
+
+def test_an_interrupted_campaign_says_so_and_exits_130(tmp_path: Path) -> None:
+    campaign = write_campaign(tmp_path, free_port())
+    coordinator = start_coordinator(campaign, tmp_path)  # no worker: it cannot finish
+    time.sleep(0.5)
+    os.killpg(coordinator.pid, signal.SIGINT)
+    assert coordinator.wait(timeout=30) == INTERRUPTED
+    text = (tmp_path / "coordinator.log").read_text()
+    assert "resumable with the same command" in text
+    assert "cluster  formation" not in text  # no table shaped like a finished one
