@@ -28,6 +28,15 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     add_bus_options(p, connect_required=True)
     p.add_argument("--once", action="store_true", help="print the current state and exit")
     p.add_argument("--json", action="store_true", help="with --once: JSON for scripts")
+    p.add_argument(
+        "--web", action="store_true", help="serve a live dashboard page for a browser instead"
+    )
+    p.add_argument("--port", type=int, default=8080, help="with --web: the page's port (8080)")
+    p.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="with --web: the address to serve on (0.0.0.0: every machine of the lab)",
+    )
     p.set_defaults(func=cmd_monitor)
 
     p = subparsers.add_parser("table", help="the association table (cluster -> formation)")
@@ -83,6 +92,14 @@ def cmd_monitor(args: argparse.Namespace) -> int:
     from cornerfarm.cli.dashboard import render as render_dashboard
 
     bus = client_bus(args)
+    if args.web:
+        from cornerfarm.cli.web import serve
+
+        if not 0 < args.port < 65536:
+            print(f"cornerfarm monitor: --port must be 1..65535, got {args.port}", file=sys.stderr)
+            return exitcodes.USAGE
+        serve(bus, args.prefix, args.host, args.port, threading.Event())
+        return exitcodes.OK
     if args.once:
         state = snapshot(bus, args.prefix)
         if args.json:

@@ -51,7 +51,8 @@ class Engine:
         self.last_housekeeping = 0.0
         self.fold_times: deque[float] = deque()
         self.rejected = store.rejection_count()
-        self.reissued = 0
+        self.reissued = store.reissue_count()
+        """Re-issued games, counted on from what the database says (restarts included)."""
         self.associations: dict[str, Association] = {r.cluster: r for r in store.association()}
         """Decided clusters: sticky, whatever later games do to the posteriors."""
         self.validation_pending: dict[str, int] = {}

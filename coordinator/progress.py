@@ -34,7 +34,8 @@ def summary(engine: Engine, now: float, workers: int) -> dict[str, object]:
         "slots": engine.workers.total_slots(),
         "games_per_hour": round(rate, 1),
         "eta_s": round(3600.0 * pending / rate, 1) if rate > 0 else None,
-        "eta_budget_s": round(3600.0 * budget_left / rate, 1) if rate > 0 else None,
+        # The worst case: every budget spent, and never less than what is already queued.
+        "eta_budget_s": round(3600.0 * max(budget_left, pending) / rate, 1) if rate > 0 else None,
         "clusters_finished": sum(1 for c in engine.campaign.clusters if engine.cluster_finished(c)),
         "clusters": len(engine.campaign.clusters),
         "finished": engine.finished,

@@ -321,6 +321,16 @@ class Store(JobTable):
             "INSERT INTO rejections (at, key, reason, count) VALUES (?, ?, ?, ?)", rows
         )
 
+    def reissue_count(self) -> int:
+        """Games handed out again so far (a lease lost or a failed game), from the jobs
+        table: a queued or cancelled job was re-queued once per attempt it had, any other
+        once per attempt after its first."""
+        row = self.conn.execute(
+            "SELECT COALESCE(SUM(CASE WHEN state IN ('queued', 'cancelled') THEN attempt"
+            " ELSE MAX(attempt - 1, 0) END), 0) FROM jobs"
+        ).fetchone()
+        return int(row[0])
+
     def rejection_count(self) -> int:
         """Messages refused, summaries included."""
         return int(

@@ -1,0 +1,95 @@
+"""The web dashboard in a real headless browser, against a running farm (skipped, saying
+why, where Chromium, its driver or selenium is absent; `.ci/run` installs them)."""
+
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import pytest
+
+from .farmkit import free_port, start_coordinator, start_worker, stop, wait_for, write_campaign
+
+CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
+DRIVER = shutil.which("chromedriver")
+pytestmark = pytest.mark.skipif(
+    CHROMIUM is None or DRIVER is None,
+    reason="no Chromium or chromedriver (Debian: apt-get install chromium chromium-driver)",
+)
+SCREENSHOT = os.environ.get("CORNERFARM_DASHBOARD_SCREENSHOT")
+"""Where to keep a screenshot of the page (docs/dashboard.png is made this way)."""
+
+
+def browser(tmp: Path):  # type: ignore[no-untyped-def]
+    webdriver = pytest.importorskip("selenium.webdriver", reason="selenium is not installed")
+    options = webdriver.ChromeOptions()
+    options.binary_location = CHROMIUM  # type: ignore[assignment]
+    for flag in (
+        "--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync",
+        "--no-first-run", "--window-size=1280,900", f"--user-data-dir={tmp / 'chromium'}",
+    ):  # fmt: skip
+        options.add_argument(flag)
+    return webdriver.Chrome(options=options, service=webdriver.ChromeService(DRIVER))
+
+
+def test_the_page_shows_the_campaign_and_updates_when_a_game_is_folded(tmp_path: Path) -> None:
+    port = free_port()
+    rates = {"a1": {"F1": 0.30, "F2": 0.26}, "b1": {"F1": 0.22, "F2": 0.27}}
+    campaign = write_campaign(
+        tmp_path, port, duration_s=0.4, rates=rates, decision={"max_games": 400}
+    )
+    coordinator = start_coordinator(campaign, tmp_path)
+    web_port = free_port()
+    page = subprocess.Popen(
+        [sys.executable, "-m", "cornerfarm.cli.main", "monitor", "--web", "--port",
+         str(web_port), "--connect", f"tcp/127.0.0.1:{port}"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
+    )  # fmt: skip
+    url = f"http://127.0.0.1:{web_port}/"
+    driver = None
+    worker = None
+    try:
+        assert "dashboard at" in (page.stdout.readline() if page.stdout else "")
+        with urllib.request.urlopen(url + "state", timeout=10) as reply:
+            assert b'"campaign": "farmtest"' in reply.read()
+        driver = browser(tmp_path)
+        driver.get(url)
+        wait_for(
+            lambda: "campaign farmtest" in driver.find_element("id", "title").text, 20, "the title"
+        )
+        worker = start_worker(port, tmp_path, "w0", "--slots", "1")
+
+        def games_done() -> int:
+            text = driver.find_element("id", "games-done").text
+            return int(text) if text.isdigit() else -1
+
+        wait_for(lambda: games_done() >= 1, 30, "a first folded game on the page")
+        before = games_done()
+        wait_for(lambda: games_done() > before, 30, "the page to update after a game")
+        sections = driver.find_elements("css selector", "section.cluster")
+        assert {s.get_attribute("data-cluster") for s in sections} == {"A", "B"}
+        assert driver.find_elements("css selector", "section.cluster svg polyline")
+        assert "w0" in driver.find_element("id", "worker-table").text
+        if SCREENSHOT:  # once a pair is decided, for a picture with everything on it
+            deadline = time.monotonic() + 60
+            notes = "section.cluster div.dim"
+            while time.monotonic() < deadline and not any(
+                ">" in e.text for e in driver.find_elements("css selector", notes)
+            ):
+                time.sleep(0.5)
+            time.sleep(1)
+            driver.save_screenshot(SCREENSHOT)
+    finally:
+        if driver is not None:
+            driver.quit()
+        if worker is not None:
+            stop(worker)
+        stop(coordinator)
+        page.terminate()
+        page.wait(timeout=20)
