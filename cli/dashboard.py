@@ -25,8 +25,18 @@ def render(
     summary: dict[str, Any] | None,
     clusters: dict[str, dict[str, Any]],
     workers: dict[str, dict[str, Any]],
+    size: tuple[int, int] | None = None,
 ) -> Group:
-    """Summary line, one table per cluster, and the workers."""
+    """Summary line, one table per cluster, and the workers.
+
+    `size` (columns, lines of the terminal): what does not fit is folded, the workers
+    table first (into one line), then each cluster (into one line)."""
+    columns, lines = size or (10_000, 10_000)
+    summary_lines = 1 + 230 // max(columns, 40)
+    cluster_lines = sum(len(c.get("formations", [])) + 4 for c in clusters.values())
+    worker_lines = len(workers) + 4 if workers else 0
+    fold_workers = summary_lines + cluster_lines + worker_lines > lines
+    fold_clusters = summary_lines + cluster_lines + (1 if workers else 0) > lines
     parts: list[Any] = []
     if summary is None:
         parts.append(Text("waiting for the coordinator's progress...", style="dim"))
@@ -46,8 +56,12 @@ def render(
             )
         )
     for name in sorted(clusters):
-        parts.append(_cluster_table(clusters[name]))
-    if workers:
+        parts.append(
+            _cluster_line(clusters[name]) if fold_clusters else _cluster_table(clusters[name])
+        )
+    if workers and fold_workers:
+        parts.append(_workers_line(workers))
+    elif workers:
         table = Table(title="workers", title_justify="left", expand=False)
         for column in ("worker", "alive", "state", "slots", "running", "done", "seen"):
             table.add_column(column)
@@ -64,6 +78,36 @@ def render(
             )
         parts.append(table)
     return Group(*parts)
+
+
+def _workers_line(workers: dict[str, dict[str, Any]]) -> Text:
+    states: dict[str, int] = {}
+    for w in workers.values():
+        state = str(w.get("state") or "unknown") if w.get("alive") else "gone"
+        states[state] = states.get(state, 0) + 1
+    slots = sum(int(w.get("slots") or 0) for w in workers.values() if w.get("alive"))
+    running = sum(len(w.get("running", [])) for w in workers.values())
+    detail = ", ".join(f"{n} {state}" for state, n in sorted(states.items()))
+    return Text(
+        f"workers: {len(workers)} ({detail}), {slots} slots, {running} games running",
+        style="dim",
+    )
+
+
+def _cluster_line(cluster: dict[str, Any]) -> Text:
+    association = cluster.get("association")
+    formations = cluster.get("formations", [])
+    games = sum(int(f.get("games") or 0) for f in formations)
+    if association:
+        state = (
+            f"{association['formation']} ({association['reason']}, {association['games']} games)"
+        )
+    elif games:
+        lead = max(formations, key=lambda f: f.get("mean", 0))
+        state = f"running, {games} games, leader {lead['formation']} {lead.get('mean', 0):.3f}"
+    else:
+        state = "no games yet"
+    return Text(f"cluster {cluster.get('cluster')}: {state}")
 
 
 def _cluster_table(cluster: dict[str, Any]) -> Panel:

@@ -132,7 +132,8 @@ def cmd_demo(args: argparse.Namespace) -> int:
                 while thread.is_alive():
                     thread.join(0.25)
                     items = _demo_state(node)
-                    live.update(render_dashboard(*items))
+                    size = (console.size.width, console.size.height)
+                    live.update(render_dashboard(*items, size))
         deadline = time.monotonic() + WORKER_GRACE_S
         for w in workers:  # a worker that never met the coordinator before it ended waits
             with contextlib.suppress(subprocess.TimeoutExpired):

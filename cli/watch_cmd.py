@@ -124,7 +124,10 @@ def cmd_monitor(args: argparse.Namespace) -> int:
                 with lock:
                     live.update(
                         render_dashboard(
-                            state["summary"], dict(state["clusters"]), dict(state["workers"])
+                            state["summary"],
+                            dict(state["clusters"]),
+                            dict(state["workers"]),
+                            (live.console.size.width, live.console.size.height),
                         )
                     )
                     finished = bool((state["summary"] or {}).get("finished"))

@@ -7,6 +7,7 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -107,3 +108,19 @@ def test_an_interrupted_campaign_says_so_and_exits_130(tmp_path: Path) -> None:
     text = (tmp_path / "coordinator.log").read_text()
     assert "resumable with the same command" in text
     assert "cluster  formation" not in text  # no table shaped like a finished one
+
+
+def test_a_worker_leaves_no_empty_spool_behind(tmp_path: Path) -> None:
+    port = free_port()
+    campaign = write_campaign(tmp_path, port)
+    coordinator = start_coordinator(campaign, tmp_path)
+    name = f"tidy{os.getpid()}"
+    spool = Path(tempfile.gettempdir()) / f"cornerfarm-spool-{name}.db"
+    done = run(
+        "worker", "--connect", f"tcp/127.0.0.1:{port}", "--id", name, "--exit-when-done",
+        cwd=tmp_path,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert f"worker {name}: stopped" in done.stderr
+    assert not spool.exists() and not Path(f"{spool}-wal").exists()
+    assert coordinator.wait(timeout=60) == 0

@@ -308,3 +308,17 @@ def test_settings_added_later_keep_older_databases_resumable(tmp_path: Path) -> 
     Store.create_or_resume(paper, load_campaign(write_campaign(tmp_path, 7447))).close()
     again = load_campaign(write_campaign(tmp_path, 7447, decision={"threshold": "heuristic"}))
     Store.create_or_resume(paper, again).close()
+
+
+def test_reissued_games_are_counted_again_after_a_restart(tmp_path: Path, campaign) -> None:
+    path = tmp_path / "s.db"
+    store = Store.create_or_resume(path, campaign)
+    with store.transaction():
+        first = store.lease(store.add_job("A", "F1", "a1", 7, False, 0.0), "w1", 60.0, 0.0)
+        store.retry(first, "player crashed", 1.0)  # re-queued: one re-issue
+        again = store.lease(store.job(first.job_id), "w2", 60.0, 2.0)  # type: ignore[arg-type]
+        store.retry(again, "player crashed", 3.0)  # and a second one
+        store.add_job("A", "F2", "a1", 7, False, 0.0)  # never issued
+    assert store.reissue_count() == 2
+    store.close()
+    assert Store.create_or_resume(path, campaign).reissue_count() == 2

@@ -14,6 +14,7 @@ from __future__ import annotations
 import logging
 import os
 import queue
+import shutil
 import signal
 import socket
 import tempfile
@@ -96,7 +97,8 @@ class WorkerNode:
                 f"characters, no '/', wildcard or whitespace): {exc}"
             ) from None
         root = Path(tempfile.gettempdir())
-        self.spool = Spool(options.spool_path or root / f"cornerfarm-spool-{self.id}.db")
+        self.spool_path = options.spool_path or root / f"cornerfarm-spool-{self.id}.db"
+        self.spool = Spool(self.spool_path)
         self.workdir = options.workdir or root / f"cornerfarm-games-{self.id}"
         self.events: queue.Queue[tuple[str, Any]] = queue.Queue()
         """("slot", SlotAnswer), ("reply", (token, body)), ("done", token), ("wake", None)."""
@@ -388,7 +390,11 @@ class WorkerNode:
                 token.undeclare()
         finally:
             self.slots.stop()
+            left = len(self.spool)
             self.spool.close()
+            if left == 0 and self.options.spool_path is None:
+                _remove_spool(self.spool_path)  # its default one in the temporary directory
+                shutil.rmtree(self.workdir, ignore_errors=True)
         log.info("worker %s: stopped (%d jobs played)", self.id, self.jobs_taken)
         return 0
 
@@ -490,3 +496,9 @@ class WorkerNode:
             )
             return True
         return False
+
+
+def _remove_spool(path: Path) -> None:
+    """An empty spool of the default place: nothing in it to keep."""
+    for suffix in ("", "-wal", "-shm"):
+        Path(f"{path}{suffix}").unlink(missing_ok=True)

@@ -28,4 +28,16 @@ def preflight(backends: list[str], campaign: Any | None = None) -> None:
                     if line not in problems:
                         problems.append(line)
     if problems:
-        raise BackendError("this machine cannot run games:\n  " + "\n  ".join(problems))
+        lacking = sorted({line.split(":", 1)[0].removeprefix("backend ") for line in problems})
+        able = [name for name in backends if name not in lacking]
+        hint = (
+            f"\n(without {' and '.join('--backend ' + n for n in lacking)}, it plays "
+            f"{', '.join(able)} games)"
+            if able
+            else ""
+        )
+        raise BackendError(
+            f"this machine cannot run {', '.join(lacking)} games:\n  "
+            + "\n  ".join(problems)
+            + hint
+        )

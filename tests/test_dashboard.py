@@ -1,0 +1,58 @@
+"""The terminal dashboard fits the terminal: what does not fit is folded into lines."""
+
+from __future__ import annotations
+
+from rich.console import Console
+
+from cornerfarm.cli.dashboard import render
+
+
+def formation(name: str, games: int, mean: float, status: str = "active") -> dict:
+    return {
+        "formation": name, "status": status, "games": games, "n": 37 * games,
+        "k": int(37 * games * mean), "mean": mean, "hdi": [mean - 0.05, mean + 0.05],
+    }  # fmt: skip
+
+
+SUMMARY = {
+    "campaign": "paper", "finished": False, "games_done": 120, "running": 8, "queued": 40,
+    "clusters_finished": 1, "clusters": 3, "workers": 6, "slots": 12,
+    "games_per_hour": 2400.0, "eta_s": 60.0, "eta_budget_s": 900.0, "rejected": 0,
+    "reissued": 1,
+}  # fmt: skip
+CLUSTERS = {
+    c: {
+        "cluster": c,
+        "formations": [formation(f, 10, 0.2 + 0.1 * i) for i, f in enumerate(("F1", "F2", "F3"))],
+        "decided": [{"better": "F3", "worse": "F1", "verdict": "greater", "detail": ""}],
+        "association": None,
+    }
+    for c in ("1", "2", "3")
+}
+CLUSTERS["4"] = {"cluster": "4", "formations": [formation("F1", 0, 0.5)], "decided": []}
+WORKERS = {
+    f"lab-pc0{i}": {"worker": f"lab-pc0{i}", "alive": True, "state": "running", "slots": 2,
+                    "running": ["j1", "j2"], "done": 20, "last_seen_s": 0.4}
+    for i in range(6)
+}  # fmt: skip
+
+
+def lines_of(width: int, height: int | None) -> list[str]:
+    console = Console(width=width, record=True, file=open("/dev/null", "w"))  # noqa: SIM115
+    size = (width, height) if height else None
+    console.print(render(SUMMARY, CLUSTERS, WORKERS, size))
+    return console.export_text().splitlines()
+
+
+def test_everything_shows_on_a_tall_terminal() -> None:
+    text = "\n".join(lines_of(120, None))
+    assert "lab-pc05" in text and "95% HDI" in text
+
+
+def test_an_80_by_24_terminal_gets_folded_workers_and_clusters() -> None:
+    lines = lines_of(80, 24)
+    assert len(lines) <= 24, "\n".join(lines)
+    text = "\n".join(lines)
+    assert "workers: 6 (6 running), 12 slots, 12 games running" in text
+    assert "cluster 1: running, 30 games, leader F3 0.400" in text
+    assert "cluster 4: no games yet" in text
