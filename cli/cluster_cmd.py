@@ -31,7 +31,7 @@ from cornerfarm.common.opponents.partition import Partition, default_partition
 from cornerfarm.common.opponents.positions import LARGE_SET, LARGE_SET_SUPPORT, SUPPORT_POINTS
 from cornerfarm.common.yamlsource import load_with_lines
 from cornerfarm.coordinator.live import LivePlacement, LivePlacer, watch
-from cornerfarm.coordinator.selector import read_db, select
+from cornerfarm.coordinator.selector_db import read_db, select
 
 PRINT_CHOICES = ("text", "formation", "formation-dir", "json")
 

@@ -136,8 +136,11 @@ def _cluster_table(cluster: dict[str, Any]) -> Panel:
     association = cluster.get("association")
     title = f"cluster {cluster.get('cluster')}"
     if association:
+        # The games it was decided on: rows may show more (games in flight then, and
+        # validation games), so the header says when, not how many now.
         title += (
-            f": {association['formation']} ({association['reason']}, {association['games']} games)"
+            f": {association['formation']} "
+            f"({association['reason']} after {association['games']} games)"
         )
     return Panel(
         Group(table, Text(f"decided: {decided}", style="dim")),

@@ -26,7 +26,8 @@ from cornerfarm.common.opponents.distributions import (
 from cornerfarm.common.opponents.monitor import DISPBYE, DISPINIT, MonitorEvents
 from cornerfarm.common.opponents.positions import SUPPORT_POINTS
 from cornerfarm.common.opponents.rcglog import LogEvent, PlayModeChange
-from cornerfarm.coordinator.selector import Selection, SelectorData, place
+from cornerfarm.coordinator.selector import Selection, place
+from cornerfarm.coordinator.selector_db import SelectorData
 
 log = logging.getLogger(__name__)
 

@@ -14,7 +14,7 @@ from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.common.errors import Interrupted
 from cornerfarm.common.messages import SelectQuery
 from cornerfarm.coordinator.node import CoordinatorNode, CoordinatorOptions
-from cornerfarm.coordinator.selector import select_query
+from cornerfarm.coordinator.selector_db import select_query
 from cornerfarm.coordinator.store import Store
 from cornerfarm.coordinator.table import association_table
 

@@ -50,13 +50,24 @@ def finished_db(tmp_path_factory: pytest.TempPathFactory) -> Path:
         (("plot", "--db", "{db}", "--out", "post.png"), 1, "looks like an image file"),
         (("select", "--db", "{db}", "--live", "nohost"), 2, "--live takes HOST:PORT"),
         (("select", "--db", "none.db", "--team", "x"), 6, "no such campaign database"),
+        (("select", "--db", "{db}", "--team", "Stranger"), 5, "unknown team 'Stranger'"),
+        (("worker",), 2, "the following arguments are required: --connect"),
+        (("worker", "--connect", "127.0.0.1:7447"), 3, "needs its protocol: e.g. tcp/"),
+        (("monitor", "--connect", "tcp/127.0.0.1:1", "--once"), 4, "cannot connect to"),
+        (("monitor", "--connect", "tcp/127.0.0.1:1", "--web", "--port", "0"), 2, "--port"),
+        (("table", "--connect", "tcp/127.0.0.1:1"), 4, "cannot connect to"),
+        (("coordinator", "missing.yaml"), 3, "missing.yaml"),
+        (("coordinator", "{campaign}", "--db", "notes.txt"), 6, "notes.txt"),
+        (("validate", "--no-such-option"), 2, "unrecognized arguments"),
+        (("cluster", "missing.rcg"), 1, "no team with defended corner kicks"),
     ],
 )
 def test_a_mistake_is_one_line_and_its_code(
     tmp_path: Path, finished_db: Path, args: tuple[str, ...], code: int, message: str
 ) -> None:
     (tmp_path / "notes.txt").write_text("mine\n")
-    done = run(*(a.format(db=finished_db) for a in args), cwd=tmp_path)
+    campaign = finished_db.parent / "campaign.yaml"
+    done = run(*(a.format(db=finished_db, campaign=campaign) for a in args), cwd=tmp_path)
     assert done.returncode == code, (done.returncode, done.stderr)
     assert message in done.stderr
     assert not (tmp_path / "post.png").exists()

@@ -10,7 +10,7 @@ from cornerfarm.common.opponents.distributions import defended_corners
 from cornerfarm.common.opponents.monitor import PLAY_MODES, MonitorEvents
 from cornerfarm.common.opponents.rcglog import PlayModeChange, ShowFrame, TeamChange, read_log
 from cornerfarm.coordinator.live import LivePlacer
-from cornerfarm.coordinator.selector import read_db
+from cornerfarm.coordinator.selector_db import read_db
 
 from .rcgfixtures import StagedCorner, write_log
 from .test_selector import HIGH, NEAR_PACKED, PACKED, positions_db

@@ -20,15 +20,8 @@ from cornerfarm.common.opponents.distance import Distance, TeamMetric
 from cornerfarm.common.opponents.distributions import TeamDistribution, collect
 from cornerfarm.common.opponents.emd import GroundDistance
 from cornerfarm.common.opponents.partition import Block, Partition, default_partition
-from cornerfarm.coordinator.selector import (
-    Association,
-    Member,
-    Placement,
-    place,
-    read_db,
-    select,
-    select_query,
-)
+from cornerfarm.coordinator.selector import Association, Member, Placement, place
+from cornerfarm.coordinator.selector_db import read_db, select, select_query
 from cornerfarm.coordinator.store import Store
 
 from .rcgfixtures import StagedCorner, write_log
