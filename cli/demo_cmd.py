@@ -25,6 +25,8 @@ from cornerfarm.coordinator.table import render
 
 WORKER_GRACE_S = 10.0
 """How long the finished demo waits for its workers to leave before stopping them."""
+STOP_GRACE_S = 3.0
+"""How long stopped workers may take to exit before they are killed."""
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -143,11 +145,13 @@ def cmd_demo(args: argparse.Namespace) -> int:
         for w in workers:
             if w.poll() is None:
                 w.terminate()
+        deadline = time.monotonic() + STOP_GRACE_S  # their spools go with the scratch dir
         for w in workers:
             try:
-                w.wait(timeout=10)
+                w.wait(timeout=max(deadline - time.monotonic(), 0.1))
             except subprocess.TimeoutExpired:
                 w.kill()
+                w.wait()
         shutil.rmtree(scratch, ignore_errors=True)
     if errors:
         raise errors[0]

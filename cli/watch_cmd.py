@@ -12,7 +12,7 @@ from typing import Any
 
 from cornerfarm.cli import exitcodes
 from cornerfarm.cli.busopts import add_bus_options, client_bus
-from cornerfarm.cli.paths import plot_directory
+from cornerfarm.cli.paths import plot_directory, replaceable
 from cornerfarm.common.bus import BusConfig, ask_until_answered, open_session
 from cornerfarm.common.errors import BusError, InvalidInputError
 from cornerfarm.common.keys import Keys
@@ -49,6 +49,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         help="teams whose own best formation differs from their cluster's",
     )
     p.add_argument("--out", type=Path, default=None, help="write to a file instead of stdout")
+    p.add_argument(
+        "--force", action="store_true", help="replace --out even if table did not write it"
+    )
     p.set_defaults(func=cmd_table)
 
     p = subparsers.add_parser("plot", help="posterior densities per cluster, HDIs marked")
@@ -145,6 +148,8 @@ def cmd_table(args: argparse.Namespace) -> int:
     if args.db is None and not args.connect:
         print("cornerfarm table: give --db PATH or --connect ENDPOINT", file=sys.stderr)
         return exitcodes.USAGE
+    if args.out is not None:
+        replaceable(args.out, _a_table, args.force, "--out")
     if args.db is not None:
         store = Store.read_only(args.db)
         try:
@@ -170,6 +175,16 @@ def cmd_table(args: argparse.Namespace) -> int:
         print(f"cornerfarm table: empty: {what}", file=sys.stderr)
         return exitcodes.NOT_FOUND
     return exitcodes.OK
+
+
+def _a_table(path: Path) -> bool:
+    """Whether `path` holds a table that `cornerfarm table` wrote (any format)."""
+    try:
+        head = path.read_text(encoding="utf-8")[:200]
+    except (OSError, UnicodeDecodeError):
+        return False
+    first = head.lstrip("{\n ").replace("| ", "").replace('"', "")
+    return first.startswith(("cluster", "team", "campaign:"))
 
 
 def fetch_table(bus: BusConfig, prefix: str, timeout: float = 5.0) -> dict[str, Any]:

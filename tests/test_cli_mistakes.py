@@ -135,3 +135,29 @@ def test_a_worker_leaves_no_empty_spool_behind(tmp_path: Path) -> None:
     assert f"worker {name}: stopped" in done.stderr
     assert not spool.exists() and not Path(f"{spool}-wal").exists()
     assert coordinator.wait(timeout=60) == 0
+
+
+def test_a_demo_stopped_by_sigterm_leaves_no_worker_and_no_directory(tmp_path: Path) -> None:
+    scratch = set(Path(tempfile.gettempdir()).glob("cornerfarm-demo-*"))
+    demo = subprocess.Popen(
+        [sys.executable, "-m", "cornerfarm.cli.main", "demo", "--quiet", "--db", "d.db"],
+        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    time.sleep(4)  # its workers are playing
+    demo.send_signal(signal.SIGTERM)
+    _, err = demo.communicate(timeout=60)
+    assert demo.returncode == INTERRUPTED, err
+    assert "Traceback" not in err and "interrupted" in err
+    assert set(Path(tempfile.gettempdir()).glob("cornerfarm-demo-*")) == scratch
+    lingering = [
+        pid for pid in os.listdir("/proc")
+        if pid.isdigit() and b"demo-w" in _cmdline(pid) and b"cornerfarm" in _cmdline(pid)
+    ]  # fmt: skip
+    assert lingering == []
+
+
+def _cmdline(pid: str) -> bytes:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return b""
