@@ -61,27 +61,36 @@ def test_the_page_shows_the_campaign_and_updates_when_a_game_is_folded(tmp_path:
         driver = browser(tmp_path)
         driver.get(url)
         wait_for(
-            lambda: "campaign farmtest" in driver.find_element("id", "title").text, 20, "the title"
+            lambda: (
+                "campaign farmtest"
+                in driver.execute_script("return document.getElementById('title').textContent")
+            ),
+            20,
+            "the title",
         )
         worker = start_worker(port, tmp_path, "w0", "--slots", "1")
 
+        def read(script: str):  # type: ignore[no-untyped-def]
+            """Read the page in one step: it redraws itself on every update."""
+            return driver.execute_script(script)
+
         def games_done() -> int:
-            text = driver.find_element("id", "games-done").text
+            text = read("return document.getElementById('games-done')?.textContent || ''")
             return int(text) if text.isdigit() else -1
 
         wait_for(lambda: games_done() >= 1, 30, "a first folded game on the page")
         before = games_done()
         wait_for(lambda: games_done() > before, 30, "the page to update after a game")
-        sections = driver.find_elements("css selector", "section.cluster")
-        assert {s.get_attribute("data-cluster") for s in sections} == {"A", "B"}
-        assert driver.find_elements("css selector", "section.cluster svg polyline")
-        assert "w0" in driver.find_element("id", "worker-table").text
+        clusters = read(
+            "return [...document.querySelectorAll('section.cluster')].map(s => s.dataset.cluster)"
+        )
+        assert sorted(clusters) == ["A", "B"]
+        assert read("return document.querySelectorAll('section.cluster svg polyline').length") >= 4
+        assert "w0" in read("return document.getElementById('worker-table').textContent")
         if SCREENSHOT:  # once a pair is decided, for a picture with everything on it
             deadline = time.monotonic() + 60
-            notes = "section.cluster div.dim"
-            while time.monotonic() < deadline and not any(
-                ">" in e.text for e in driver.find_elements("css selector", notes)
-            ):
+            decided = "return document.querySelector('main').textContent.includes('>')"
+            while time.monotonic() < deadline and not read(decided):
                 time.sleep(0.5)
             time.sleep(1)
             driver.save_screenshot(SCREENSHOT)
