@@ -7,11 +7,13 @@ back. Run as `python -m cornerfarm.worker.slot`.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import resource
 import signal
 import sys
+import threading
 import time
 import traceback
 from pathlib import Path
@@ -62,11 +64,54 @@ def play_one(line: str, backends: dict[str, GameBackend]) -> dict[str, Any]:
     return answer
 
 
+PARENT_WATCH_S = 0.1
+"""How often a slot checks that its worker is still there."""
+PARENT_ENV = "CORNERFARM_SLOT_PARENT"
+"""The worker's pid, set when it starts a slot: a worker killed while the slot was still
+starting is noticed too."""
+
+
+def watch_parent(parent: int) -> None:
+    """Die with the worker: a slot whose worker is gone (SIGKILLed, say) kills its game's
+    process groups at once and stops, instead of finishing a game nobody will collect
+    (its job is already being re-issued). A thread, since the main one is in the game."""
+    while os.getppid() == parent:
+        time.sleep(PARENT_WATCH_S)
+    kill_game_groups()
+    os.kill(os.getpid(), signal.SIGTERM)
+
+
+def kill_game_groups() -> None:
+    """SIGKILL the process group of every child of this process (a game's server and
+    players each lead or join one), but this process's own."""
+    own = os.getpgid(0)
+    for pid in _children(os.getpid()):
+        with contextlib.suppress(ProcessLookupError, PermissionError):
+            group = os.getpgid(pid)
+            if group != own:
+                os.killpg(group, signal.SIGKILL)
+
+
+def _children(parent: int) -> list[int]:
+    """Pids whose parent is `parent` (Linux /proc; none elsewhere)."""
+    found = []
+    for entry in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = entry.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == parent:
+            found.append(int(entry.parent.name))
+    return found
+
+
 def main() -> int:
     # The worker drains by itself; a SIGTERM to this process means "stop now", and the
     # SystemExit lets each backend's finally-blocks clean up its game processes.
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    parent = int(os.environ.get(PARENT_ENV, os.getppid()))  # the worker, even if gone now
+    threading.Thread(target=watch_parent, args=(parent,), daemon=True, name="parent").start()
     backends: dict[str, GameBackend] = {}
     out = sys.stdout
     sys.stdout = sys.stderr  # a backend's stray prints must not corrupt the answer stream

@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from cornerfarm.common import messages
+from cornerfarm.worker.slot import PARENT_ENV
 
 STOP_WAIT_S = 10.0
 """How long a stopping slot has to end its game before its process group is killed."""
@@ -73,6 +74,7 @@ class SlotPool:
             text=True,
             bufsize=1,
             start_new_session=True,
+            env={**os.environ, PARENT_ENV: str(os.getpid())},
         )
         self.started += 1
         slot = GameSlot(index, process, self.started)

@@ -1,0 +1,84 @@
+"""Real games and a worker that dies: its game stops with it, and the job is played again
+(skipped, with the reason, where rcssserver or helios-base is absent)."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from tests import rcsskit
+from tests.farmkit import cornerfarm, db_value, free_port, start_worker, stop, wait_for
+
+from .test_slot_death import children
+
+PARAMS, WHY = rcsskit.find_rcss()
+pytestmark = [pytest.mark.rcss, pytest.mark.skipif(PARAMS is None, reason=WHY)]
+
+
+def campaign_file(tmp: Path, port: int) -> Path:
+    ours, theirs = rcsskit.formation_dirs()
+    body = {
+        "campaign": "rcss-faults",
+        "seed": 5,
+        "backend": {"name": "rcss", "params": {**PARAMS, "time_limit_s": 120}},
+        "games": {"corner_kicks": 12, "success": ["goal", "shot_on_target"]},
+        "decision": {"rule": "paper", "allocation": "blocks", "block_games": 1, "max_games": 2},
+        "bus": {"listen": [f"tcp/127.0.0.1:{port}"], "job_lease_s": 60},
+        "store": {"path": str(tmp / "farm.db")},
+        "formations": [
+            {"name": "F1", "team": "Attack", "formation_dir": str(ours)},
+            {"name": "F1copy", "team": "Attack", "formation_dir": str(ours)},
+        ],
+        "opponents": [{"name": "HighA", "cluster": "c1", "formation_dir": str(theirs)}],
+    }
+    path = tmp / "campaign.yaml"
+    path.write_text(yaml.safe_dump(body, sort_keys=False))
+    return path
+
+
+def test_a_sigkilled_workers_real_game_stops_within_two_seconds(tmp_path: Path) -> None:
+    port = free_port()
+    coordinator = cornerfarm(
+        "coordinator", str(campaign_file(tmp_path, port)), log=tmp_path / "coordinator.log"
+    )
+    victim = start_worker(port, tmp_path, "victim", "--backend", "rcss", "--slots", "1")
+    games = tmp_path / "games-victim"
+    rescuer = None
+    try:
+        wait_for(
+            lambda: any("rcssserver" in _cmd(pid) for pid in rcsskit.processes_in(games)),
+            60,
+            "a real game on the victim",
+        )
+        db = tmp_path / "farm.db"
+        job = db_value(db, "SELECT job_id FROM jobs WHERE state = 'leased' AND worker = 'victim'")
+        slots = children(victim.pid)
+        os.kill(victim.pid, signal.SIGKILL)
+        victim.wait(timeout=10)
+        time.sleep(2.0)
+        assert rcsskit.processes_in(games) == [], [_cmd(p) for p in rcsskit.processes_in(games)]
+        assert not any(Path(f"/proc/{pid}").exists() for pid in slots)
+        rescuer = start_worker(
+            port, tmp_path, "rescuer", "--backend", "rcss", "--slots", "1", "--exit-when-done"
+        )
+        assert coordinator.wait(timeout=240) == 0
+        assert db_value(db, "SELECT attempt FROM ledger WHERE job_id = ?", (job,)) == 2
+        assert db_value(db, "SELECT worker FROM ledger WHERE job_id = ?", (job,)) == "rescuer"
+        assert db_value(db, "SELECT COUNT(*) FROM ledger") == 2
+    finally:
+        if rescuer is not None:
+            stop(rescuer)
+        stop(coordinator)
+    assert rcsskit.processes_in(tmp_path) == []
+
+
+def _cmd(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return ""
