@@ -2,7 +2,10 @@
 
 For each level c it plays c games at the same time, then the same c games one at a
 time, and prints both wall times and their ratio (how much faster running them together
-is). Needs rcssserver and helios-base, found as the tests find them:
+is). Then, over every game played, where a corner's cycles go (from the games'
+provenance): staging to the kick, the kick to the verdict, and what a game spends
+between its corners (restaging included), with corners per CPU-minute. Needs
+rcssserver and helios-base, found as the tests find them:
 
     CORNERFARM_RCSSSERVER=... CORNERFARM_HELIOS_DIR=... python benchmarks/bench_rcss.py \
         --levels 1,2,3 --corners 37
@@ -17,8 +20,9 @@ import sys
 import tempfile
 import time
 from concurrent.futures import ProcessPoolExecutor
-from dataclasses import replace
 from pathlib import Path
+
+import msgspec
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
@@ -31,7 +35,7 @@ from tests import rcsskit
 def play(corners: int, seed: int, workdir: str) -> GameOutcome:
     params, why = rcsskit.find_rcss()
     assert params is not None, why
-    job = replace(rcsskit.job(params, corners), seed=seed, job_id=f"bench-{seed}")
+    job = msgspec.structs.replace(rcsskit.job(params, corners), seed=seed, job_id=f"bench-{seed}")
     return RcssBackend().play(job, Path(workdir))
 
 
@@ -64,11 +68,13 @@ def main() -> int:
         f"{'at once':>7} {'games':>5} {'wall s':>7} {'corners/min':>11} "
         f"{'one at a time s':>15} {'ratio':>6} {'cpu s/game':>10} {'restaged':>8}"
     )
+    played: list[GameOutcome] = []
     with tempfile.TemporaryDirectory(prefix="bench-rcss-") as tmp:
         root = Path(tmp)
         for c in levels:
             together, outcomes = run(c, c, args.corners, root, f"together{c}")
-            alone, _ = run(c, 1, args.corners, root, f"alone{c}")
+            alone, alone_outcomes = run(c, 1, args.corners, root, f"alone{c}")
+            played += outcomes + alone_outcomes
             corners = sum(o.n for o in outcomes)
             cpu = sum(o.provenance["cpu_s"] for o in outcomes) / c
             restaged = sum(o.provenance["restaged"] for o in outcomes)
@@ -77,7 +83,25 @@ def main() -> int:
                 f"{alone:>15.1f} {alone / together:>6.2f} {cpu:>10.1f} {restaged:>8}",
                 flush=True,
             )
+    print_split(played)
     return 0
+
+
+def print_split(games: list[GameOutcome]) -> None:
+    """Mean cycles per corner by phase, and corners per CPU-minute, over `games`."""
+    corners = [c for g in games for c in g.provenance["corners"]]
+    kick = sum(c[1] for c in corners) / len(corners)
+    verdict = sum(c[2] - c[1] for c in corners) / len(corners)
+    total = sum(g.provenance["cycles"] for g in games) / len(corners)
+    cpu = sum(g.provenance["cpu_s"] for g in games)
+    restaged = sum(g.provenance["restaged"] for g in games)
+    print(
+        f"\ncycles per corner over {len(games)} games ({len(corners)} corners, {restaged} "
+        f"restaged): {total:.1f} in all = staging to kick {kick:.1f} + kick to verdict "
+        f"{verdict:.1f} + between corners {total - kick - verdict:.1f}; "
+        f"{len(corners) / cpu * 60:.1f} corners per CPU-minute ({cpu / len(games):.1f} CPU s "
+        "per game)"
+    )
 
 
 if __name__ == "__main__":
