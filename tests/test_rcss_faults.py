@@ -5,12 +5,16 @@ from __future__ import annotations
 
 import os
 import signal
+import threading
 import time
 from pathlib import Path
 
 import pytest
 import yaml
 
+from cornerfarm.common.errors import GameFailedError
+from cornerfarm.worker.rcss.backend import RcssBackend
+from cornerfarm.worker.rcss.ports import lease_ports
 from tests import rcsskit
 from tests.farmkit import cornerfarm, db_value, free_port, start_worker, stop, wait_for
 
@@ -82,3 +86,58 @@ def _cmd(pid: int) -> str:
         return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
     except OSError:
         return ""
+
+
+def _game_processes(workdir: Path) -> dict[str, int]:
+    """label -> pid of a running game's server and players ('rcssserver', 'player')."""
+    found: dict[str, int] = {}
+    for pid in rcsskit.processes_in(workdir):
+        cmd = _cmd(pid)
+        if "rcssserver" in cmd:
+            found.setdefault("rcssserver", pid)
+        elif "sample_player" in cmd:
+            found.setdefault("player", pid)
+    return found
+
+
+@pytest.mark.parametrize(
+    ("victim", "sig", "reason"),
+    [
+        ("rcssserver", signal.SIGSEGV, "rcssserver"),  # it may hang in its own handler
+        ("player", signal.SIGKILL, "player 1 was killed by SIGKILL"),
+        ("player", signal.SIGSTOP, "player 1 is stopped (not exited)"),
+    ],
+)
+def test_a_real_program_failing_mid_game_fails_the_game_and_leaves_nothing(
+    tmp_path: Path, victim: str, sig: signal.Signals, reason: str
+) -> None:
+    """A crashed server, a crashed player, a player stopped without exiting: each is a
+    failed game with its reason, within a bounded time; the ports are free again."""
+    with lease_ports(32000) as lease:
+        base = lease.triple.port
+    job = rcsskit.job({**PARAMS, "port_base": base, "think_timeout_s": 5}, corners=60)  # type: ignore[dict-item]
+    workdir = tmp_path / "game"
+    failure: list[BaseException] = []
+
+    def play() -> None:
+        try:
+            RcssBackend().play(job, workdir)
+        except BaseException as exc:  # the outcome under test
+            failure.append(exc)
+
+    game = threading.Thread(target=play, daemon=True)
+    game.start()
+    wait_for(lambda: {"rcssserver", "player"} <= set(_game_processes(workdir)), 60, "the game")
+    time.sleep(2.0)  # corners under way
+    os.kill(_game_processes(workdir)[victim], sig)
+    hit = time.monotonic()
+    game.join(timeout=30)
+    assert not game.is_alive(), "the game did not end"
+    elapsed = time.monotonic() - hit
+    assert failure and isinstance(failure[0], GameFailedError), failure
+    assert reason in str(failure[0])
+    assert elapsed < 20, elapsed
+    assert rcsskit.processes_in(workdir) == []
+    with lease_ports(base, tries=1) as again:  # the same triple binds and locks again
+        assert again.triple.port == base
+    print(f"{victim} {sig.name}: failed after {elapsed:.1f} s: {str(failure[0])[:100]}")

@@ -12,6 +12,7 @@ import hashlib
 import os
 import resource
 import shutil
+import signal
 import socket
 import time
 from pathlib import Path
@@ -43,6 +44,8 @@ SETTLE_STEPS = 20
 SERVER_EXIT_S = 10.0
 """Seconds the server has to exit after `time_over` (it waits 20 cycles)."""
 INIT_TIMEOUT_S = 10.0
+STOP_CHECK_S = 0.5
+"""How often a game checks that none of its programs is stopped (SIGSTOP, a debugger)."""
 
 
 class GameHost(Protocol):
@@ -70,6 +73,7 @@ class Game:
         self.workdir = workdir
         self.group = ProcessGroup()
         self.deadline = 0.0
+        self.next_stop_check = 0.0
         self.server_label = "rcssserver"
 
     def run(self) -> GameOutcome:
@@ -235,9 +239,19 @@ class Game:
         if exited:
             label, rc = exited[0]
             log = "rcssserver" if label == self.server_label else None
-            raise GameFailedError(
-                f"{label} exited with code {rc} during the game{self._tail(log) if log else ''}"
+            how = (
+                f"was killed by {signal.Signals(-rc).name}" if rc < 0 else f"exited with code {rc}"
             )
+            raise GameFailedError(f"{label} {how} during the game{self._tail(log) if log else ''}")
+        now = time.monotonic()
+        if now >= self.next_stop_check:  # /proc reads: twice a second is enough
+            self.next_stop_check = now + STOP_CHECK_S
+            stopped = self.group.stopped()
+            if stopped:
+                raise GameFailedError(
+                    f"{stopped[0]} is stopped (not exited): it no longer plays, so the game "
+                    "does not count"
+                )
 
     def _tail(self, name: str) -> str:
         path = self.workdir / f"{name}.log"
@@ -272,7 +286,11 @@ class Game:
                     f"a player left the game at trainer step {cycle.step}: on the field {counts}"
                 )
 
-        return play_corners(trainer, plan, health=health)
+        try:
+            return play_corners(trainer, plan, health=health)
+        except GameFailedError:
+            self._check_processes()  # a program that died or stopped says it better
+            raise
 
     def _homes(self, side: str, dirs: dict[str, Path]):
         """Ball -> home positions of both teams, each from its own formation file."""

@@ -86,10 +86,16 @@ class ProcessGroup:
         """(label, exit code) of every process that has ended."""
         return [(label, rc) for label, p in self.processes if (rc := p.poll()) is not None]
 
+    def stopped(self) -> list[str]:
+        """Labels of the processes that are stopped (state T or t in /proc): alive, but
+        they will never act again by themselves."""
+        return [label for label, p in self.processes if _state(p.pid) in ("T", "t")]
+
     def kill(self, grace_s: float = KILL_GRACE_S) -> None:
         """SIGTERM the whole group, SIGKILL it after `grace_s`, reap everything."""
         if self.pgid is not None:
             self._signal(signal.SIGTERM)
+            self._signal(signal.SIGCONT)  # a stopped process acts on SIGTERM only once resumed
             deadline = time.monotonic() + grace_s
             for _, proc in self.processes:
                 try:
@@ -125,6 +131,14 @@ class ProcessGroup:
         assert self.pgid is not None
         with contextlib.suppress(ProcessLookupError, PermissionError):
             os.killpg(self.pgid, sig)
+
+
+def _state(pid: int) -> str:
+    """A process's state letter from /proc ('' when it is gone or there is no /proc)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return ""
 
 
 def _group_members(pgid: int) -> list[int]:
