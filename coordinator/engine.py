@@ -397,6 +397,7 @@ class Engine:
         record = self.workers.note(result.worker, now, self._unforgettable)
         if record is not None:  # the lease holder's: kept, unless the book was cleared
             record.done += 1
+            record.corners += result.n
         self.dirty.add(job.cluster)
         return Ack(result.job_id, result.attempt, AckStatus.FOLDED)
 

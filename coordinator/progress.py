@@ -87,6 +87,7 @@ def worker_progress(engine: Engine, worker: str, alive: bool, now: float) -> dic
         "slots": 0 if record is None else record.slots,
         "running": running,
         "done": 0 if record is None else record.done,
+        "corners": 0 if record is None else record.corners,
         "last_seen_s": None if record is None else round(now - record.seen, 1),
     }
 

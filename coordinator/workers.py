@@ -31,6 +31,8 @@ class WorkerRecord:
     state: WorkerState | None = None
     done: int = 0
     """Results of its that were folded."""
+    corners: int = 0
+    """Corner kicks in those results (the page shows corners per minute from it)."""
 
     @property
     def slots(self) -> int:

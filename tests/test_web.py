@@ -86,7 +86,8 @@ def test_the_page_shows_the_campaign_and_updates_when_a_game_is_folded(tmp_path:
         )
         assert sorted(clusters) == ["A", "B"]
         assert read("return document.querySelectorAll('section.cluster svg polyline').length") >= 4
-        assert "w0" in read("return document.getElementById('worker-table').textContent")
+        workers = read("return document.getElementById('worker-table').textContent")
+        assert "w0" in workers and "corners/min" in workers
         if SCREENSHOT:  # once a pair is decided, for a picture with everything on it
             deadline = time.monotonic() + 60
             decided = "return document.querySelector('main').textContent.includes('>')"
