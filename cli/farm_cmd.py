@@ -3,13 +3,20 @@
 from __future__ import annotations
 
 import argparse
+import logging
 import os
+import tempfile
 from pathlib import Path
+from typing import Any
+
+import msgspec
 
 from cornerfarm.cli import exitcodes
 from cornerfarm.cli.busopts import add_bus_options, client_bus, coordinator_bus
 from cornerfarm.common.errors import InvalidInputError
 from cornerfarm.coordinator.table import FORMATS, render
+
+log = logging.getLogger(__name__)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -91,12 +98,32 @@ def cmd_coordinator(args: argparse.Namespace) -> int:
 
 
 # -- worker ---------------------------------------------------------------------------
-def resolve_slots(value: str, backends: list[str]) -> int:
+def _rcss_auto_slots(campaign: Any) -> int:
+    """Measured from a probe game of the campaign's when it is given, else the ratio."""
+    from cornerfarm.worker.rcss.slots import auto_slots, available_cores, measured_slots
+
+    if campaign is None or campaign.backend != "rcss":
+        slots = auto_slots()
+        log.info("worker: --slots auto: %d (cores / 1.2; give --campaign to measure)", slots)
+        return slots
+    from cornerfarm.common.campaign.jobs import probe_jobs
+
+    job = msgspec.structs.replace(probe_jobs(campaign)[0], attempt=1)
+    with tempfile.TemporaryDirectory(prefix="cornerfarm-slots-") as tmp:
+        slots, cores = measured_slots(job, Path(tmp))
+    log.info(
+        "worker: --slots auto: %d (a probe game kept %.2f cores busy; %d cores here)",
+        slots,
+        cores,
+        available_cores(),
+    )
+    return slots
+
+
+def resolve_slots(value: str, backends: list[str], campaign: Any = None) -> int:
     if value == "auto":
         if "rcss" in backends:
-            from cornerfarm.worker.rcss.slots import auto_slots
-
-            return auto_slots()
+            return _rcss_auto_slots(campaign)
         return os.cpu_count() or 1
     try:
         slots = int(value)
@@ -119,7 +146,7 @@ def cmd_worker(args: argparse.Namespace) -> int:
         campaign = load_campaign(args.campaign)
     preflight(backends, campaign)
     options = WorkerOptions(
-        slots=resolve_slots(args.slots, backends),
+        slots=resolve_slots(args.slots, backends, campaign),
         backends=tuple(backends),
         spool_path=args.spool,
         workdir=args.workdir,

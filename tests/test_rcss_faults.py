@@ -141,3 +141,17 @@ def test_a_real_program_failing_mid_game_fails_the_game_and_leaves_nothing(
     with lease_ports(base, tries=1) as again:  # the same triple binds and locks again
         assert again.triple.port == base
     print(f"{victim} {sig.name}: failed after {elapsed:.1f} s: {str(failure[0])[:100]}")
+
+
+def test_slots_auto_measures_a_probe_game_of_the_campaign(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    from cornerfarm.cli.farm_cmd import resolve_slots
+    from cornerfarm.common.campaign.loader import load_campaign
+
+    campaign = load_campaign(campaign_file(tmp_path, free_port()))
+    with caplog.at_level("INFO"):
+        slots = resolve_slots("auto", ["rcss"], campaign)
+    assert 1 <= slots <= 4 * os.cpu_count()  # type: ignore[operator]
+    assert "a probe game kept" in caplog.text
+    print(caplog.text.strip().splitlines()[-1])

@@ -14,7 +14,7 @@ import pytest
 from cornerfarm.common.errors import BackendError, ConfigError
 from cornerfarm.worker.rcss.backend import RcssBackend, check_spec
 from cornerfarm.worker.rcss.ports import lease_ports
-from cornerfarm.worker.rcss.slots import auto_slots
+from cornerfarm.worker.rcss.slots import auto_slots, slots_for
 from cornerfarm.worker.rcss.teams import ProcessGroup, expand, program_problem
 
 VALUES = {
@@ -215,3 +215,12 @@ def test_the_process_group_takes_grandchildren_with_it(tmp_path: Path) -> None:
 )
 def test_auto_slots(cores: int, per_game: float, slots: int) -> None:
     assert auto_slots(cores, per_game) == slots
+
+
+@pytest.mark.parametrize(
+    ("cores", "cpu_s", "wall_s", "slots"),
+    [(2, 12.5, 12.4, 2), (4, 6.0, 12.0, 8), (8, 24.0, 12.0, 4), (2, 0.0, 0.0, 2)],
+)
+def test_slots_from_a_measured_game(cores: int, cpu_s: float, wall_s: float, slots: int) -> None:
+    """A game that kept c cores busy: ceil(cores / c) at once (the ratio without a figure)."""
+    assert slots_for(cores, cpu_s, wall_s) == slots

@@ -1,5 +1,9 @@
 """How many real games one machine should run at once (`--slots auto`).
 
+With the campaign (`cornerfarm worker --slots auto --campaign FILE`) the worker measures:
+it plays one short probe game of the campaign's first pairing and divides the cores by
+the cores that game kept busy (`measured_slots`). Without it, the ratio below is used.
+
 A whole 6000-cycle synch-mode game of two helios-base teams keeps about 1.6 cores busy;
 a corner-kick-only game with players moved home measured about 1.0 core for server and
 teams (12.5 CPU-s in 12.4 s wall) plus the trainer, because the agents wait on each
@@ -14,6 +18,12 @@ from __future__ import annotations
 
 import math
 import os
+import resource
+import time
+from pathlib import Path
+from typing import Any
+
+import msgspec
 
 CORES_PER_GAME = 1.2
 """Cores one corner-kick-only game of two helios-base teams, trainer included, keeps busy."""
@@ -33,3 +43,33 @@ def auto_slots(cores: int | None = None, cores_per_game: float = CORES_PER_GAME)
     if n < 1 or cores_per_game <= 0:
         return 1
     return max(1, math.ceil(n / cores_per_game - 1e-9))
+
+
+PROBE_CORNERS = 3
+"""Corner kicks of the probe game `measured_slots` plays."""
+
+
+def slots_for(cores: int, cpu_s: float, wall_s: float) -> int:
+    """Games to run at once when one game used `cpu_s` of CPU in `wall_s` seconds."""
+    if wall_s <= 0 or cpu_s <= 0:
+        return auto_slots(cores)
+    return auto_slots(cores, max(cpu_s / wall_s, 0.05))
+
+
+def measured_slots(job: Any, workdir: Path) -> tuple[int, float]:
+    """(slots, cores one game used) from a probe game of `job`, PROBE_CORNERS corner
+    kicks long: the server's and the players' CPU and this process's (the trainer)."""
+    from cornerfarm.worker.rcss.backend import RcssBackend
+
+    probe = msgspec.structs.replace(job, corner_kicks=PROBE_CORNERS, job_id="slots-probe")
+    own0 = _own_cpu()
+    started = time.monotonic()
+    outcome = RcssBackend().play(probe, workdir)
+    wall = time.monotonic() - started
+    cpu = float(outcome.provenance.get("cpu_s", 0.0)) + _own_cpu() - own0
+    return slots_for(available_cores(), cpu, wall), cpu / wall if wall > 0 else 0.0
+
+
+def _own_cpu() -> float:
+    usage = resource.getrusage(resource.RUSAGE_SELF)
+    return usage.ru_utime + usage.ru_stime
