@@ -23,7 +23,7 @@ import yaml
 
 from cornerfarm.coordinator.store import Store
 
-from . import netnskit
+from . import netnskit, rcsskit
 from .accounting import Books, books, record, spooled_results
 from .farmkit import (
     INTERRUPTED,
@@ -430,4 +430,62 @@ def test_load_64_workers_nothing_lost_nothing_doubled(lab, tmp_path: Path) -> No
         startup_s=round(started - spawned, 1),
         load_s=round(elapsed, 1),
         games_per_s=round(folded_under_load / elapsed, 1),
+    )
+
+
+RCSS_PARAMS, RCSS_WHY = rcsskit.find_rcss()
+
+
+@pytest.mark.rcss
+@pytest.mark.skipif(RCSS_PARAMS is None, reason=RCSS_WHY)
+def test_real_games_on_two_hosts_one_worker_sigkilled_and_restarted(lab, tmp_path: Path) -> None:
+    """Real games (rcssserver, helios-base) on two worker hosts; one worker is SIGKILLed in
+    the middle of a game and started again; every game is counted once."""
+    ours, theirs = rcsskit.formation_dirs()
+    body = {
+        "campaign": "rcss-lab",
+        "seed": 11,
+        "backend": {"name": "rcss", "params": {**RCSS_PARAMS, "time_limit_s": 120}},
+        "games": {"corner_kicks": 6, "success": ["goal", "shot_on_target"]},
+        "decision": {"rule": "paper", "allocation": "blocks", "block_games": 2, "max_games": 4},
+        "bus": {
+            "listen": [f"tcp/{lab.coordinator.address}:{PORT}"],
+            "lease_ms": LEASE_MS,
+            "job_lease_s": 60.0,
+            "zenoh": {"transport/shared_memory/enabled": False},
+        },
+        "store": {"path": str(tmp_path / "farm.db")},
+        "formations": [
+            {"name": "F1", "team": "Attack", "formation_dir": str(ours)},
+            {"name": "F1copy", "team": "Attack", "formation_dir": str(ours)},
+        ],
+        "opponents": [{"name": "HighA", "cluster": "c1", "formation_dir": str(theirs)}],
+    }
+    campaign = tmp_path / "campaign.yaml"
+    campaign.write_text(yaml.safe_dump(body, sort_keys=False))
+    db = tmp_path / "farm.db"
+    coordinator = start_coordinator(lab, campaign, tmp_path)
+    w1, w2, _ = lab.workers
+    rcss = ("--backend", "rcss", "--slots", "1")
+    victim = start_worker(lab, w1, tmp_path, "victim", *rcss)
+    other = start_worker(lab, w2, tmp_path, "other", *rcss, "--exit-when-done")
+    wait_for(lambda: leased_to(db, "victim") is not None, 60, "a real game on the victim")
+    time.sleep(3.0)  # the game under way
+    job = leased_to(db, "victim")
+    os.killpg(victim.pid, signal.SIGKILL)
+    victim.wait()
+    again = start_worker(lab, w1, tmp_path, "victim", *rcss, "--exit-when-done")
+    assert coordinator.wait(timeout=300) == 0, logs(tmp_path)
+    assert other.wait(timeout=60) == 0 and again.wait(timeout=60) == 0, logs(tmp_path)
+    assert db_value(db, "SELECT COUNT(*) FROM ledger WHERE job_id = ?", (job,)) == 1
+    assert db_value(db, "SELECT attempt FROM ledger WHERE job_id = ?", (job,)) >= 2
+    assert rcsskit.processes_in(tmp_path) == []
+    result = close_books(tmp_path)
+    assert (result.lost, result.doubled, result.impossible) == (0, 0, 0), result
+    record(
+        "real games (rcssserver): SIGKILL a worker mid-game, restart it",
+        1,
+        result,
+        ended="yes",
+        coordinator_restarts=coordinator_restarts(tmp_path),
     )
