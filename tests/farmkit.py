@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import signal
 import socket
 import subprocess
@@ -166,7 +167,8 @@ def start_coordinator(campaign: Path, tmp: Path, *extra: str) -> subprocess.Pope
     return process
 
 
-SERVING = "coordinator: campaign "  # what a coordinator logs once its queryables are declared
+SERVING = re.compile(r"coordinator: campaign \S+ \((?:new|resumed)")
+"""The line a coordinator logs once its queryables are declared (its start line)."""
 
 
 def log_end(log: Path) -> int:
@@ -185,7 +187,7 @@ def serves_since(log: Path, start: int) -> bool:
         return False
     with open(log, "rb") as f:
         f.seek(start)
-        return SERVING in f.read().decode(errors="replace")
+        return SERVING.search(f.read().decode(errors="replace")) is not None
 
 
 def logs(tmp: Path) -> str:

@@ -114,7 +114,7 @@ def logs(tmp: Path) -> str:
 
 def coordinator_restarts(tmp: Path, planned: int = 1) -> int:
     """Coordinator starts beyond the planned ones (its log says each start)."""
-    return (tmp / "coordinator.log").read_text().count(SERVING) - planned
+    return len(SERVING.findall((tmp / "coordinator.log").read_text())) - planned
 
 
 def close_books(tmp: Path) -> Books:
