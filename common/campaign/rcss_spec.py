@@ -57,6 +57,7 @@ PARAM_KEYS = {
     "env": dict,
     "base_formation_dir": str,
     "move_players_home": bool,
+    "taker_at_ball": bool,
     "corner_side": str,
     "game_log": bool,
     "text_log": bool,

@@ -274,6 +274,7 @@ class Game:
             corner_sides=self.p.corner_signs(),
             homes=homes,
             max_restages=self.p.max_restages,
+            taker=self.ours.team if self.p.taker_at_ball and homes is not None else None,
         )
         teams = (self.ours.team, self.theirs.team)
 
@@ -341,6 +342,7 @@ class Game:
                 for v in record.verdicts
             ],
             "move_players_home": self.p.move_players_home,
+            "taker_at_ball": self.p.taker_at_ball,
             "launch_sha256": self._launch_hashes(),
             "formation_sha256": {
                 self.ours.label: self._dir_hash(dirs["l"]),

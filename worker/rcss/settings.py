@@ -13,6 +13,8 @@ backend.params keys (all optional):
   env               extra environment of every game process; values expand $ENV variables
   base_formation_dir  where a team's other formation files come from for `formation_file`
   move_players_home   move all 22 to their formation's home positions before each kick (true)
+  taker_at_ball     also put the corner taker (the attacker whose home is nearest the
+                    ball, as helios-base picks it) at the spot it walks to (false)
   corner_side       alternate | top | bottom (alternate)
   game_log, text_log, transcript   keep the gzipped .rcg / .rcl / the trainer's transcript
   time_limit_s      wall time limit of one game (30 + 2 s per corner)
@@ -81,6 +83,7 @@ class Params:
     env: dict[str, str] = field(default_factory=dict)
     base_formation_dir: str = ""
     move_players_home: bool = True
+    taker_at_ball: bool = False
     corner_side: str = "alternate"
     game_log: bool = False
     text_log: bool = False

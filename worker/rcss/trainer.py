@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 import socket
 import time
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import IO
 
@@ -180,6 +180,9 @@ class CornerPlan:
     """Sign of the corner's y, cycled corner by corner (-1 is the top of the field)."""
     homes: HomeFn | None = None
     max_restages: int = 10
+    taker: str | None = None
+    """With homes: the attacking team, whose corner taker is put at the ball (see
+    `taker_spot`); None leaves it at its home to walk there."""
 
 
 @dataclass(frozen=True)
@@ -200,11 +203,33 @@ def stage_commands(plan: CornerPlan, ball: Point) -> list[str]:
     commands = ["(recover)", p.cmd_move_ball(*ball)]
     if plan.homes is not None:
         for team, positions in plan.homes(ball).items():
+            taker = taker_unum(positions, ball) if team == plan.taker else None
             for unum, (x, y) in enumerate(positions, start=1):
+                if unum == taker:
+                    x, y = taker_spot(ball)
                 body = math.degrees(math.atan2(ball[1] - y, ball[0] - x))
                 commands.append(p.cmd_move_player(team, unum, x, y, body))
     commands.append(p.cmd_change_mode(f"corner_kick_{plan.rules.side}"))
     return commands
+
+
+TAKER_OFFSET = 0.4
+"""Metres from the ball, towards the touchline, where helios-base's Bhv_GoToPlacedBall
+stops (within player size + ball size + 0.08 of it, seeing it at 90 degrees)."""
+
+
+def taker_unum(homes: Sequence[Point], ball: Point) -> int:
+    """The corner taker helios-base picks (Bhv_SetPlay::is_kicker): the player, goalie
+    (1) aside, whose home position is nearest the ball."""
+    return min(
+        range(2, len(homes) + 1),
+        key=lambda u: (homes[u - 1][0] - ball[0]) ** 2 + (homes[u - 1][1] - ball[1]) ** 2,
+    )
+
+
+def taker_spot(ball: Point) -> Point:
+    """Where the taker stands to kick: beside the ball on the touchline's side."""
+    return (ball[0], ball[1] + math.copysign(TAKER_OFFSET, ball[1]))
 
 
 def rules_from_server(rules: Rules, params: dict[str, float | str]) -> Rules:

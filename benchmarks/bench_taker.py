@@ -1,0 +1,145 @@
+"""Does putting the corner taker at the ball change the corners? Outcomes and cost, side by side.
+
+For each pairing it plays the same seeds with the rcss backend's two stagings, the
+taker at its home (it walks to the ball: today's default) and `taker_at_ball`, two
+games at a time, alternating, and prints per staging:
+- the outcome counts (goal, shot on target, captured, out, foul, offside, timeout) and
+  a chi-square test of equal outcome distributions;
+- the success rate (goal or shot on target) and a two-proportion z-test;
+- cycles per corner by phase and corners per CPU-minute.
+
+Games per staging are chosen before the run, per pairing, for 80% power to detect a
+5-point change of the success rate at the 5% level (two-sided, normal approximation),
+from the pairing's success rate measured in earlier real campaigns (the issue tracker's
+figures). Needs rcssserver and helios-base, found as the tests find them:
+
+    CORNERFARM_RCSSSERVER=... CORNERFARM_HELIOS_DIR=... python benchmarks/bench_taker.py
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import msgspec
+import numpy as np
+from scipy import stats
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from cornerfarm.worker.backends.base import GameOutcome
+from cornerfarm.worker.rcss.backend import RcssBackend
+from cornerfarm.worker.rcss.outcomes import OUTCOMES
+from tests import rcsskit
+
+CORNERS = 37
+PAIRINGS = {"F1 vs ManA": ("F1", "ManA", 0.235), "F1 vs ZoneA": ("F1", "ZoneA", 0.048)}
+"""Pairing -> (formation, defence, its success rate in earlier real campaigns)."""
+EFFECT = 0.05
+SUCCESS = ("goal", "shot_on_target")
+
+
+def corners_needed(
+    p: float, effect: float = EFFECT, alpha: float = 0.05, power: float = 0.8
+) -> int:
+    """Corner kicks per staging for `power` to detect p -> p + effect (two-sided)."""
+    z = stats.norm.ppf(1 - alpha / 2) + stats.norm.ppf(power)
+    q = p + effect
+    return math.ceil(z * z * (p * (1 - p) + q * (1 - q)) / effect**2)
+
+
+def play(formation: str, defence: str, taker: bool, seed: int, workdir: str) -> GameOutcome:
+    params, why = rcsskit.find_rcss()
+    assert params is not None, why
+    root = rcsskit.formation_dirs()[0].parent.parent
+    job = rcsskit.job(
+        {**params, "taker_at_ball": taker},
+        CORNERS,
+        formation=formation,
+        opponent=defence,
+        formation_spec={"name": formation, "team": "Attack",
+                        "formation_dir": str(root / "formations" / formation)},
+        opponent_spec={"name": defence, "formation_dir": str(root / "opponents" / defence)},
+    )  # fmt: skip
+    job = msgspec.structs.replace(job, seed=seed, job_id=f"taker-{taker}-{seed}")
+    return RcssBackend().play(job, Path(workdir))
+
+
+def summary(games: list[GameOutcome]) -> dict[str, float]:
+    corners = [c for g in games for c in g.provenance["corners"]]
+    cpu = sum(g.provenance["cpu_s"] for g in games)
+    return {
+        "corners": len(corners),
+        "kick": float(np.mean([c[1] for c in corners])),
+        "verdict": float(np.mean([c[2] - c[1] for c in corners])),
+        "cycles": sum(g.provenance["cycles"] for g in games) / len(corners),
+        "per_cpu_minute": len(corners) / cpu * 60,
+        "success": sum(g.outcomes[s] for g in games for s in SUCCESS) / len(corners),
+    }
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--at-once", type=int, default=2)
+    args = parser.parse_args()
+    if rcsskit.find_rcss()[0] is None:
+        print(f"skipped: {rcsskit.find_rcss()[1]}")
+        return 0
+    started = time.monotonic()
+    with (
+        tempfile.TemporaryDirectory(prefix="bench-taker-") as tmp,
+        ProcessPoolExecutor(args.at_once) as pool,
+    ):
+        for name, (formation, defence, rate) in PAIRINGS.items():
+            games = math.ceil(corners_needed(rate) / CORNERS)
+            futures = {
+                taker: [
+                    pool.submit(
+                        play, formation, defence, taker, seed, f"{tmp}/{name}-{taker}-{seed}"
+                    )
+                    for seed in range(games)
+                ]
+                for taker in (False, True)
+            }
+            played = {taker: [f.result() for f in fs] for taker, fs in futures.items()}
+            table = np.array(
+                [[sum(g.outcomes[o] for g in played[t]) for o in OUTCOMES] for t in (False, True)]
+            )
+            used = table.sum(axis=0) > 0
+            chi2, p_outcomes, dof, _ = stats.chi2_contingency(table[:, used])
+            walk, placed = summary(played[False]), summary(played[True])
+            k = [round(s["success"] * s["corners"]) for s in (walk, placed)]
+            n = [walk["corners"], placed["corners"]]
+            pooled = sum(k) / sum(n)
+            z = (k[1] / n[1] - k[0] / n[0]) / math.sqrt(
+                pooled * (1 - pooled) * (1 / n[0] + 1 / n[1])
+            )
+            p_success = 2 * stats.norm.sf(abs(z))
+            print(f"{name}: {games} games of {CORNERS} corners per staging "
+                  f"({corners_needed(rate)} corners needed for 80% power at +{EFFECT:.2f} "
+                  f"from {rate:.3f})")  # fmt: skip
+            print(f"  {'staging':<16}" + "".join(f"{o:>15}" for o in OUTCOMES))
+            for label, row in zip(("walk (default)", "taker_at_ball"), table, strict=True):
+                print(f"  {label:<16}" + "".join(f"{v:>15d}" for v in row))
+            print(f"  outcome distributions: chi2 {chi2:.2f}, {dof} dof, p = {p_outcomes:.3f}")
+            print(f"  success rate: {walk['success']:.3f} vs {placed['success']:.3f}, "
+                  f"z = {z:.2f}, p = {p_success:.3f}")  # fmt: skip
+            for label, s in (("walk (default)", walk), ("taker_at_ball", placed)):
+                print(
+                    f"  {label:<16} cycles per corner {s['cycles']:.1f} (to kick "
+                    f"{s['kick']:.1f}, to verdict {s['verdict']:.1f}); "
+                    f"{s['per_cpu_minute']:.1f} corners per CPU-minute"
+                )
+            gain = placed["per_cpu_minute"] / walk["per_cpu_minute"]
+            print(f"  corners per CPU-minute: {gain:.2f}x", flush=True)
+    print(f"wall time {time.monotonic() - started:.0f} s")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
