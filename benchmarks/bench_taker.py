@@ -32,6 +32,7 @@ from scipy import stats
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
+from cornerfarm.common.errors import GameFailedError
 from cornerfarm.worker.backends.base import GameOutcome
 from cornerfarm.worker.rcss.backend import RcssBackend
 from cornerfarm.worker.rcss.outcomes import OUTCOMES
@@ -42,6 +43,7 @@ PAIRINGS = {"F1 vs ManA": ("F1", "ManA", 0.235), "F1 vs ZoneA": ("F1", "ZoneA", 
 """Pairing -> (formation, defence, its success rate in earlier real campaigns)."""
 EFFECT = 0.05
 SUCCESS = ("goal", "shot_on_target")
+RETRIES = 3
 
 
 def corners_needed(
@@ -67,7 +69,13 @@ def play(formation: str, defence: str, taker: bool, seed: int, workdir: str) -> 
         opponent_spec={"name": defence, "formation_dir": str(root / "opponents" / defence)},
     )  # fmt: skip
     job = msgspec.structs.replace(job, seed=seed, job_id=f"taker-{taker}-{seed}")
-    return RcssBackend().play(job, Path(workdir))
+    for attempt in range(1, RETRIES + 1):  # as a farm would: a failed game is played again
+        try:
+            return RcssBackend().play(job, Path(workdir) / str(attempt))
+        except GameFailedError:
+            if attempt == RETRIES:
+                raise
+    raise AssertionError("unreachable")
 
 
 def summary(games: list[GameOutcome]) -> dict[str, float]:
@@ -100,7 +108,7 @@ def main() -> int:
             futures = {
                 taker: [
                     pool.submit(
-                        play, formation, defence, taker, seed, f"{tmp}/{name}-{taker}-{seed}"
+                        play, formation, defence, taker, seed, f"{tmp}/{defence}-{taker}-{seed}"
                     )
                     for seed in range(games)
                 ]

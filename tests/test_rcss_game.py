@@ -88,3 +88,11 @@ def test_a_job_this_machine_cannot_run_is_refused_before_anything_starts(tmp_pat
         RcssBackend().play(job, tmp_path)
     assert "penalty" in str(caught.value) and "is not a directory" in str(caught.value)
     assert not (tmp_path / "rcssserver.log").exists()
+
+
+def test_a_workdir_with_spaces_plays(tmp_path: Path) -> None:
+    """rcssserver's own option parser splits at spaces: no path of ours reaches it."""
+    job = rcsskit.job({**PARAMS, "game_log": True}, corners=1)
+    outcome = RcssBackend().play(job, tmp_path / "a dir with spaces")
+    assert outcome.n == 1
+    assert (tmp_path / "a dir with spaces" / "game.rcg.gz").stat().st_size > 1000

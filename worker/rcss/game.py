@@ -96,7 +96,8 @@ class Game:
             settings = ServerSettings(
                 binary=self.p.rcssserver,
                 ports=ports,
-                log_dir=self.workdir,
+                log_dir=Path("."),  # the server runs in the workdir: rcssserver's own
+                # parser splits its arguments at spaces, so no path of ours goes there
                 seed=self.job.seed,
                 half_time_s=self.p.half_time_s,
                 game_log=self.p.game_log,
