@@ -94,3 +94,43 @@ def processes_in(directory: Path) -> list[int]:
         except OSError:
             continue
     return found
+
+
+def campaign_file(
+    directory: Path,
+    params: dict[str, Any],
+    bus: dict[str, Any],
+    *,
+    name: str,
+    corners: int,
+    block_games: int,
+    max_games: int,
+    seed: int = 5,
+) -> Path:
+    """A campaign of real games: F1 and a copy of it against HighA, one cluster, written
+    to DIRECTORY/campaign.yaml with its store beside it."""
+    import yaml
+
+    ours, theirs = formation_dirs()
+    body = {
+        "campaign": name,
+        "seed": seed,
+        "backend": {"name": "rcss", "params": params},
+        "games": {"corner_kicks": corners, "success": ["goal", "shot_on_target"]},
+        "decision": {
+            "rule": "paper",
+            "allocation": "blocks",
+            "block_games": block_games,
+            "max_games": max_games,
+        },
+        "bus": bus,
+        "store": {"path": str(directory / "farm.db")},
+        "formations": [
+            {"name": "F1", "team": "Attack", "formation_dir": str(ours)},
+            {"name": "F1copy", "team": "Attack", "formation_dir": str(ours)},
+        ],
+        "opponents": [{"name": "HighA", "cluster": "c1", "formation_dir": str(theirs)}],
+    }
+    path = directory / "campaign.yaml"
+    path.write_text(yaml.safe_dump(body, sort_keys=False))
+    return path

@@ -441,28 +441,16 @@ RCSS_PARAMS, RCSS_WHY = rcsskit.find_rcss()
 def test_real_games_on_two_hosts_one_worker_sigkilled_and_restarted(lab, tmp_path: Path) -> None:
     """Real games (rcssserver, helios-base) on two worker hosts; one worker is SIGKILLed in
     the middle of a game and started again; every game is counted once."""
-    ours, theirs = rcsskit.formation_dirs()
-    body = {
-        "campaign": "rcss-lab",
-        "seed": 11,
-        "backend": {"name": "rcss", "params": {**RCSS_PARAMS, "time_limit_s": 120}},
-        "games": {"corner_kicks": 6, "success": ["goal", "shot_on_target"]},
-        "decision": {"rule": "paper", "allocation": "blocks", "block_games": 2, "max_games": 4},
-        "bus": {
-            "listen": [f"tcp/{lab.coordinator.address}:{PORT}"],
-            "lease_ms": LEASE_MS,
-            "job_lease_s": 60.0,
-            "zenoh": {"transport/shared_memory/enabled": False},
-        },
-        "store": {"path": str(tmp_path / "farm.db")},
-        "formations": [
-            {"name": "F1", "team": "Attack", "formation_dir": str(ours)},
-            {"name": "F1copy", "team": "Attack", "formation_dir": str(ours)},
-        ],
-        "opponents": [{"name": "HighA", "cluster": "c1", "formation_dir": str(theirs)}],
+    bus = {
+        "listen": [f"tcp/{lab.coordinator.address}:{PORT}"],
+        "lease_ms": LEASE_MS,
+        "job_lease_s": 60.0,
+        "zenoh": {"transport/shared_memory/enabled": False},
     }
-    campaign = tmp_path / "campaign.yaml"
-    campaign.write_text(yaml.safe_dump(body, sort_keys=False))
+    params = {**RCSS_PARAMS, "time_limit_s": 120}  # type: ignore[dict-item]
+    campaign = rcsskit.campaign_file(
+        tmp_path, params, bus, name="rcss-lab", corners=6, block_games=2, max_games=4, seed=11
+    )
     db = tmp_path / "farm.db"
     coordinator = start_coordinator(lab, campaign, tmp_path)
     w1, w2, _ = lab.workers

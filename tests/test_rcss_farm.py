@@ -6,7 +6,6 @@ import json
 from pathlib import Path
 
 import pytest
-import yaml
 
 from tests import rcsskit
 from tests.farmkit import cornerfarm, db_value, free_port, start_worker, stop, wait_for
@@ -21,23 +20,15 @@ def logs(tmp: Path) -> str:
 
 def test_a_campaign_of_real_games_is_played_and_folded(tmp_path: Path) -> None:
     port = free_port()
-    ours, theirs = rcsskit.formation_dirs()
-    campaign = {
-        "campaign": "rcss-e2e",
-        "seed": 5,
-        "backend": {"name": "rcss", "params": {**PARAMS, "time_limit_s": 60}},
-        "games": {"corner_kicks": 3, "success": ["goal", "shot_on_target"]},
-        "decision": {"rule": "paper", "allocation": "blocks", "block_games": 1, "max_games": 2},
-        "bus": {"listen": [f"tcp/127.0.0.1:{port}"]},
-        "store": {"path": str(tmp_path / "farm.db")},
-        "formations": [
-            {"name": "F1", "team": "Attack", "formation_dir": str(ours)},
-            {"name": "F1copy", "team": "Attack", "formation_dir": str(ours)},
-        ],
-        "opponents": [{"name": "HighA", "cluster": "c1", "formation_dir": str(theirs)}],
-    }
-    path = tmp_path / "campaign.yaml"
-    path.write_text(yaml.safe_dump(campaign, sort_keys=False))
+    path = rcsskit.campaign_file(
+        tmp_path,
+        {**PARAMS, "time_limit_s": 60},
+        {"listen": [f"tcp/127.0.0.1:{port}"]},
+        name="rcss-e2e",
+        corners=3,
+        block_games=1,
+        max_games=2,
+    )
     coordinator = cornerfarm("coordinator", str(path), log=tmp_path / "coordinator.log")
     worker = start_worker(
         port, tmp_path, "w1", "--backend", "rcss", "--slots", "1", "--exit-when-done"

@@ -10,39 +10,28 @@ import time
 from pathlib import Path
 
 import pytest
-import yaml
 
 from cornerfarm.common.errors import GameFailedError
 from cornerfarm.worker.rcss.backend import RcssBackend
 from cornerfarm.worker.rcss.ports import lease_ports
+from cornerfarm.worker.slot import children_of as children
 from tests import rcsskit
 from tests.farmkit import cornerfarm, db_value, free_port, start_worker, stop, wait_for
-
-from .test_slot_death import children
 
 PARAMS, WHY = rcsskit.find_rcss()
 pytestmark = [pytest.mark.rcss, pytest.mark.skipif(PARAMS is None, reason=WHY)]
 
 
 def campaign_file(tmp: Path, port: int) -> Path:
-    ours, theirs = rcsskit.formation_dirs()
-    body = {
-        "campaign": "rcss-faults",
-        "seed": 5,
-        "backend": {"name": "rcss", "params": {**PARAMS, "time_limit_s": 120}},
-        "games": {"corner_kicks": 12, "success": ["goal", "shot_on_target"]},
-        "decision": {"rule": "paper", "allocation": "blocks", "block_games": 1, "max_games": 2},
-        "bus": {"listen": [f"tcp/127.0.0.1:{port}"], "job_lease_s": 60},
-        "store": {"path": str(tmp / "farm.db")},
-        "formations": [
-            {"name": "F1", "team": "Attack", "formation_dir": str(ours)},
-            {"name": "F1copy", "team": "Attack", "formation_dir": str(ours)},
-        ],
-        "opponents": [{"name": "HighA", "cluster": "c1", "formation_dir": str(theirs)}],
-    }
-    path = tmp / "campaign.yaml"
-    path.write_text(yaml.safe_dump(body, sort_keys=False))
-    return path
+    return rcsskit.campaign_file(
+        tmp,
+        {**PARAMS, "time_limit_s": 120},
+        {"listen": [f"tcp/127.0.0.1:{port}"], "job_lease_s": 60},
+        name="rcss-faults",
+        corners=12,
+        block_games=1,
+        max_games=2,
+    )
 
 
 def test_a_sigkilled_workers_real_game_stops_within_two_seconds(tmp_path: Path) -> None:

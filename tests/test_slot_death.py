@@ -7,6 +7,8 @@ import signal
 import time
 from pathlib import Path
 
+from cornerfarm.worker.slot import children_of as children
+
 from .farmkit import (
     INTERRUPTED,
     db_value,
@@ -17,18 +19,6 @@ from .farmkit import (
     wait_for,
     write_campaign,
 )
-
-
-def children(parent: int) -> list[int]:
-    found = []
-    for entry in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = entry.read_text().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-        if int(fields[1]) == parent:
-            found.append(int(entry.parent.name))
-    return found
 
 
 def alive(pid: int) -> bool:

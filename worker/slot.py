@@ -85,14 +85,14 @@ def kill_game_groups() -> None:
     """SIGKILL the process group of every child of this process (a game's server and
     players each lead or join one), but this process's own."""
     own = os.getpgid(0)
-    for pid in _children(os.getpid()):
+    for pid in children_of(os.getpid()):
         with contextlib.suppress(ProcessLookupError, PermissionError):
             group = os.getpgid(pid)
             if group != own:
                 os.killpg(group, signal.SIGKILL)
 
 
-def _children(parent: int) -> list[int]:
+def children_of(parent: int) -> list[int]:
     """Pids whose parent is `parent` (Linux /proc; none elsewhere)."""
     found = []
     for entry in Path("/proc").glob("[0-9]*/stat"):
