@@ -38,8 +38,8 @@ from cornerfarm.common.opponents.distributions import (
     DefendedCorner,
     TeamDistribution,
     collect,
-    corner_counts,
     defended_corners,
+    team_from_corners,
 )
 from cornerfarm.common.opponents.emd import GroundDistance, emd_linprog
 from cornerfarm.common.opponents.partition import default_partition
@@ -128,7 +128,7 @@ def real_corners(logs: list[Path]) -> list[list[DefendedCorner]]:
 
 def made_teams(sources: list[list[DefendedCorner]], n: int, seed: int) -> list[TeamDistribution]:
     """`n` teams of 1-4 real-length games (see the module docstring), compressed as
-    `collect` compresses (its support for n teams)."""
+    `collect` compresses them (`team_from_corners`, its support for n teams)."""
     rng = np.random.default_rng(seed)
     partition = default_partition()
     size = positions.support_for(n)
@@ -148,20 +148,7 @@ def made_teams(sources: list[list[DefendedCorner]], n: int, seed: int) -> list[T
                 corners.append(
                     DefendedCorner("", 0, f"t{index}", "", tuple(map(tuple, moved)), real.players)
                 )
-        counts = sum(corner_counts(c, partition) for c in corners) / len(corners)
-        support = positions.compress_team(
-            positions.pooled([c.positions for c in corners], [c.players for c in corners]), size
-        )
-        teams.append(
-            TeamDistribution(
-                f"t{index}",
-                len(corners),
-                tuple(counts),
-                (),
-                tuple(map(tuple, support.points)),
-                support.error,
-            )
-        )
+        teams.append(team_from_corners(f"t{index}", corners, partition, size))
     return teams
 
 

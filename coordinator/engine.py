@@ -324,29 +324,17 @@ class Engine:
         if kept:
             log.info("coordinator: rejected a message on %s: %s", key, reason)
 
-    def housekeeping(self, now: float, final: bool = False) -> None:
-        """Once a minute (and at the end): summary rows of refusals, stale worker records."""
+    def housekeeping(self, now: float, final: bool = False) -> bool:
+        """Once a minute (and at the end): summary rows of refusals, stale worker records.
+        Whether it ran now."""
         if not final and now - self.last_housekeeping < HOUSEKEEPING_S:
-            return
+            return False
         self.last_housekeeping = now
         rows = self.rejections.flush() if final else self.rejections.roll(now)
         if rows:
             self.store.add_rejections(rows)
         self.workers.expire(now, self._unforgettable())
-        if not final:
-            log.info("coordinator: %s", self.summary_line(now))
-
-    def summary_line(self, now: float) -> str:
-        """The periodic one-line summary: games, rate, clusters, workers, jobs."""
-        counts = self.store.counts_by_state()
-        clusters = self.campaign.clusters
-        done = sum(self.cluster_finished(c) for c in clusters)
-        return (
-            f"campaign {self.campaign.name}: {counts.get('done', 0)} games folded "
-            f"({self.games_per_hour(now):.0f}/h), {done} of {len(clusters)} clusters finished, "
-            f"{len(self.alive)} workers up, {counts.get('leased', 0)} games leased, "
-            f"{counts.get('queued', 0)} queued"
-        )
+        return True
 
     def _unforgettable(self) -> set[str]:
         """Workers whose record stays: they hold a lease or a liveliness token."""

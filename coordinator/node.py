@@ -185,7 +185,9 @@ class CoordinatorNode:
                 for kind, payload in batch:
                     replies.extend(self._contained(kind, payload, now))
                 self.engine.replan_dirty(now)
-                self.engine.housekeeping(now)
+                if self.engine.housekeeping(now):  # once a minute: say how it goes
+                    summary = progress.summary(self.engine, now, len(self.alive))
+                    log.info("coordinator: %s", progress.summary_line(summary))
                 if not grace_done and now - self.started >= STARTUP_GRACE_S:
                     grace_done = True
                     if self.engine.expire_leases(now, alive=set(self.alive)):

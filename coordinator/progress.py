@@ -43,6 +43,16 @@ def summary(engine: Engine, now: float, workers: int) -> dict[str, object]:
     }
 
 
+def summary_line(body: dict[str, object]) -> str:
+    """The summary as the coordinator's once-a-minute log line."""
+    return (
+        f"campaign {body['campaign']}: {body['games_done']} games folded "
+        f"({body['games_per_hour']:.0f}/h), {body['clusters_finished']} of {body['clusters']} "
+        f"clusters finished, {body['workers']} workers up, {body['running']} games leased, "
+        f"{body['queued']} queued"
+    )
+
+
 def cluster_progress(engine: Engine, cluster: str) -> dict[str, object]:
     """The cluster's formations as folded now (the plan may be a little older)."""
     plan = engine.plans[cluster]

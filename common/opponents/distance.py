@@ -13,8 +13,7 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
-from scipy.optimize import linear_sum_assignment, linprog
-from scipy.sparse import coo_matrix, vstack
+from scipy.optimize import linear_sum_assignment
 from scipy.spatial.distance import cdist
 
 from cornerfarm.common.errors import InvalidInputError
@@ -24,7 +23,7 @@ from cornerfarm.common.opponents.clusters_file import (  # noqa: F401 (re-export
     Distance,
 )
 from cornerfarm.common.opponents.distributions import MASS_TOLERANCE, TeamDistribution
-from cornerfarm.common.opponents.emd import GroundDistance
+from cornerfarm.common.opponents.emd import GroundDistance, highs_cost
 from cornerfarm.common.opponents.partition import Partition
 from cornerfarm.common.opponents.positions import Points
 
@@ -66,12 +65,6 @@ class TeamMetric:
     def between(self, a: TeamDistribution, b: TeamDistribution) -> float:
         return self.pair(self.row(a), self.row(b))
 
-    def bound(self, a: TeamDistribution, b: TeamDistribution) -> float:
-        """How far `between` may be from the uncompressed distance (0: exact)."""
-        if self.kind is Distance.BLOCKS:
-            return 0.0
-        return a.position_error + b.position_error
-
     def rows(self, teams: Sequence[TeamDistribution]) -> list[Any]:
         rows = [self.row(t) for t in teams]
         if self.kind is Distance.POSITIONS and len({len(r) for r in rows}) > 1:
@@ -104,17 +97,4 @@ def w1_exact(a: Points, wa: NDArray, b: Points, wb: NDArray) -> float:
     if abs(total - float(wb.sum())) > MASS_TOLERANCE * max(total, 1.0):
         raise InvalidInputError(f"masses differ: {total} and {float(wb.sum())}")
     cost = cdist(np.asarray(a, dtype=float), np.asarray(b, dtype=float))
-    n, m = cost.shape
-    columns = np.arange(n * m)
-    rows = coo_matrix((np.ones(n * m), (np.repeat(np.arange(n), m), columns)), shape=(n, n * m))
-    cols = coo_matrix((np.ones(n * m), (np.tile(np.arange(m), n), columns)), shape=(m, n * m))
-    result = linprog(
-        cost.ravel(),
-        A_eq=vstack([rows, cols]),
-        b_eq=np.concatenate([wa, wb]),
-        bounds=(0, None),
-        method="highs",
-    )
-    if result.status != 0:
-        raise InvalidInputError(f"the transport problem was not solved: {result.message}")
-    return float(result.fun) / total
+    return highs_cost(wa, wb, cost) / total

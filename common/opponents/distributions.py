@@ -149,31 +149,22 @@ def corner_counts(corner: DefendedCorner, partition: Partition) -> np.ndarray:
 
 @dataclass
 class _Tally:
-    total: np.ndarray
-    corners: int = 0
+    """One team's defended corners so far, and the logs they came from."""
+
+    corners: list[DefendedCorner] = field(default_factory=list)
     logs: list[str] = field(default_factory=list)
-    seen: list[DefendedCorner] = field(default_factory=list)
-
-    def add(self, corner: DefendedCorner, partition: Partition) -> None:
-        self.total += corner_counts(corner, partition)
-        self.corners += 1
-        self.seen.append(corner)
-
-    def team(self, name: str, support: int) -> TeamDistribution:
-        return team_from_corners(name, self.seen, self.total / self.corners, support, self.logs)
 
 
 def team_from_corners(
     name: str,
     corners: Sequence[DefendedCorner],
-    distribution: np.ndarray | Partition,
+    partition: Partition,
     support: int = positions.SUPPORT_POINTS,
     logs: Sequence[str] = (),
 ) -> TeamDistribution:
-    """A team's defence from its corners: `distribution` given, or counted over a
-    partition; positions pooled and compressed to `support` points."""
-    if isinstance(distribution, Partition):
-        distribution = sum(corner_counts(c, distribution) for c in corners) / len(corners)
+    """A team's defence from its corners: the mean block counts over `partition`, and
+    the positions pooled and compressed to `support` points."""
+    distribution = sum(corner_counts(c, partition) for c in corners) / len(corners)
     compressed = positions.compress_team(
         positions.pooled([c.positions for c in corners], [c.players for c in corners]), support
     )
@@ -208,8 +199,7 @@ def collect(
         per_log: dict[str, _Tally] = {}
         try:
             for corner in defended_corners(_named(read_log(path), names)):
-                tally = per_log.setdefault(corner.defender, _Tally(np.zeros(partition.size)))
-                tally.add(corner, partition)
+                per_log.setdefault(corner.defender, _Tally()).corners.append(corner)
         except LogFormatError as exc:
             problems.append(LogProblem(source, str(exc)))
             continue
@@ -217,13 +207,14 @@ def collect(
         for name in names:
             seen[name] = seen.get(name, 0) + 1
         for name, tally in per_log.items():
-            pooled = tallies.setdefault(name, _Tally(np.zeros(partition.size)))
-            pooled.total += tally.total
-            pooled.corners += tally.corners
-            pooled.seen.extend(tally.seen)
+            pooled = tallies.setdefault(name, _Tally())
+            pooled.corners.extend(tally.corners)
             pooled.logs.append(source)
     size = support if support is not None else positions.support_for(len(tallies))
-    teams = tuple(t.team(name, size) for name, t in sorted(tallies.items()))
+    teams = tuple(
+        team_from_corners(name, t.corners, partition, size, t.logs)
+        for name, t in sorted(tallies.items())
+    )
     unplaced = tuple(
         Unplaced(name, f"{NO_CORNERS} in {count} log{'s' if count > 1 else ''}")
         for name, count in sorted(seen.items())

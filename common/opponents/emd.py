@@ -21,6 +21,7 @@ from collections.abc import Sequence
 
 import numpy as np
 from scipy.optimize import linprog
+from scipy.sparse import coo_matrix, vstack
 
 from cornerfarm.common.errors import InvalidInputError
 from cornerfarm.common.opponents.distributions import MASS_TOLERANCE
@@ -53,7 +54,7 @@ class GroundDistance:
             return 0.0
         if not self.metric:
             scale = sum(b_list) / total
-            return _highs_cost(a_list, [v / scale for v in b_list], self._rows) / total
+            return highs_cost(a_list, [v / scale for v in b_list], self._rows) / total
         eps = MASS_TOLERANCE * total
         supply: list[float] = []
         demand: list[float] = []
@@ -125,7 +126,7 @@ def transport_cost(
         if entering is None:
             return sum(amount * cost[i][j] for (i, j), amount in flow.items())
         _pivot(flow, adjacent, entering, p)
-    return _highs_cost(supply, demand, cost)
+    return highs_cost(supply, demand, cost)
 
 
 def _least_cost_allocation(
@@ -244,21 +245,20 @@ def _pivot(
     adjacent[p + j].append(i)
 
 
-def _highs_cost(supply: list[float], demand: list[float], cost: list[list[float]]) -> float:
-    p, q = len(supply), len(demand)
-    a_eq = np.zeros((p + q, p * q))
-    for i in range(p):
-        a_eq[i, i * q : (i + 1) * q] = 1.0
-    for j in range(q):
-        a_eq[p + j, j::q] = 1.0
+def highs_cost(
+    supply: Sequence[float], demand: Sequence[float], cost: np.ndarray | list[list[float]]
+) -> float:
+    """Minimal cost of shipping `supply` to `demand` (equal totals) by HiGHS, the
+    transportation problem written sparsely: one constraint per row and per column."""
+    costs = np.asarray(cost, dtype=float)
+    p, q = costs.shape
+    cells = np.arange(p * q)
+    rows = coo_matrix((np.ones(p * q), (np.repeat(np.arange(p), q), cells)), shape=(p, p * q))
+    cols = coo_matrix((np.ones(p * q), (np.tile(np.arange(q), p), cells)), shape=(q, p * q))
     # The last constraint is implied by the others; dropping it keeps HiGHS well-posed.
-    result = linprog(
-        np.asarray(cost, dtype=float).ravel(),
-        A_eq=a_eq[:-1],
-        b_eq=np.asarray([*supply, *demand][:-1]),
-        bounds=(0, None),
-        method="highs",
-    )
+    a_eq = vstack([rows, cols]).tocsr()[:-1]
+    b_eq = np.concatenate([np.asarray(supply, dtype=float), np.asarray(demand, dtype=float)])[:-1]
+    result = linprog(costs.ravel(), A_eq=a_eq, b_eq=b_eq, bounds=(0, None), method="highs")
     if result.status != 0:
         raise InvalidInputError(f"the transport problem has no solution: {result.message}")
     return float(result.fun)
@@ -274,4 +274,4 @@ def emd_linprog(
     if total <= 0.0:
         return 0.0
     scale = sum(b_list) / total  # remove round-off so that the constraints are consistent
-    return _highs_cost(a_list, [v / scale for v in b_list], g.matrix.tolist()) / total
+    return highs_cost(a_list, [v / scale for v in b_list], g.matrix.tolist()) / total

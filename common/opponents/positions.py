@@ -71,13 +71,6 @@ class Support:
         if not np.all(np.isfinite(self.points)):
             raise InvalidInputError("a defence's support must hold finite positions")
 
-    def to_list(self) -> list[list[float]]:
-        return [[float(x), float(y)] for x, y in self.points]
-
-    @classmethod
-    def from_list(cls, raw: Sequence[Sequence[float]], error: float = 0.0) -> Support:
-        return cls(np.asarray(raw, dtype=float).reshape(-1, 2), float(error))
-
 
 def support_for(teams: int) -> int:
     """The support size for clustering `teams` teams (a heuristic of speed: see
