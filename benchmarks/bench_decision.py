@@ -16,10 +16,15 @@ sample per formation), which is how a farm with many games in flight behaves.
    rates measured in real rcssserver campaigns with helios-base teams, for the paper's
    rule (blocks of 10 games; and Top-Two), GLR with the proven threshold and with the
    heuristic one (blocks of 10 games; Top-Two two games at a time, as a farm folds while
-   the next games run): mean and 95th-percentile games to the association, the error
-   rate with its 95% (Wilson) interval, and the corner kicks as a ratio to the bound;
+   the next games run), and the odds rule (proven; blocks, Top-Two and balanced, which
+   it pairs best): mean and 95th-percentile games to the association, the error rate
+   with its 95% (Wilson) interval, and the corner kicks as a ratio to the bound;
 4. the frontier: error rate against mean games, for the paper's rule at several HDI
-   masses and GLR (proven, heuristic) at several deltas, with Top-Two.
+   masses and GLR (proven, heuristic) at several deltas, with Top-Two, and the odds rule
+   at several deltas, balanced.
+5. the summary the targets are judged on: each proven rule's worst ratio to the bound
+   and worst upper end of the error's interval over the cases, and games over the three
+   real-rate clusters against the paper's blocks of 10.
 
     python benchmarks/bench_decision.py [--runs 200] [--seed 1] [--games-only] [--plot OUT.png]
 """
@@ -64,10 +69,14 @@ GAME_METHODS = (
     ("glr", "blocks", {"threshold": "proven"}),
     ("glr", "top-two", {"threshold": "proven"}),
     ("glr", "top-two", {"threshold": "heuristic"}),
+    ("odds", "blocks", {}),
+    ("odds", "top-two", {}),
+    ("odds", "balanced", {}),
 )
 BLOCK_GAMES = 10
 IN_FLIGHT = 2
-"""Top-Two: games allocated per step (folded together), as on a farm of two slots."""
+"""Top-Two and balanced: games allocated per step (folded together), as on a farm of two
+slots."""
 MAX_GAME_KICKS = 2_000_000
 PAPER_BLOCK = 20
 GLR_GROWTH = 200
@@ -154,7 +163,11 @@ def label(rule: str, allocation: str, extra: dict) -> str:
     return f"{rule}{threshold} + {allocation}"
 
 
-def games_table(runs: int, rng: np.random.Generator) -> None:
+Row = tuple[str, str, float, float, float]
+"""(case, method, mean games, upper end of the error's 95% interval, kicks / bound)."""
+
+
+def games_table(runs: int, rng: np.random.Generator) -> list[Row]:
     delta = DecisionPolicy().delta
     kl = float(bernoulli_kl(delta, 1.0 - delta))
     print(
@@ -166,6 +179,7 @@ def games_table(runs: int, rng: np.random.Generator) -> None:
         f"  {'case':<22}{'method':<26}{'mean':>7}{'p95':>7}{'error':>8}{'95% CI':>16}"
         f"{'kicks/bound':>12}"
     )
+    rows: list[Row] = []
     for name, mu in {**CASES, **REAL_CASES}.items():
         bound = characteristic_time(mu) * kl
         best = int(np.argmax(mu))
@@ -180,13 +194,35 @@ def games_table(runs: int, rng: np.random.Generator) -> None:
                 f"{f'[{lo:.1%}, {hi:.1%}]':>16}{games.mean() * GAME_KICKS / bound:>12.2f}",
                 flush=True,
             )
+            method = label(rule, allocation, extra)
+            rows.append((name, method, float(games.mean()), hi, games.mean() * GAME_KICKS / bound))
         print()
+    return rows
+
+
+def summary(rows: list[Row]) -> None:
+    """Each method over every case: what the targets are judged on, side by side."""
+    paper = sum(r[2] for r in rows if r[0] in REAL_CASES and r[1] == "paper + blocks")
+    print(
+        f"Summary over the {len(CASES) + len(REAL_CASES)} cases: worst kicks/bound, worst "
+        f"upper end of the error's 95% interval, games over the {len(REAL_CASES)} real-rate "
+        f"clusters (paper + blocks: {paper:.0f})"
+    )
+    for method in dict.fromkeys(r[1] for r in rows):
+        mine = [r for r in rows if r[1] == method]
+        real = sum(r[2] for r in mine if r[0] in REAL_CASES)
+        print(
+            f"  {method:<26} worst {max(r[4] for r in mine):5.2f}x bound, errors <= "
+            f"{max(r[3] for r in mine):5.1%}, {real:5.0f} games ({real / paper - 1:+.0%})"
+        )
+    print()
 
 
 FRONTIER = (
     [("paper", "top-two", {"mass": m}) for m in (0.9, 0.95, 0.99)]
     + [("glr", "top-two", {"threshold": "proven", "delta": d}) for d in (0.01, 0.05, 0.2)]
     + [("glr", "top-two", {"threshold": "heuristic", "delta": d}) for d in (0.01, 0.05, 0.2)]
+    + [("odds", "balanced", {"delta": d}) for d in (0.01, 0.05, 0.2)]
 )
 
 
@@ -195,7 +231,10 @@ Point = tuple[str, str, float, float]
 
 
 def frontier(runs: int, rng: np.random.Generator) -> list[Point]:
-    print(f"Frontier: error rate against mean games (Top-Two, {IN_FLIGHT} games per step)")
+    print(
+        f"Frontier: error rate against mean games (Top-Two for paper and GLR, balanced for "
+        f"odds; {IN_FLIGHT} games per step)"
+    )
     points: list[Point] = []
     for name, mu in {**REAL_CASES, ".25/.20": CASES[".25/.20"]}.items():
         best = int(np.argmax(mu))
@@ -224,10 +263,11 @@ def plot_frontier(points: list[Point], out: Path) -> None:
         "paper": ("o", "tab:blue"),
         "proven": ("s", "tab:green"),
         "heuristic": ("^", "tab:red"),
+        "odds": ("D", "tab:purple"),
     }
     for ax, case in zip(axes[0], cases, strict=True):
         for _, setting, games, error in (p for p in points if p[0] == case):
-            family = next(f for f in ("proven", "heuristic", "paper") if f in setting)
+            family = next(f for f in ("odds", "proven", "heuristic", "paper") if f in setting)
             marker, colour = styles[family]
             ax.scatter(games, 100 * error, marker=marker, color=colour)
             ax.annotate(
@@ -250,9 +290,10 @@ def plot_frontier(points: list[Point], out: Path) -> None:
             ("paper rule (HDI mass)", styles["paper"]),
             ("GLR proven (delta)", styles["proven"]),
             ("GLR heuristic (delta)", styles["heuristic"]),
+            ("odds (delta)", styles["odds"]),
         )
     ]
-    fig.legend(handles=handles, loc="upper center", ncol=3, frameon=False)
+    fig.legend(handles=handles, loc="upper center", ncol=4, frameon=False)
     fig.tight_layout(rect=(0, 0, 1, 0.9))
     fig.savefig(out, dpi=110)
     print(f"frontier plot: {out}")
@@ -299,7 +340,7 @@ def main() -> None:
     args = parser.parse_args()
     if args.games_only:
         rng = np.random.default_rng(args.seed)
-        games_table(args.runs, rng)
+        summary(games_table(args.runs, rng))
         points = frontier(args.runs, rng)
         if args.plot:
             plot_frontier(points, args.plot)
@@ -326,7 +367,8 @@ def main() -> None:
             row += f"  {cell:>24}"
         print(row, flush=True)
     print()
-    games_table(args.runs, rng)
+    rows = games_table(args.runs, rng)
+    summary(rows)
     points = frontier(args.runs, rng)
     if args.plot:
         plot_frontier(points, args.plot)

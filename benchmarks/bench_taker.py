@@ -55,12 +55,15 @@ def corners_needed(
     return math.ceil(z * z * (p * (1 - p) + q * (1 - q)) / effect**2)
 
 
-def play(formation: str, defence: str, taker: bool, seed: int, workdir: str) -> GameOutcome:
-    params, why = rcsskit.find_rcss()
-    assert params is not None, why
+def play(
+    formation: str, defence: str, taker: bool, seed: int, workdir: str, **params: object
+) -> GameOutcome:
+    """One real game of the pairing; `params` are further rcss backend settings."""
+    found, why = rcsskit.find_rcss()
+    assert found is not None, why
     root = rcsskit.formation_dirs()[0].parent.parent
     job = rcsskit.job(
-        {**params, "taker_at_ball": taker},
+        {**found, "taker_at_ball": taker, **params},
         CORNERS,
         formation=formation,
         opponent=defence,
@@ -68,7 +71,7 @@ def play(formation: str, defence: str, taker: bool, seed: int, workdir: str) -> 
                         "formation_dir": str(root / "formations" / formation)},
         opponent_spec={"name": defence, "formation_dir": str(root / "opponents" / defence)},
     )  # fmt: skip
-    job = msgspec.structs.replace(job, seed=seed, job_id=f"taker-{taker}-{seed}")
+    job = msgspec.structs.replace(job, seed=seed, job_id=f"game-{taker}-{seed}")
     for attempt in range(1, RETRIES + 1):  # as a farm would: a failed game is played again
         try:
             return RcssBackend().play(job, Path(workdir) / str(attempt))
@@ -89,6 +92,33 @@ def summary(games: list[GameOutcome]) -> dict[str, float]:
         "per_cpu_minute": len(corners) / cpu * 60,
         "success": sum(g.outcomes[s] for g in games for s in SUCCESS) / len(corners),
     }
+
+
+def outcome_test(
+    kind: str, labels: tuple[str, str], groups: tuple[list[GameOutcome], list[GameOutcome]]
+) -> None:
+    """The two groups' outcome counts, and a chi-square test of equal distributions."""
+    table = np.array([[sum(g.outcomes[o] for g in games) for o in OUTCOMES] for games in groups])
+    used = table.sum(axis=0) > 0
+    chi2, p, dof, _ = stats.chi2_contingency(table[:, used])
+    width = max(16, *(len(label) + 1 for label in labels))
+    print(f"  {kind:<{width}}" + "".join(f"{o:>15}" for o in OUTCOMES))
+    for label, row in zip(labels, table, strict=True):
+        print(f"  {label:<{width}}" + "".join(f"{v:>15d}" for v in row))
+    print(f"  outcome distributions: chi2 {chi2:.2f}, {dof} dof, p = {p:.3f}")
+
+
+def cost(labels: tuple[str, str], summaries: tuple[dict[str, float], dict[str, float]]) -> None:
+    """Cycles per corner by phase and corners per CPU-minute, side by side, and the ratio."""
+    width = max(16, *(len(label) + 1 for label in labels))
+    for label, s in zip(labels, summaries, strict=True):
+        print(
+            f"  {label:<{width}} cycles per corner {s['cycles']:.1f} (to kick "
+            f"{s['kick']:.1f}, to verdict {s['verdict']:.1f}); "
+            f"{s['per_cpu_minute']:.1f} corners per CPU-minute"
+        )
+    gain = summaries[1]["per_cpu_minute"] / summaries[0]["per_cpu_minute"]
+    print(f"  corners per CPU-minute: {gain:.2f}x", flush=True)
 
 
 def main() -> int:
@@ -115,11 +145,6 @@ def main() -> int:
                 for taker in (False, True)
             }
             played = {taker: [f.result() for f in fs] for taker, fs in futures.items()}
-            table = np.array(
-                [[sum(g.outcomes[o] for g in played[t]) for o in OUTCOMES] for t in (False, True)]
-            )
-            used = table.sum(axis=0) > 0
-            chi2, p_outcomes, dof, _ = stats.chi2_contingency(table[:, used])
             walk, placed = summary(played[False]), summary(played[True])
             k = [round(s["success"] * s["corners"]) for s in (walk, placed)]
             n = [walk["corners"], placed["corners"]]
@@ -131,20 +156,11 @@ def main() -> int:
             print(f"{name}: {games} games of {CORNERS} corners per staging "
                   f"({corners_needed(rate)} corners needed for 80% power at +{EFFECT:.2f} "
                   f"from {rate:.3f})")  # fmt: skip
-            print(f"  {'staging':<16}" + "".join(f"{o:>15}" for o in OUTCOMES))
-            for label, row in zip(("walk (default)", "taker_at_ball"), table, strict=True):
-                print(f"  {label:<16}" + "".join(f"{v:>15d}" for v in row))
-            print(f"  outcome distributions: chi2 {chi2:.2f}, {dof} dof, p = {p_outcomes:.3f}")
+            labels = ("walk (default)", "taker_at_ball")
+            outcome_test("staging", labels, (played[False], played[True]))
             print(f"  success rate: {walk['success']:.3f} vs {placed['success']:.3f}, "
                   f"z = {z:.2f}, p = {p_success:.3f}")  # fmt: skip
-            for label, s in (("walk (default)", walk), ("taker_at_ball", placed)):
-                print(
-                    f"  {label:<16} cycles per corner {s['cycles']:.1f} (to kick "
-                    f"{s['kick']:.1f}, to verdict {s['verdict']:.1f}); "
-                    f"{s['per_cpu_minute']:.1f} corners per CPU-minute"
-                )
-            gain = placed["per_cpu_minute"] / walk["per_cpu_minute"]
-            print(f"  corners per CPU-minute: {gain:.2f}x", flush=True)
+            cost(labels, (walk, placed))
     print(f"wall time {time.monotonic() - started:.0f} s")
     return 0
 

@@ -47,12 +47,12 @@ def register(subparsers: Any) -> None:
         help="pairs per 0.01-wide bin (10)",
     )
     parser.add_argument("--bins", type=_positive, default=defaults.bins, help="bins (10)")
-    parser.add_argument("--rule", choices=RULES, default=defaults.rule, help="paper or glr")
+    parser.add_argument("--rule", choices=RULES, default=defaults.rule, help="paper, glr or odds")
     parser.add_argument(
         "--allocation",
         choices=ALLOCATIONS,
         default=defaults.allocation,
-        help="blocks (n per formation per step) or top-two (2n shared)",
+        help="blocks (n per formation per step), top-two or balanced (2n shared)",
     )
     parser.add_argument(
         "--check-order",
@@ -69,7 +69,7 @@ def register(subparsers: Any) -> None:
         "--delta",
         type=float,
         default=DecisionPolicy().delta,
-        help="glr rule: error probability (0.05)",
+        help="glr and odds rules: error probability (0.05)",
     )
     parser.add_argument(
         "--threshold",

@@ -20,7 +20,7 @@ from cornerfarm.common.stats.association import Association
 from cornerfarm.common.stats.beta import PosteriorSummary
 from cornerfarm.common.stats.compare import Verdict
 from cornerfarm.common.stats.planner import ArmCounts, ClusterPlan, PairVerdict, plan_cluster
-from cornerfarm.common.stats.policy import Allocation, Goal
+from cornerfarm.common.stats.policy import Goal, Rule
 from cornerfarm.coordinator.admission import Refusal, checked_provenance, final_refusal
 from cornerfarm.coordinator.rejections import RejectionLog
 from cornerfarm.coordinator.store import JobRow, JobState, Store
@@ -70,8 +70,9 @@ class Engine:
 
         blocks: the planner decides only once a round is back, so a cluster with games in
         flight waits (its statuses are refreshed once a second for the dashboard).
-        top-two: at most every REPLAN_EVERY_S, or at once when its queue runs short; the
-        GLR rule is valid at any stopping time, so looking a little less often is safe.
+        top-two, balanced: at most every REPLAN_EVERY_S, or at once when its queue runs
+        short; the GLR and odds rules are valid at any stopping time, so looking a little
+        less often is safe.
         """
         for cluster in self.campaign.clusters:
             if cluster in self.dirty and self._worth_replanning(cluster, now):
@@ -80,9 +81,7 @@ class Engine:
 
     def _worth_replanning(self, cluster: str, now: float) -> bool:
         since = now - self.last_replan.get(cluster, -math.inf)
-        by_round = (
-            cluster in self.associations or self.campaign.decision.allocation == Allocation.BLOCKS
-        )
+        by_round = cluster in self.associations or self.campaign.decision.allocation.by_round
         if since >= (STATUS_REFRESH_S if by_round else REPLAN_EVERY_S):
             return True
         in_flight = sum(self.store.in_flight(cluster).values())
@@ -92,16 +91,17 @@ class Engine:
 
     @property
     def replan_soon(self) -> bool:
-        """A top-two cluster waits for a deferred replan: look again within milliseconds.
-        (A blocks cluster waits for its round, which a fold ends.)"""
-        return bool(self.dirty) and self.campaign.decision.allocation == Allocation.TOP_TWO
+        """A cluster deciding after every fold waits for a deferred replan: look again within
+        milliseconds. (A blocks cluster waits for its round, which a fold ends.)"""
+        return bool(self.dirty) and not self.campaign.decision.allocation.by_round
 
     def replan(self, cluster: str, now: float) -> ClusterPlan:
         """Ask the planner what the cluster needs now; persist decisions and new jobs."""
         self.last_replan[cluster] = now
         formations = [f.name for f in self.campaign.formations]
         counts = self.store.posteriors(cluster)
-        arms = {f: ArmCounts(*counts[(cluster, f)]) for f in formations}
+        series = self.store.series(cluster) if self.campaign.decision.rule == Rule.ODDS else {}
+        arms = {f: ArmCounts(*counts[(cluster, f)], series.get(f, ())) for f in formations}
         in_flight = self.store.in_flight(cluster)
         decided = [
             PairVerdict(better, worse, Verdict(verdict), detail)

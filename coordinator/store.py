@@ -227,6 +227,27 @@ class Store(JobTable):
         )
         return {(c, f): (g, n, k) for c, f, g, n, k in rows}
 
+    def series(self, cluster: str) -> dict[str, tuple[tuple[int, int], ...]]:
+        """formation -> the (n, k) of its games in issue order, up to the first one not
+        yet folded; games that failed for good or were cancelled are left out (what the
+        odds rule pairs: `odds.odds_threshold`)."""
+        rows = self.conn.execute(
+            "SELECT j.formation, j.state, l.n, l.k FROM jobs j"
+            " LEFT JOIN ledger l ON l.job_id = j.job_id WHERE j.cluster = ? ORDER BY j.seq",
+            (cluster,),
+        )
+        games: dict[str, list[tuple[int, int]]] = {}
+        open_: set[str] = set()
+        for formation, state, n, k in rows:
+            got = games.setdefault(formation, [])
+            if formation in open_:
+                continue
+            if state == JobState.DONE and n is not None:
+                got.append((int(n), int(k)))
+            elif state in (JobState.QUEUED, JobState.LEASED):
+                open_.add(formation)
+        return {f: tuple(g) for f, g in games.items()}
+
     def ledger_sums(self) -> dict[tuple[str, str], tuple[int, int, int]]:
         rows = self.conn.execute(
             "SELECT cluster, formation, COUNT(*), SUM(n), SUM(k) FROM ledger"

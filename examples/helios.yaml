@@ -36,6 +36,8 @@ games:
   success: [goal, shot_on_target]       # goals alone are rare: see the README
 
 decision: {rule: paper, allocation: blocks, block_games: 10, max_games: 600}
+# The paper's rule. With a proven error bound (at most delta = 0.05 wrong) and about a
+# fifth fewer games on the measured real rates: {rule: odds, allocation: balanced}.
 bus: {listen: ["tcp/0.0.0.0:7447"]}
 store: {path: helios.db}
 

@@ -40,6 +40,12 @@ opponents:
 """
 
 
+def test_the_odds_rule_and_balanced_games_are_settings(tmp_path: Path) -> None:
+    c = load_campaign(write(tmp_path, MINIMAL + "decision: {rule: odds, allocation: balanced}\n"))
+    assert (c.decision.rule, c.decision.allocation) == ("odds", "balanced")
+    assert not c.decision.allocation.by_round
+
+
 def test_minimal_campaign_has_defaults(tmp_path: Path) -> None:
     c = load_campaign(write(tmp_path, MINIMAL))
     assert c.games.corner_kicks == 37 and c.games.success == ("goal",)
@@ -54,6 +60,10 @@ def test_minimal_campaign_has_defaults(tmp_path: Path) -> None:
         (MINIMAL + "colour: red\n", "c.yaml:5: key 'colour': unknown key"),
         (MINIMAL + "decision: {rope: [0.1, -0.1]}\n", "c.yaml:5: key 'decision.rope'"),
         (MINIMAL + "decision: {rule: fancy}\n", "key 'decision.rule': rule must be one of"),
+        (
+            MINIMAL + "decision: {rule: odds, allocation: balance}\n",
+            "allocation must be one of blocks, top-two, balanced, got 'balance'",
+        ),
         (MINIMAL + "decision: {mass: 1.5}\n", "key 'decision.mass'"),
         (MINIMAL + "decision: {prior: [0, 2]}\n", "key 'decision.prior'"),
         (MINIMAL + "games: {corner_kicks: 0}\n", "key 'games.corner_kicks': must be 1 to 10000"),

@@ -278,3 +278,46 @@ def test_a_lease_holders_impossible_results_settle_the_pairing(tmp_path: Path) -
                 break
     assert statuses[-1] == "failed" and set(statuses[:-1]) <= {"retry-scheduled"}
     assert engine.store.flagged() and engine.rejected == len(statuses)
+
+
+def test_the_odds_rule_pairs_games_in_issue_order_whatever_order_they_fold_in(
+    tmp_path: Path,
+) -> None:
+    engine = engine_for(tmp_path, decision={"rule": "odds", "allocation": "balanced"})
+    f1: list[m.Job] = []
+    for tick in range(1, 20):  # keep cluster A's F1 games in hand, fold all others
+        with engine.store.transaction():
+            for job in engine.lease_jobs("w", 8, ["synthetic"], float(tick)):
+                if (job.cluster, job.formation) == ("A", "F1"):
+                    f1.append(job)
+                else:
+                    engine.accept_result(play(job), float(tick))
+            engine.replan_dirty(float(tick))
+        if len(f1) >= 3:
+            break
+    assert len(f1) >= 3
+    f1.sort(key=lambda j: j.job_id)  # job ids follow the issue order
+    results = {j.job_id: play(j) for j in f1}
+    with engine.store.transaction():  # the later game first: nothing is paired yet
+        engine.accept_result(results[f1[-1].job_id], 30.0)
+    assert engine.store.series("A").get("F1", ()) == ()
+    with engine.store.transaction():
+        for job in f1[:-1]:
+            engine.accept_result(results[job.job_id], 31.0)
+    series = engine.store.series("A")["F1"]
+    assert series == tuple((r.n, r.k) for r in (results[j.job_id] for j in f1))
+
+
+def test_a_campaign_on_the_odds_rule_finishes_on_the_same_answer_at_any_farm_size(
+    tmp_path: Path,
+) -> None:
+    answers = []
+    for slots in (1, 2, 8):
+        directory = tmp_path / f"s{slots}"
+        directory.mkdir()
+        engine = engine_for(directory, decision={"rule": "odds", "allocation": "balanced"})
+        run_to_end(engine, slots=slots)
+        answers.append({r.cluster: r.formation for r in engine.store.association()})
+        details = [d[3] for c in ("A", "B") for d in engine.store.decided(c)]
+        assert details and all(d.startswith("odds evidence") for d in details)
+    assert answers == [{"A": "F2", "B": "F1"}] * 3

@@ -25,7 +25,9 @@ def _paths(rng: np.random.Generator, rates: np.ndarray, kicks: int) -> np.ndarra
     return (rng.random((*rates.shape, kicks)) < rates[:, :, None]).astype(np.int8)
 
 
-def _plan_along(path: np.ndarray, policy: DecisionPolicy) -> tuple[list[PairVerdict], str, int]:
+def _plan_along(
+    path: np.ndarray, policy: DecisionPolicy, capacity: int = 0
+) -> tuple[list[PairVerdict], str, int]:
     """Run the planner on one cluster whose corner kicks come from `path` (K, T)."""
     cum = [np.concatenate([[0], np.cumsum(row)]) for row in path]
     games = dict.fromkeys(NAMES, 0)
@@ -34,10 +36,18 @@ def _plan_along(path: np.ndarray, policy: DecisionPolicy) -> tuple[list[PairVerd
     rng = np.random.default_rng(0)
     while True:
         arms = {
-            f: ArmCounts(games[f], games[f] * CORNERS, int(cum[i][games[f] * CORNERS]))
+            f: ArmCounts(
+                games[f],
+                games[f] * CORNERS,
+                int(cum[i][games[f] * CORNERS]),
+                tuple(
+                    (CORNERS, int(cum[i][(g + 1) * CORNERS] - cum[i][g * CORNERS]))
+                    for g in range(games[f])
+                ),
+            )
             for i, f in enumerate(NAMES)
         }
-        plan = plan_cluster("c", arms, {}, decided, policy, rng, capacity=0)
+        plan = plan_cluster("c", arms, {}, decided, policy, rng, capacity=capacity)
         decided = list(plan.decided)
         if plan.finished:
             assert plan.association is not None
@@ -55,8 +65,20 @@ def _plan_along(path: np.ndarray, policy: DecisionPolicy) -> tuple[list[PairVerd
         DecisionPolicy(block_games=1, rule="glr"),
         DecisionPolicy(block_games=3, rule="glr", goal="ranking"),
         DecisionPolicy(block_games=1, check_order="sign-first", rope=(-0.04, 0.04)),
+        DecisionPolicy(block_games=1, rule="odds"),
+        DecisionPolicy(block_games=2, rule="odds", goal="ranking"),
+        DecisionPolicy(rule="odds", allocation="balanced"),
     ],
-    ids=["paper-best", "paper-ranking", "glr-best", "glr-ranking", "paper-wide-rope"],
+    ids=[
+        "paper-best",
+        "paper-ranking",
+        "glr-best",
+        "glr-ranking",
+        "paper-wide-rope",
+        "odds-best",
+        "odds-ranking",
+        "odds-balanced",
+    ],
 )
 def test_planner_and_simulator_decide_alike_on_the_same_paths(policy: DecisionPolicy) -> None:
     rng = np.random.default_rng(7)
@@ -68,11 +90,15 @@ def test_planner_and_simulator_decide_alike_on_the_same_paths(policy: DecisionPo
         gaps = np.array([rng.permutation([0.0, 0.07, 0.14]) for _ in range(runs)])
         rates = rates[:, :1] + gaps  # GLR has no "equal": every pair must be apart
     paths = _paths(rng, rates, 60_000)
-    per_step = policy.block_games * CORNERS
-    sim = simulate(rates, policy, rng, per_step, max_steps=10_000, paths=paths)
+    if policy.rule == "odds":  # the odds rule pairs games: simulate them as games
+        capacity = 2 if policy.allocation == "balanced" else 0
+        per_step, unit = (capacity or policy.block_games), CORNERS
+    else:
+        capacity, per_step, unit = 0, policy.block_games * CORNERS, 1
+    sim = simulate(rates, policy, rng, per_step, max_steps=10_000, paths=paths, unit=unit)
     retired = sim.board.retired()
     for r in range(runs):
-        decided, formation, rounds = _plan_along(paths[r], policy)
+        decided, formation, rounds = _plan_along(paths[r], policy, capacity)
         assert sim.steps[r] == rounds, f"run {r}: rounds"
         planned = {(d.better, d.worse, d.verdict) for d in decided}
         simulated = {

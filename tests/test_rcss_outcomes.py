@@ -90,6 +90,28 @@ def test_a_defender_touch_becomes_a_capture_after_the_grace(cycles, expected) ->
     assert judge(cycles) == expected
 
 
+def test_a_cleared_ball_ends_a_capture_before_the_grace_when_asked() -> None:
+    """capture_distance: the touched ball 12.5 m from the goal's centre ends it at once."""
+    far = Rules(attackers="A", side="l", capture_distance=12.0)
+    assert judge(near_ball(20), far) == ("captured", 5)  # the touch, at (40, 0)
+    assert judge(near_ball(20), Rules(attackers="A", side="l", capture_distance=13.0)) == (
+        "captured",
+        15,
+    )  # 12.5 m is not 13: the grace as before
+    assert judge(near_ball(20)) == ("captured", 15)  # off by default
+    right = Rules(attackers="A", side="r", capture_distance=12.0)
+    mirrored = [
+        Cycle(
+            c.step,
+            Ball(-c.ball.x, -c.ball.y, -c.ball.vx, -c.ball.vy) if c.ball else None,
+            tuple(player(q.team, q.unum, -q.x, -q.y) for q in c.players),
+            tuple(m.replace("_l", "_r") if m.startswith("corner") else m for m in c.modes),
+        )
+        for c in near_ball(20)
+    ]
+    assert judge(mirrored, right) == ("captured", 5)
+
+
 def shot(vx: float, vy: float, x: float = 48.0, then: str = "goalie_catch_ball_r") -> list[Cycle]:
     shooter = (player("A", 9, x - 1.0, 0.0, kicked=True),)
     return kicked_then((), (then,), ball=Ball(x, 0.0, vx, vy), players=shooter)

@@ -88,6 +88,7 @@ TEAM_KEYS = {
 RULE_KEYS = {
     "touch_cycles",
     "capture_grace",
+    "capture_distance",
     "kick_timeout",
     "play_timeout",
     "shot_min_speed",

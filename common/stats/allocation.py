@@ -1,4 +1,5 @@
-"""Which formation plays the next games: blocks (the paper) or Top-Two Thompson sampling.
+"""Which formation plays the next games: blocks (the paper), Top-Two Thompson sampling, or
+balanced.
 
 blocks: every active formation plays M games per round, and formations are compared
 only between rounds, as in the paper's experiments (M = 10 or 60).
@@ -10,6 +11,10 @@ highest of a fresh draw that is not led by the same formation (with two formatio
 that is the other one). Over time each formation
 gets close to the share of games that identifies the best one fastest, instead of the
 equal share that blocks give. Randomness comes only from the generator passed in.
+
+balanced: each next game to the active formation with the fewest games so far (folded
+and in flight), the first by name among equals: the equal games that the odds rule
+pairs, without waiting for a round to come back.
 """
 
 from __future__ import annotations
@@ -30,6 +35,27 @@ def blocks_schedule(active: Sequence[str], block_games: int) -> tuple[str, ...]:
     if block_games < 1:
         raise InvalidInputError(f"block_games must be at least 1, got {block_games!r}")
     return tuple(name for _ in range(block_games) for name in active)
+
+
+def balanced_picks(games: ArrayLike, active: ArrayLike, count: int) -> NDArray[np.intp]:
+    """(runs, count) formations of the next `count` games of each run, fewest games first.
+
+    `games` and `active` are (runs, K): games so far (folded and in flight) and the
+    formations still in; ties go to the lower index (the first by name)."""
+    games = np.array(games, dtype=np.int64, ndmin=2)
+    active = np.array(active, dtype=bool, ndmin=2)
+    if count < 0:
+        raise InvalidInputError(f"count must be non-negative, got {count!r}")
+    if not active.any(axis=1).all():
+        raise InvalidInputError("balanced needs at least one active formation per run")
+    load = np.where(active, games, np.iinfo(np.int64).max)
+    picks = np.zeros((games.shape[0], count), dtype=np.intp)
+    rows = np.arange(games.shape[0])
+    for c in range(count):
+        pick = np.argmin(load, axis=1)
+        picks[:, c] = pick
+        load[rows, pick] += 1
+    return picks
 
 
 def top_two_draws(

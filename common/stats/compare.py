@@ -22,14 +22,9 @@ default it is the exact HDI of the difference of the two Beta posteriors.
 GLR (Garivier & Kaufmann 2016): with empirical rates p1, p2 on n1, n2 corner kicks and
 pooled rate m, Z = n1 d(p1, m) + n2 d(p2, m) (d the Bernoulli KL divergence) measures the
 evidence that the better-looking formation is better; the pair is decided once Z passes
-a threshold, which may be looked at after every game:
-- proven (the default): log(K(K-1)/(2 delta)) + c(n1, k1) + c(n2, k2) for a cluster of
-  K formations, c(n, k) <= log(n + 1) what a mixture of likelihood ratios costs; every
-  decision of the cluster is right with probability at least 1 - delta (the proof is
-  `glr_threshold_proven`'s);
-- heuristic: log((1 + log t) / delta), t the corner kicks played in the cluster, the
-  threshold Garivier & Kaufmann recommend from experiments; it has no proof, and each
-  pair is tested at delta, so errors can add up over the pairs.
+a threshold, which may be looked at after every game: `glr_threshold_proven` (with its
+proof) or `glr_threshold_heuristic` (Garivier & Kaufmann's recommendation from
+experiments, with no proof). The odds rule, which judges game pairs, is `odds`.
 """
 
 from __future__ import annotations
@@ -48,6 +43,7 @@ from cornerfarm.common.stats.difference import (
     diff_hdi_many,
     normal_diff_hdi,
 )
+from cornerfarm.common.stats.odds import odds_codes, odds_threshold
 from cornerfarm.common.stats.policy import (
     CheckOrder,
     DecisionPolicy,
@@ -245,7 +241,10 @@ def glr_threshold_proven(
 
     Theorem. Let a cluster's K formations have success rates mu_1..mu_K, each corner kick
     of formation a an independent Bernoulli(mu_a) draw, the formation of each kick chosen
-    from the kicks before it (any allocation, games in flight included). If a pair (i, j)
+    from the kicks before it (any allocation, games in flight included, their results
+    counted in an order that does not depend on what they scored: with games in flight, a
+    game whose length depends on its corners can fold earlier because of them, which this
+    proof does not cover and the odds rule's does). If a pair (i, j)
     is decided "i better" only when Z_ij > beta, then with probability at least 1 - delta
     no decision of the cluster, at any time, is wrong.
 
@@ -337,13 +336,20 @@ def verdict_codes(
     t: ArrayLike,
     exact: bool = False,
     formations: int = 2,
+    log_evidence: NDArray[np.float64] | None = None,
 ) -> Codes:
     """The policy's rule on many pairs of counts; `t` the corner kicks of each cluster,
-    `formations` how many the cluster compares (the proven GLR threshold's K).
+    `formations` how many the cluster compares (the proven thresholds' K).
 
     The one place where a rule is chosen: the planner, `validate` and the benchmarks all
-    judge through here. `exact` (paper rule): no fast path.
+    judge through here. `exact` (paper rule): no fast path. `log_evidence` (odds rule,
+    which judges game pairs, not counts): each pair's (log E+, log E-) from
+    `odds.PairEvidence.log_evidence`.
     """
+    if policy.rule == Rule.ODDS:
+        if log_evidence is None:
+            raise InvalidInputError("the odds rule judges the pairs' evidence, none was given")
+        return odds_codes(log_evidence, odds_threshold(policy.delta, formations, policy.goal))
     if policy.rule == Rule.GLR:
         return glr_codes(policy, n1, k1, n2, k2, t, formations)
     pa, pb = policy.prior

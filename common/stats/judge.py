@@ -28,6 +28,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from cornerfarm.common.stats.compare import EQUAL, GREATER, LESS, first_wins_tie, verdict_codes
+from cornerfarm.common.stats.odds import PairEvidence
 from cornerfarm.common.stats.policy import DecisionPolicy, Goal
 
 Bools = NDArray[np.bool_]
@@ -88,14 +89,15 @@ def decide(
     rows: NDArray[np.intp] | None = None,
     exact: bool = False,
     formations: int | None = None,
+    evidence: PairEvidence | None = None,
 ) -> list[tuple[int, int, int, int]]:
     """Compare the open pairs of the runs `rows` (all by default) and record the verdicts.
 
     `n`, `k` are (R, K) corner kicks and successes. Returns the new decisions in the order
     they were taken, as (run, better, worse, verdict code GREATER or EQUAL). `exact`: the
     paper rule without its fast path (the planner's choice; see `compare.paper_codes`).
-    `formations`: how many the cluster has, blocked ones included (the proven GLR
-    threshold's K); the board's by default.
+    `formations`: how many the cluster has, blocked ones included (the proven
+    thresholds' K); the board's by default. `evidence`: the odds rule's game pairs.
     """
     runs = np.arange(n.shape[0]) if rows is None else np.asarray(rows, dtype=np.intp)
     new: list[tuple[int, int, int, int]] = []
@@ -104,12 +106,21 @@ def decide(
     kicks = n.sum(axis=1)
     arms = board.formations if formations is None else max(formations, board.formations)
     pa, pb = policy.prior
-    for i, j in itertools.combinations(range(board.formations), 2):
+    for pair, (i, j) in enumerate(itertools.combinations(range(board.formations), 2)):
         live = runs[~_settled(board, runs, i, j, policy.goal)]
         if live.size == 0:
             continue
+        log_evidence = evidence.log_evidence(live, pair) if evidence is not None else None
         codes = verdict_codes(
-            policy, n[live, i], k[live, i], n[live, j], k[live, j], kicks[live], exact, arms
+            policy,
+            n[live, i],
+            k[live, i],
+            n[live, j],
+            k[live, j],
+            kicks[live],
+            exact,
+            arms,
+            log_evidence,
         )
         first = codes == GREATER
         second = codes == LESS

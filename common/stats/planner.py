@@ -19,7 +19,7 @@ import numpy as np
 
 from cornerfarm.common.errors import InvalidInputError
 from cornerfarm.common.stats import judge
-from cornerfarm.common.stats.allocation import blocks_schedule, top_two_draws
+from cornerfarm.common.stats.allocation import balanced_picks, blocks_schedule, top_two_draws
 from cornerfarm.common.stats.association import (
     Association,
     AssociationReason,
@@ -27,7 +27,8 @@ from cornerfarm.common.stats.association import (
 )
 from cornerfarm.common.stats.beta import BetaPosterior, PosteriorSummary
 from cornerfarm.common.stats.compare import EQUAL, Verdict, compare
-from cornerfarm.common.stats.policy import Allocation, DecisionPolicy
+from cornerfarm.common.stats.odds import PairEvidence, odds_threshold, pair_index
+from cornerfarm.common.stats.policy import Allocation, DecisionPolicy, Rule
 
 
 @dataclass(frozen=True)
@@ -39,6 +40,9 @@ class ArmCounts:
     """Corner kicks."""
     k: int
     """Successes."""
+    series: tuple[tuple[int, int], ...] = ()
+    """The odds rule's input: the (n, k) of each game in the order the games were
+    issued, up to the first not yet folded (abandoned games left out)."""
 
 
 @dataclass(frozen=True)
@@ -103,11 +107,16 @@ def plan_cluster(
     remaining = max(policy.max_games - spent - flying, 0)
 
     verdicts = list(decided)
-    may_decide = policy.allocation == Allocation.TOP_TWO or flying == 0
+    may_decide = not policy.allocation.by_round or flying == 0
     board, n, k = _board(playable, arms, decided)
+    evidence = None
+    if policy.rule == Rule.ODDS:
+        evidence = PairEvidence.of_series([arms[f].series for f in playable])
     if may_decide:
-        new = judge.decide(board, n, k, policy, exact=True, formations=len(names))
-        verdicts += [_pair_verdict(playable, arms, policy, d) for d in new]
+        new = judge.decide(
+            board, n, k, policy, exact=True, formations=len(names), evidence=evidence
+        )
+        verdicts += [_pair_verdict(playable, arms, policy, d, evidence, len(names)) for d in new]
     active = [f for f, on in zip(playable, board.active(policy.goal)[0], strict=True) if on]
 
     # One formation left playable because the others are blocked has beaten nobody: the
@@ -126,11 +135,16 @@ def plan_cluster(
     if reason is None and may_decide and not lone:
         if policy.allocation == Allocation.BLOCKS:
             schedule = blocks_schedule(active, policy.block_games)[:remaining]
-        else:
+        elif policy.allocation == Allocation.TOP_TWO:
             count = min(capacity, remaining)
             a = [policy.prior[0] + arms[f].k for f in active]
             b = [policy.prior[1] + arms[f].n - arms[f].k for f in active]
             picks = top_two_draws(a, b, [True] * len(active), policy.top_two_beta, rng, count)
+            schedule = tuple(active[i] for i in picks)
+        elif policy.allocation == Allocation.BALANCED:
+            count = min(capacity, remaining)
+            games = [[arms[f].games + in_flight.get(f, 0) for f in active]]
+            picks = balanced_picks(games, [[True] * len(active)], count)[0]
             schedule = tuple(active[i] for i in picks)
 
     posts = {
@@ -183,9 +197,19 @@ def _pair_verdict(
     arms: Mapping[str, ArmCounts],
     policy: DecisionPolicy,
     decision: tuple[int, int, int, int],
+    evidence: PairEvidence | None,
+    formations: int,
 ) -> PairVerdict:
     """A decision of `judge.decide` as a PairVerdict, with the detail a person reads."""
     _, better, worse, code = decision
+    if evidence is not None:
+        pair = pair_index(min(better, worse), max(better, worse), len(names))
+        side = 0 if better < worse else 1
+        strength = float(evidence.log_evidence(np.array([0]), pair)[0, side])
+        games = int(evidence.tables[0, pair])
+        beta = odds_threshold(policy.delta, formations, policy.goal)
+        detail = f"odds evidence {strength:.2f} >= {beta:.2f} over {games} game pairs"
+        return PairVerdict(names[better], names[worse], Verdict.GREATER, detail)
     first, second = sorted((names[better], names[worse]))
     posts = {f: BetaPosterior(*policy.prior, n=arms[f].n, k=arms[f].k) for f in (first, second)}
     kicks = sum(arms[f].n for f in names)  # as judge.decide counts them
@@ -245,6 +269,13 @@ def _validate(
         if c.games < 0 or c.n < 0 or c.k < 0 or c.k > c.n:
             raise InvalidInputError(
                 f"counts of {name!r} must satisfy 0 <= k <= n and games >= 0, got {c!r}"
+            )
+        if len(c.series) > c.games or not all(
+            _is_count(gn) and _is_count(gk) and 0 <= gk <= gn for gn, gk in c.series
+        ):
+            raise InvalidInputError(
+                f"the games of {name!r} must be at most its {c.games} games, each with "
+                f"0 <= k <= n, got {c.series!r}"
             )
     for name, count in in_flight.items():
         if name not in arms:

@@ -21,6 +21,9 @@ class Rule(StrEnum):
     """HDI of the difference against the ROPE (the paper's Section 4.3)."""
     GLR = "glr"
     """GLR (Chernoff) stopping at 1 - delta."""
+    ODDS = "odds"
+    """Games paired by issue order, the odds ratio's conditional likelihood mixed over a
+    grid, stopping at 1 - delta with a proof (`odds.odds_threshold`)."""
 
 
 class Threshold(StrEnum):
@@ -52,6 +55,14 @@ class Allocation(StrEnum):
     """M games per active formation per round (the paper)."""
     TOP_TWO = "top-two"
     """Top-Two Thompson sampling."""
+    BALANCED = "balanced"
+    """The next game to the active formation with the fewest games (then by name);
+    decisions after every folded game. Equal games, which the odds rule pairs."""
+
+    @property
+    def by_round(self) -> bool:
+        """Whether formations are compared only when a whole round has come back."""
+        return self == Allocation.BLOCKS
 
 
 class Goal(StrEnum):

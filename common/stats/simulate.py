@@ -14,11 +14,13 @@ samples), which is how a farm with many games in flight looks at its counts. `un
 makes the allocation's unit a game of `unit` corner kicks instead of one kick: blocks
 give `per_step` games to every active formation, Top-Two picks the formation of each of
 `per_step` games, and a step of one or two games is a farm that folds while the next
-games are already being played.
+games are already being played. The odds rule judges pairs of games: each game of
+`unit` kicks is one, or with `unit` = 1 a formation's kicks of one step are one.
 """
 
 from __future__ import annotations
 
+import itertools
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -27,8 +29,9 @@ from numpy.typing import NDArray
 
 from cornerfarm.common.errors import InvalidInputError
 from cornerfarm.common.stats import judge
-from cornerfarm.common.stats.allocation import top_two_many
-from cornerfarm.common.stats.policy import Allocation, DecisionPolicy
+from cornerfarm.common.stats.allocation import balanced_picks, top_two_many
+from cornerfarm.common.stats.odds import PairEvidence
+from cornerfarm.common.stats.policy import Allocation, DecisionPolicy, Rule
 
 Progress = Callable[[int, int], None]
 """Called with (steps done, max_steps) after every step."""
@@ -75,6 +78,9 @@ def simulate(
         )
     if unit > 1 and growth:
         raise InvalidInputError("growth counts corner kicks: use it with unit = 1")
+    odds_rule = policy.rule == Rule.ODDS
+    if odds_rule and growth:
+        raise InvalidInputError("the odds rule pairs games: use it without growth")
     runs, arms = truth.shape
     n = np.zeros((runs, arms), dtype=np.int64)
     k = np.zeros((runs, arms), dtype=np.int64)
@@ -86,6 +92,7 @@ def simulate(
     if paths is not None:
         zero = np.zeros((runs, arms, 1), dtype=np.int64)
         cumulative = np.concatenate([zero, np.cumsum(paths, axis=2)], axis=2)
+    games = _Games(runs, arms, unit) if odds_rule else None
     for step in range(1, max_steps + 1):
         live = np.flatnonzero((steps == 0) & ~over)
         if live.size == 0:
@@ -93,14 +100,17 @@ def simulate(
                 progress(max_steps, max_steps)  # every run ended early: the work is done
             break
         active = board.active(policy.goal)[live]
-        plays = unit * _plays(policy, rng, n[live], k[live], active, per_step, growth)
-        if paths is None:
+        plays = unit * _plays(policy, rng, n[live], k[live], active, per_step, growth, unit)
+        if games is not None:
+            k[live] += games.play(live, n[live], plays, truth, rng, cumulative)
+        elif paths is None:
             for arm in range(arms):
                 k[live, arm] += rng.binomial(plays[:, arm], truth[live, arm])
         else:
             k[live] = _successes(cumulative, live, n[live] + plays)
         n[live] += plays
-        judge.decide(board, n, k, policy, live, exact)
+        evidence = games.evidence if games is not None else None
+        judge.decide(board, n, k, policy, live, exact, evidence=evidence)
         done = board.finished(policy.goal)[live]
         steps[live[done]] = step
         if max_samples is not None:
@@ -115,12 +125,7 @@ def _successes(
     cumulative: NDArray[np.int64], rows: NDArray[np.intp], kicks: NDArray[np.int64]
 ) -> NDArray[np.int64]:
     """Successes among the first `kicks` corner kicks of each formation's path."""
-    if kicks.max(initial=0) >= cumulative.shape[2]:
-        raise InvalidInputError(
-            f"the sample paths hold {cumulative.shape[2] - 1} corner kicks per formation, "
-            f"a run needs {int(kicks.max())}"
-        )
-    return np.take_along_axis(cumulative[rows], kicks[:, :, None], axis=2)[:, :, 0]
+    return _successes_at(cumulative, rows, kicks[:, :, None])[:, :, 0]
 
 
 def _plays(
@@ -131,14 +136,21 @@ def _plays(
     active: NDArray[np.bool_],
     per_step: int,
     growth: int,
+    unit: int,
 ) -> NDArray[np.int64]:
-    """(runs, K) samples each formation plays in this step."""
+    """(runs, K) samples (of `unit` kicks) each formation plays in this step."""
     grown = n.sum(axis=1) // growth if growth else np.zeros(n.shape[0], dtype=np.int64)
     if policy.allocation == Allocation.BLOCKS:
         per = np.maximum(per_step, grown // np.maximum(active.sum(axis=1), 1))
         return np.where(active, per[:, None], 0).astype(np.int64)
     count = np.maximum(per_step, grown)
     size = int(count.max())
+    if policy.allocation == Allocation.BALANCED:
+        picks = balanced_picks(n // unit, active, size)
+        keep = np.arange(size)[None, :] < count[:, None]
+        return np.stack(
+            [np.sum((picks == arm) & keep, axis=1) for arm in range(n.shape[1])], axis=1
+        ).astype(np.int64)
     pa, pb = policy.prior
     a = np.repeat(pa + k, size, axis=0)
     b = np.repeat(pb + n - k, size, axis=0)
@@ -149,3 +161,90 @@ def _plays(
     for arm in range(n.shape[1]):
         plays[:, arm] = np.sum((picks == arm) & keep, axis=1)
     return plays
+
+
+class _Games:
+    """The odds rule's games: each formation's (n, k) per game, paired as they come.
+
+    With `unit` > 1 a game is `unit` corner kicks; with `unit` = 1 a formation's kicks of
+    one step are one game (as the paper's validation plays n kicks per step)."""
+
+    def __init__(self, runs: int, arms: int, unit: int) -> None:
+        self.unit = unit
+        self.n = np.zeros((runs, arms, 64), dtype=np.int64)
+        self.k = np.zeros((runs, arms, 64), dtype=np.int64)
+        self.count = np.zeros((runs, arms), dtype=np.int64)
+        self.evidence = PairEvidence.empty(runs, arms)
+
+    def play(
+        self,
+        live: NDArray[np.intp],
+        n: NDArray[np.int64],
+        plays: NDArray[np.int64],
+        truth: NDArray[np.float64],
+        rng: np.random.Generator,
+        cumulative: NDArray[np.int64] | None,
+    ) -> NDArray[np.int64]:
+        """Play `plays` kicks per formation of the runs `live`, as games; their successes."""
+        if self.unit > 1:
+            per = plays // self.unit
+            width = int(per.max(initial=0))
+            kicks = np.where(np.arange(width)[None, None, :] < per[:, :, None], self.unit, 0)
+        else:
+            kicks = plays[:, :, None]
+        if cumulative is None:
+            won = rng.binomial(kicks, truth[live][:, :, None])
+        else:
+            ends = n[:, :, None] + np.cumsum(kicks, axis=2)
+            at = np.concatenate([n[:, :, None], ends], axis=2)
+            won = np.diff(_successes_at(cumulative, live, at), axis=2)
+        self._append(live, kicks, won)
+        self._pair(live)
+        return won.sum(axis=2)
+
+    def _append(
+        self, live: NDArray[np.intp], kicks: NDArray[np.int64], won: NDArray[np.int64]
+    ) -> None:
+        need = int((self.count[live] + (kicks > 0).sum(axis=2)).max(initial=0))
+        if need > self.n.shape[2]:
+            pad = ((0, 0), (0, 0), (0, max(need, 2 * self.n.shape[2]) - self.n.shape[2]))
+            self.n = np.pad(self.n, pad)
+            self.k = np.pad(self.k, pad)
+        for g in range(kicks.shape[2]):
+            rows, arms = np.nonzero(kicks[:, :, g] > 0)
+            slot = self.count[live[rows], arms]
+            self.n[live[rows], arms, slot] = kicks[rows, arms, g]
+            self.k[live[rows], arms, slot] = won[rows, arms, g]
+            self.count[live[rows], arms] += 1
+
+    def _pair(self, live: NDArray[np.intp]) -> None:
+        """Fold every game pair both of whose games are in."""
+        arms = self.count.shape[1]
+        for pair, (i, j) in enumerate(itertools.combinations(range(arms), 2)):
+            ready = np.minimum(self.count[:, i], self.count[:, j])
+            rows = live
+            while True:
+                rows = rows[self.evidence.tables[rows, pair] < ready[rows]]
+                if rows.size == 0:
+                    break
+                at = self.evidence.tables[rows, pair]
+                self.evidence.add(
+                    rows,
+                    pair,
+                    self.n[rows, i, at],
+                    self.k[rows, i, at],
+                    self.n[rows, j, at],
+                    self.k[rows, j, at],
+                )
+
+
+def _successes_at(
+    cumulative: NDArray[np.int64], rows: NDArray[np.intp], at: NDArray[np.int64]
+) -> NDArray[np.int64]:
+    """Successes among the first `at` (runs, K, m) corner kicks of each path."""
+    if at.max(initial=0) >= cumulative.shape[2]:
+        raise InvalidInputError(
+            f"the sample paths hold {cumulative.shape[2] - 1} corner kicks per formation, "
+            f"a run needs {int(at.max())}"
+        )
+    return np.take_along_axis(cumulative[rows], at, axis=2)

@@ -82,6 +82,9 @@ class Rules:
     touch_cycles: int = 2
     capture_grace: int = 10
     """Cycles after the first defender touch before calling it captured (deflected goals)."""
+    capture_distance: float = math.inf
+    """After a defender touch, call it captured at once when the ball is this far (m) from
+    the goal's centre, grace or not (off by default: `benchmarks/bench_grace.py`)."""
     kick_timeout: int = 200
     """Cycles from staging to the kick before the corner is staged again."""
     play_timeout: int = 150
@@ -148,6 +151,8 @@ class CornerWatch:
             self._watch_ball(cycle)
         if self.touch_step is not None and cycle.step - self.touch_step >= self.rules.capture_grace:
             return self._verdict(Outcome.CAPTURED, "defender touch", cycle.step)
+        if self.touch_step is not None and self._cleared(cycle.ball):
+            return self._verdict(Outcome.CAPTURED, "defender touch, ball cleared", cycle.step)
         if cycle.step - self.kick_step > self.rules.play_timeout:
             return self._end(Outcome.TIMEOUT, "still in play", cycle.step)
         return None
@@ -190,6 +195,13 @@ class CornerWatch:
             self._near[p.unum] = near
             if self.touch_step is None and (flagged or near >= self.rules.touch_cycles):
                 self.touch_step = cycle.step
+
+    def _cleared(self, ball: Ball | None) -> bool:
+        if ball is None or not math.isfinite(self.rules.capture_distance):
+            return False
+        sign = 1.0 if self.rules.side == "l" else -1.0
+        away = math.hypot(self.rules.goal_line_x - sign * ball.x, sign * ball.y)
+        return away >= self.rules.capture_distance
 
     def _on_target(self, x: float, y: float, vx: float, vy: float) -> bool:
         r = self.rules

@@ -24,8 +24,8 @@ backend.params keys (all optional):
   port_base         first player port tried (16000)
   half_time_s       rcssserver half time in seconds (3000)
   server_options    {server::NAME: value} passed to rcssserver as is
-  rules             {touch_cycles, capture_grace, kick_timeout, play_timeout,
-                     shot_min_speed, shot_max_x}: how a corner is judged
+  rules             {touch_cycles, capture_grace, capture_distance, kick_timeout,
+                     play_timeout, shot_min_speed, shot_max_x}: how a corner is judged
 """
 
 from __future__ import annotations
