@@ -1,8 +1,8 @@
 """The odds rule: exact tables, the supermartingale step of its proof, and its error.
 
 The proof (`odds.odds_threshold`) rests on one exact step, E[r | margins] <= 1 whenever
-the first formation is not better; it is checked here by enumeration, in exact rational
-arithmetic where the grid allows, on every table's margins. The error bound itself is
+the first formation is not better; it is checked here by enumeration (to 1e-9) on every
+margin of several tables. The error bound itself is
 checked on simulated campaigns whose wrong decisions are counted.
 """
 
