@@ -56,10 +56,10 @@ def load_with_lines(path: Path) -> tuple[Any, LineMap]:
     lines: dict[KeyPath, int] = {}
     if node is None:
         return None, LineMap(path, lines)
-    return _convert(node, (), lines), LineMap(path, lines)
+    return _convert(node, (), lines, path), LineMap(path, lines)
 
 
-def _convert(node: yaml.Node, key: KeyPath, lines: dict[KeyPath, int]) -> Any:
+def _convert(node: yaml.Node, key: KeyPath, lines: dict[KeyPath, int], path: Path) -> Any:
     lines.setdefault(key, node.start_mark.line + 1)
     if isinstance(node, yaml.MappingNode):
         out: dict[Any, Any] = {}
@@ -67,11 +67,17 @@ def _convert(node: yaml.Node, key: KeyPath, lines: dict[KeyPath, int]) -> Any:
             name = yaml.SafeLoader(  # scalars only: keys are plain names
                 ""
             ).construct_object(key_node)
-            lines[(*key, name)] = key_node.start_mark.line + 1
-            out[name] = _convert(value_node, (*key, name), lines)
+            line = key_node.start_mark.line + 1
+            if name in out:  # YAML would keep the last silently: a setting lost
+                raise ConfigError(
+                    f"{path}:{line}: key {dotted((*key, name))!r}: given twice (first on line "
+                    f"{lines[(*key, name)]}); keep one"
+                )
+            lines[(*key, name)] = line
+            out[name] = _convert(value_node, (*key, name), lines, path)
         return out
     if isinstance(node, yaml.SequenceNode):
-        return [_convert(item, (*key, i), lines) for i, item in enumerate(node.value)]
+        return [_convert(item, (*key, i), lines, path) for i, item in enumerate(node.value)]
     return yaml.SafeLoader("").construct_object(node)
 
 

@@ -40,6 +40,13 @@ opponents:
 """
 
 
+def test_a_key_given_twice_is_a_problem_not_a_setting_lost(tmp_path: Path) -> None:
+    text = MINIMAL + "decision:\n  rule: odds\n  mass: 0.9\n  rule: paper\n"
+    with pytest.raises(ConfigError, match=r"c.yaml:8: key 'decision.rule': given twice "
+                       r"\(first on line 6\)"):  # fmt: skip
+        load_campaign(write(tmp_path, text))
+
+
 def test_the_odds_rule_and_balanced_games_are_settings(tmp_path: Path) -> None:
     c = load_campaign(write(tmp_path, MINIMAL + "decision: {rule: odds, allocation: balanced}\n"))
     assert (c.decision.rule, c.decision.allocation) == ("odds", "balanced")
