@@ -218,7 +218,8 @@ class Engine:
         ]
 
     def _capacity(self, cluster: str, in_flight: dict[str, int]) -> int:
-        """How many more games to queue for a cluster (top-two keeps the queue short)."""
+        """How many more games to queue for a cluster (top-two and balanced keep the queue
+        short)."""
         open_clusters = [c for c in self.campaign.clusters if c not in self.associations]
         slots = max(self.workers.total_asked(), 1)
         target = math.ceil(1.5 * slots / max(len(open_clusters), 1)) + 1
