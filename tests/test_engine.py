@@ -321,3 +321,23 @@ def test_a_campaign_on_the_odds_rule_finishes_on_the_same_answer_at_any_farm_siz
         details = [d[3] for c in ("A", "B") for d in engine.store.decided(c)]
         assert details and all(d.startswith("odds evidence") for d in details)
     assert answers == [{"A": "F2", "B": "F1"}] * 3
+
+
+def test_the_odds_rules_game_pairs_face_the_same_opponent(tmp_path: Path) -> None:
+    """Opponents take turns per formation, so the j-th games of two formations meet the
+    same team: the odds rule compares them opponent by opponent."""
+    rates = {
+        "a1": {"F1": 0.30, "F2": 0.40},
+        "a2": {"F1": 0.20, "F2": 0.30},
+        "b1": {"F1": 0.60, "F2": 0.20},
+    }
+    decision = {"rule": "odds", "allocation": "balanced"}
+    engine = engine_for(tmp_path, rates=rates, decision=decision)
+    run_to_end(engine, slots=3)
+    rows = engine.store.conn.execute(
+        "SELECT formation, opponent FROM jobs WHERE cluster = 'A' ORDER BY seq"
+    ).fetchall()
+    faced = {f: [o for g, o in rows if g == f] for f in ("F1", "F2")}
+    pairs = min(len(faced["F1"]), len(faced["F2"]))
+    assert pairs >= 2 and set(faced["F1"]) == {"a1", "a2"}
+    assert faced["F1"][:pairs] == faced["F2"][:pairs]
