@@ -147,15 +147,12 @@ def _plays(
     size = int(count.max())
     if policy.allocation == Allocation.BALANCED:
         picks = balanced_picks(n // unit, active, size)
-        keep = np.arange(size)[None, :] < count[:, None]
-        return np.stack(
-            [np.sum((picks == arm) & keep, axis=1) for arm in range(n.shape[1])], axis=1
-        ).astype(np.int64)
-    pa, pb = policy.prior
-    a = np.repeat(pa + k, size, axis=0)
-    b = np.repeat(pb + n - k, size, axis=0)
-    picks = top_two_many(a, b, np.repeat(active, size, axis=0), policy.top_two_beta, rng)
-    picks = picks.reshape(n.shape[0], size)
+    else:
+        pa, pb = policy.prior
+        a = np.repeat(pa + k, size, axis=0)
+        b = np.repeat(pb + n - k, size, axis=0)
+        picks = top_two_many(a, b, np.repeat(active, size, axis=0), policy.top_two_beta, rng)
+        picks = picks.reshape(n.shape[0], size)
     keep = np.arange(size)[None, :] < count[:, None]
     plays = np.zeros(n.shape, dtype=np.int64)
     for arm in range(n.shape[1]):
