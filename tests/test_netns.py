@@ -118,8 +118,32 @@ def coordinator_restarts(tmp: Path, planned: int = 1) -> int:
 
 
 def close_books(tmp: Path) -> Books:
+    """The campaign's books, which every scenario must close with nothing lost, nothing
+    folded twice and no impossible fold."""
     worker_logs = [p for p in tmp.glob("*.log") if p.name != "coordinator.log"]
-    return books(tmp / "farm.db", worker_logs, tmp.glob("spool-*.db"))
+    result = books(tmp / "farm.db", worker_logs, tmp.glob("spool-*.db"))
+    assert (result.lost, result.doubled, result.impossible) == (0, 0, 0), result
+    return result
+
+
+def record_scenario(
+    tmp: Path,
+    scenario: str,
+    faults: int,
+    result: Books,
+    ended: str = "yes",
+    planned: int = 1,
+    **extra: object,
+) -> None:
+    """The scenario's row for scripts/reliability.py, with its unplanned coordinator starts."""
+    record(
+        scenario,
+        faults,
+        result,
+        ended=ended,
+        coordinator_restarts=coordinator_restarts(tmp, planned),
+        **extra,
+    )
 
 
 def leased_to(db: Path, worker: str) -> str | None:
@@ -159,14 +183,7 @@ def test_sigkilled_worker_on_its_host_job_reissued_and_counted_once(lab, tmp_pat
     )
     assert association(db) == EXPECTED
     result = close_books(tmp_path)
-    assert (result.lost, result.doubled, result.impossible) == (0, 0, 0), result
-    record(
-        "SIGKILL a worker mid-game",
-        1,
-        result,
-        ended="yes",
-        coordinator_restarts=coordinator_restarts(tmp_path),
-    )
+    record_scenario(tmp_path, "SIGKILL a worker mid-game", 1, result)
 
 
 def test_cut_link_longer_than_the_lease_then_restored(lab, tmp_path: Path) -> None:
@@ -222,14 +239,8 @@ def test_cut_link_longer_than_the_lease_then_restored(lab, tmp_path: Path) -> No
     assert refused == 1, "the stale result should be refused exactly once"
     assert association(db) == EXPECTED
     result = close_books(tmp_path)
-    assert (result.lost, result.doubled, result.impossible) == (0, 0, 0), result
-    record(
-        "cut a worker's link past the lease, restore it",
-        1,
-        result,
-        ended="yes",
-        coordinator_restarts=coordinator_restarts(tmp_path),
-        cut_s=round(cut_s, 1),
+    record_scenario(
+        tmp_path, "cut a worker's link past the lease, restore it", 1, result, cut_s=round(cut_s, 1)
     )
 
 
@@ -251,14 +262,13 @@ def test_coordinator_sigkilled_and_restarted_resumes_from_its_database(lab, tmp_
     assert db_value(db, "SELECT COUNT(*) FROM ledger") > folded_before
     assert set(association(db)) == {"A", "B"}
     result = close_books(tmp_path)
-    assert (result.lost, result.doubled, result.impossible) == (0, 0, 0), result
     assert result.folded == db_value(db, "SELECT COUNT(*) FROM jobs WHERE state = 'done'")
-    record(
+    record_scenario(
+        tmp_path,
         "SIGKILL the coordinator, restart it",
         1,
         result,
-        ended="yes",
-        coordinator_restarts=coordinator_restarts(tmp_path, planned=2),
+        planned=2,
         folded_before_kill=folded_before,
     )
 
@@ -284,13 +294,8 @@ def test_a_pairing_whose_games_always_fail_ends_the_campaign_blocked(lab, tmp_pa
     assert reasons == {"A": "decided", "B": "blocked"}
     failed = db_value(db, "SELECT SUM(failures) FROM jobs WHERE opponent = 'b1'")
     result = close_books(tmp_path)
-    assert (result.lost, result.doubled, result.impossible) == (0, 0, 0), result
-    record(
-        "a pairing whose games always fail",
-        failed,
-        result,
-        ended="yes (B blocked)",
-        coordinator_restarts=coordinator_restarts(tmp_path),
+    record_scenario(
+        tmp_path, "a pairing whose games always fail", failed, result, ended="yes (B blocked)"
     )
 
 
@@ -344,16 +349,14 @@ def test_hostile_messages_leave_the_table_as_an_undisturbed_run(lab, tmp_path: P
         assert all(w.wait(timeout=30) == 0 for w in workers), logs(tmp)
         tables[run] = table_rows(tmp / "farm.db")
         result = close_books(tmp)
-        assert (result.lost, result.doubled, result.impossible) == (0, 0, 0), result
     assert tables["hostile"] == tables["undisturbed"]
     assert sent["total"] == 10000
     assert result.rejected >= sent["counted"], (result, sent)
-    record(
+    record_scenario(
+        tmp_path / "hostile",
         "10,000 hostile messages",
         sent["total"],
         result,
-        ended="yes",
-        coordinator_restarts=coordinator_restarts(tmp_path / "hostile"),
         range_attacks=sent["range_attacks"],
         attack_s=sent["seconds"],
         refused_in_reply=sent["counted"],
@@ -418,15 +421,14 @@ def test_load_64_workers_nothing_lost_nothing_doubled(lab, tmp_path: Path) -> No
     assert stop(coordinator) == INTERRUPTED
     assert db_value(db, "SELECT COUNT(*) FROM jobs WHERE state = 'leased'") == 0
     result = close_books(tmp_path)
-    assert (result.lost, result.doubled, result.impossible) == (0, 0, 0), result
     if result.reissues == 0:
         assert result.played == result.folded, result
-    record(
+    record_scenario(
+        tmp_path,
         f"load: {LOAD_WORKERS} workers, zero-length games",
         0,
         result,
         ended="stopped after the load",
-        coordinator_restarts=coordinator_restarts(tmp_path),
         startup_s=round(started - spawned, 1),
         load_s=round(elapsed, 1),
         games_per_s=round(folded_under_load / elapsed, 1),
@@ -469,11 +471,6 @@ def test_real_games_on_two_hosts_one_worker_sigkilled_and_restarted(lab, tmp_pat
     assert db_value(db, "SELECT attempt FROM ledger WHERE job_id = ?", (job,)) >= 2
     assert rcsskit.processes_in(tmp_path) == []
     result = close_books(tmp_path)
-    assert (result.lost, result.doubled, result.impossible) == (0, 0, 0), result
-    record(
-        "real games (rcssserver): SIGKILL a worker mid-game, restart it",
-        1,
-        result,
-        ended="yes",
-        coordinator_restarts=coordinator_restarts(tmp_path),
+    record_scenario(
+        tmp_path, "real games (rcssserver): SIGKILL a worker mid-game, restart it", 1, result
     )
