@@ -13,10 +13,10 @@ inequality bounds its chance of ever passing 1/delta' (`odds_threshold` has the 
 Why not the GLR's mixtures: the GLR's proven threshold pays for two unknown rates,
 about 0.5 log n nats each (3.5-4.5 nats at 1,000-5,000 corner kicks), while the
 conditional law has one parameter and the grid's mixture costs about 2 nats at the
-stopping time. At equal games the conditional law keeps, to first order, all the
-information the two binomials hold about the odds ratio. Its price: a game counts only
-once the other formation's game of the same rank is in, so it wants equal games
-(`allocation: balanced`).
+stopping time (a Laplace estimate, not a bound). At equal games and u = 1 the
+conditional law's information about log u equals the two binomials'. Its price: a game
+counts only once the other formation's game of the same rank is in, so it wants equal
+games (`allocation: balanced`).
 
 Everything is an array over runs so that the simulator decides thousands of clusters at
 once; the planner's cluster is one run. Pure: no I/O.
