@@ -14,9 +14,9 @@ ends the corner at once). For each pairing this benchmark:
 3. plays the same seeds live with `--live KEY=VALUE` (`capture_distance=20` by
    default), submitted alternately with the default's games, two at a time, for the
    corners per CPU-minute side by side and the chi-square test of equal outcome
-   distributions (as `bench_taker.py` does).
+   distributions (as `bench_setting.py` does).
 
-Games per pairing are `bench_taker.py`'s: 80% power to detect a 5-point change of the
+Games per pairing are `bench_setting.py`'s: 80% power to detect a 5-point change of the
 success rate at the 5% level. Needs rcssserver and helios-base, found as the tests find
 them:
 
@@ -40,7 +40,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_taker import CORNERS, PAIRINGS, corners_needed, cost, outcome_test, play, summary
+from bench_setting import CORNERS, PAIRINGS, corners_needed, cost, outcome_test, play, summary
 
 from cornerfarm.worker.rcss.outcomes import OUTCOMES, Rules
 from cornerfarm.worker.rcss.trainer import replay
@@ -102,7 +102,7 @@ def main() -> int:
                 for arm, rules in (("default", {}), ("live", args.live)):
                     futures[arm].append(
                         pool.submit(
-                            play, formation, defence, False, seed, f"{tmp}/{defence}-{arm}-{seed}",
+                            play, formation, defence, seed, f"{tmp}/{defence}-{arm}-{seed}",
                             transcript=True, rules=rules,
                         )
                     )  # fmt: skip

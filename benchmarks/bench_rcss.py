@@ -28,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from cornerfarm.worker.backends.base import GameOutcome
 from cornerfarm.worker.rcss.backend import RcssBackend
+from cornerfarm.worker.rcss.game import game_cpu_s
 from cornerfarm.worker.rcss.slots import auto_slots
 from tests import rcsskit
 
@@ -76,7 +77,7 @@ def main() -> int:
             alone, alone_outcomes = run(c, 1, args.corners, root, f"alone{c}")
             played += outcomes + alone_outcomes
             corners = sum(o.n for o in outcomes)
-            cpu = sum(o.provenance["cpu_s"] for o in outcomes) / c
+            cpu = sum(game_cpu_s(o.provenance) for o in outcomes) / c
             restaged = sum(o.provenance["restaged"] for o in outcomes)
             print(
                 f"{c:>7} {c:>5} {together:>7.1f} {corners / together * 60:>11.0f} "
@@ -88,12 +89,15 @@ def main() -> int:
 
 
 def print_split(games: list[GameOutcome]) -> None:
-    """Mean cycles per corner by phase, and corners per CPU-minute, over `games`."""
+    """Mean cycles per corner by phase, corners per CPU-minute and who spent the CPU,
+    over `games`."""
     corners = [c for g in games for c in g.provenance["corners"]]
     kick = sum(c[1] for c in corners) / len(corners)
     verdict = sum(c[2] - c[1] for c in corners) / len(corners)
     total = sum(g.provenance["cycles"] for g in games) / len(corners)
-    cpu = sum(g.provenance["cpu_s"] for g in games)
+    cpu = sum(game_cpu_s(g.provenance) for g in games)
+    roles = {role: sum(g.provenance["cpu_split_s"][role] for g in games)
+             for role in games[0].provenance["cpu_split_s"]}  # fmt: skip
     restaged = sum(g.provenance["restaged"] for g in games)
     print(
         f"\ncycles per corner over {len(games)} games ({len(corners)} corners, {restaged} "
@@ -101,6 +105,12 @@ def print_split(games: list[GameOutcome]) -> None:
         f"{verdict:.1f} + between corners {total - kick - verdict:.1f}; "
         f"{len(corners) / cpu * 60:.1f} corners per CPU-minute ({cpu / len(games):.1f} CPU s "
         "per game)"
+    )
+    played = sum(roles.values())
+    print(
+        "CPU by role until the last verdict: "
+        + ", ".join(f"{role} {seconds / played:.0%}" for role, seconds in roles.items())
+        + f" ({played / len(games):.1f} CPU s per game)"
     )
 
 

@@ -55,7 +55,8 @@ def test_a_sigkilled_workers_real_game_stops_within_two_seconds(tmp_path: Path) 
         victim.wait(timeout=10)
         time.sleep(2.0)
         assert rcsskit.processes_in(games) == [], [_cmd(p) for p in rcsskit.processes_in(games)]
-        assert not any(Path(f"/proc/{pid}").exists() for pid in slots)
+        left = {pid: (_state(pid), _cmd(pid)) for pid in slots if _state(pid) not in ("", "Z")}
+        assert left == {}, f"slots still running 2 s after their worker's SIGKILL: {left}"
         rescuer = start_worker(
             port, tmp_path, "rescuer", "--backend", "rcss", "--slots", "1", "--exit-when-done"
         )
@@ -68,6 +69,14 @@ def test_a_sigkilled_workers_real_game_stops_within_two_seconds(tmp_path: Path) 
             stop(rescuer)
         stop(coordinator)
     assert rcsskit.processes_in(tmp_path) == []
+
+
+def _state(pid: int) -> str:
+    """A process's state letter ('' once it is gone; 'Z' for a zombie, which runs nothing)."""
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return ""
 
 
 def _cmd(pid: int) -> str:

@@ -30,6 +30,14 @@ def test_a_real_game_stages_and_judges_every_corner(tmp_path: Path) -> None:
     assert all(10 <= kick <= 40 for _, kick, _ in prov["corners"]), prov["corners"]
     assert set(prov["formation_sha256"]) == {"F1", "HighA"}
     assert prov["wall_s"] > 0 and prov["cpu_s"] > 0
+    # who spent the CPU: 22 players cost more than the server; the split, read before
+    # the game ends, is at most what the reaped processes used in all
+    split = prov["cpu_split_s"]
+    assert set(split) == {"players", "rcssserver", "coaches", "trainer"}
+    assert split["players"] > split["rcssserver"] > 0 and split["trainer"] > 0
+    assert split["trainer"] == prov["trainer_cpu_s"]
+    assert 0.5 * prov["cpu_s"] < split["players"] + split["rcssserver"] + split["coaches"]
+    assert split["players"] + split["rcssserver"] + split["coaches"] <= prov["cpu_s"] + 0.05
     assert (tmp_path / "game.rcg.gz").stat().st_size > 1000
     transcript = (tmp_path / "trainer.log").read_text()
     assert transcript.count("> (change_mode corner_kick_l)") == 3 + prov["restaged"]

@@ -15,8 +15,9 @@ import shutil
 import signal
 import socket
 import time
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Protocol
+from typing import Any, Protocol
 
 from cornerfarm.common.errors import GameFailedError
 from cornerfarm.common.messages import Job
@@ -78,7 +79,7 @@ class Game:
 
     def run(self) -> GameOutcome:
         started = time.monotonic()
-        cpu0 = _children_cpu()
+        cpu0, trainer0 = _children_cpu(), time.thread_time()
         self.deadline = started + self.p.time_limit(self.job.corner_kicks)
         dirs = {
             side: self._lay_out(team, side) for side, team in (("l", self.ours), ("r", self.theirs))
@@ -120,6 +121,7 @@ class Game:
             trainer.connect(INIT_TIMEOUT_S)
             side = self._start_teams(trainer, dirs, env, ports)
             record = self._play(trainer, side, dirs)
+            split = self._cpu_split(time.thread_time() - trainer0)
             end_game(trainer, lambda: server.poll() is not None, SERVER_EXIT_S)
             try:
                 rc = server.wait(timeout=SERVER_EXIT_S)
@@ -136,7 +138,21 @@ class Game:
             if transcript is not None:
                 transcript.close()
             lease.release()
-        return self._outcome(record, side, ports.port, started, cpu0, dirs)
+        return self._outcome(record, side, ports.port, started, cpu0, dirs, split)
+
+    def _cpu_split(self, trainer_s: float) -> dict[str, float]:
+        """CPU seconds so far by role: the trainer (this thread: it judges every cycle),
+        rcssserver, the 22 players and the two online coaches."""
+        split = {"players": 0.0, "rcssserver": 0.0, "coaches": 0.0, "trainer": trainer_s}
+        for label, seconds in self.group.cpu_s().items():
+            if label == self.server_label:
+                role = "rcssserver"
+            elif label.endswith(" coach"):
+                role = "coaches"
+            else:
+                role = "players"
+            split[role] += seconds
+        return {role: round(seconds, 3) for role, seconds in split.items()}
 
     # -- teams ----------------------------------------------------------------------
 
@@ -321,6 +337,7 @@ class Game:
         started: float,
         cpu0: float,
         dirs: dict[str, Path],
+        cpu_split: dict[str, float],
     ) -> GameOutcome:
         counts = {name: 0 for name in OUTCOMES}
         for verdict in record.verdicts:
@@ -336,6 +353,8 @@ class Game:
             "cycles": record.steps,
             "wall_s": round(time.monotonic() - started, 3),
             "cpu_s": round(_children_cpu() - cpu0, 3),
+            "trainer_cpu_s": cpu_split["trainer"],
+            "cpu_split_s": cpu_split,
             "restaged": len(record.restaged),
             "restage_reasons": sorted({v.reason for v in record.restaged}),
             "corners": [
@@ -375,6 +394,11 @@ class Game:
             if path.is_file():
                 digest.update(name.encode() + b"\0" + self.backend.file_hash(path).encode())
         return digest.hexdigest()
+
+
+def game_cpu_s(provenance: Mapping[str, Any]) -> float:
+    """CPU seconds a game cost: its processes (server, players, coaches) and its trainer."""
+    return float(provenance.get("cpu_s", 0.0)) + float(provenance.get("trainer_cpu_s", 0.0))
 
 
 def _children_cpu() -> float:

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import math
 import os
-import resource
 import time
 from pathlib import Path
 from typing import Any
@@ -58,18 +57,13 @@ def slots_for(cores: int, cpu_s: float, wall_s: float) -> int:
 
 def measured_slots(job: Any, workdir: Path) -> tuple[int, float]:
     """(slots, cores one game used) from a probe game of `job`, PROBE_CORNERS corner
-    kicks long: the server's and the players' CPU and this process's (the trainer)."""
+    kicks long: the server's, the players', the coaches' and the trainer's CPU."""
     from cornerfarm.worker.rcss.backend import RcssBackend
+    from cornerfarm.worker.rcss.game import game_cpu_s
 
     probe = msgspec.structs.replace(job, corner_kicks=PROBE_CORNERS, job_id="slots-probe")
-    own0 = _own_cpu()
     started = time.monotonic()
     outcome = RcssBackend().play(probe, workdir)
     wall = time.monotonic() - started
-    cpu = float(outcome.provenance.get("cpu_s", 0.0)) + _own_cpu() - own0
+    cpu = game_cpu_s(outcome.provenance)
     return slots_for(available_cores(), cpu, wall), cpu / wall if wall > 0 else 0.0
-
-
-def _own_cpu() -> float:
-    usage = resource.getrusage(resource.RUSAGE_SELF)
-    return usage.ru_utime + usage.ru_stime

@@ -23,9 +23,11 @@ from cornerfarm.common.campaign.rcss_spec import PLACEHOLDERS, expand  # noqa: F
 from cornerfarm.common.errors import BackendError
 
 KILL_GRACE_S = 2.0
+"""Seconds between SIGTERM and SIGKILL to the game's process group."""
 GROUP_GONE_S = 2.0
 """After SIGKILL, how long to wait for the group's last processes (grandchildren) to die."""
-"""Seconds between SIGTERM and SIGKILL to the game's process group."""
+CLOCK_TICKS = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+"""Units of the CPU times in /proc/PID/stat."""
 
 
 def program_problem(argv: list[str], env: Mapping[str, str] | None = None) -> str | None:
@@ -90,6 +92,19 @@ class ProcessGroup:
         """Labels of the processes that are stopped (state T or t in /proc): alive, but
         they will never act again by themselves."""
         return [label for label, p in self.processes if _state(p.pid) in ("T", "t")]
+
+    def cpu_s(self) -> dict[str, float]:
+        """CPU seconds (user + system) each live process has used so far, by label, from
+        /proc (Linux; empty elsewhere). Read before the game ends: a reaped process's time
+        only shows in this process's RUSAGE_CHILDREN, summed with all the others."""
+        used = {}
+        for label, proc in self.processes:
+            try:
+                fields = Path(f"/proc/{proc.pid}/stat").read_text().rsplit(")", 1)[1].split()
+            except (OSError, IndexError):
+                continue
+            used[label] = (int(fields[11]) + int(fields[12])) / CLOCK_TICKS
+        return used
 
     def kill(self, grace_s: float = KILL_GRACE_S) -> None:
         """SIGTERM the whole group, SIGKILL it after `grace_s`, reap everything."""

@@ -1,19 +1,22 @@
-"""Does putting the corner taker at the ball change the corners? Outcomes and cost, side by side.
+"""Does a setting of the rcss backend change the corners? Outcomes and cost, side by side.
 
-For each pairing it plays the same seeds with the rcss backend's two stagings, the
-taker at its home (it walks to the ball: today's default) and `taker_at_ball`, two
-games at a time, alternating, and prints per staging:
+For each pairing it plays the same seeds with the backend's defaults and with the
+setting (`--variant`, backend params as YAML; by default `{taker_at_ball: true}`, the
+corner taker staged at the ball instead of walking there), two games at a time,
+alternating, and prints per arm:
 - the outcome counts (goal, shot on target, captured, out, foul, offside, timeout) and
   a chi-square test of equal outcome distributions;
 - the success rate (goal or shot on target) and a two-proportion z-test;
 - cycles per corner by phase and corners per CPU-minute.
 
-Games per staging are chosen before the run, per pairing, for 80% power to detect a
+Games per arm are chosen before the run, per pairing, for 80% power to detect a
 5-point change of the success rate at the 5% level (two-sided, normal approximation),
-from the pairing's success rate measured in earlier real campaigns (the issue tracker's
-figures). Needs rcssserver and helios-base, found as the tests find them:
+from the pairing's success rate measured in earlier real campaigns; `--games N` plays N
+instead (for a cost alone: the tests then have less power). Needs rcssserver and
+helios-base, found as the tests find them:
 
-    CORNERFARM_RCSSSERVER=... CORNERFARM_HELIOS_DIR=... python benchmarks/bench_taker.py
+    CORNERFARM_RCSSSERVER=... CORNERFARM_HELIOS_DIR=... python benchmarks/bench_setting.py \
+        [--variant '{server_options: {"server::synch_micro_sleep": 1000}}'] [--games 4]
 """
 
 from __future__ import annotations
@@ -28,6 +31,7 @@ from pathlib import Path
 
 import msgspec
 import numpy as np
+import yaml
 from scipy import stats
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -35,6 +39,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from cornerfarm.common.errors import GameFailedError
 from cornerfarm.worker.backends.base import GameOutcome
 from cornerfarm.worker.rcss.backend import RcssBackend
+from cornerfarm.worker.rcss.game import game_cpu_s
 from cornerfarm.worker.rcss.outcomes import OUTCOMES
 from tests import rcsskit
 
@@ -55,15 +60,13 @@ def corners_needed(
     return math.ceil(z * z * (p * (1 - p) + q * (1 - q)) / effect**2)
 
 
-def play(
-    formation: str, defence: str, taker: bool, seed: int, workdir: str, **params: object
-) -> GameOutcome:
+def play(formation: str, defence: str, seed: int, workdir: str, **params: object) -> GameOutcome:
     """One real game of the pairing; `params` are further rcss backend settings."""
     found, why = rcsskit.find_rcss()
     assert found is not None, why
     root = rcsskit.formation_dirs()[0].parent.parent
     job = rcsskit.job(
-        {**found, "taker_at_ball": taker, **params},
+        {**found, **params},
         CORNERS,
         formation=formation,
         opponent=defence,
@@ -71,7 +74,7 @@ def play(
                         "formation_dir": str(root / "formations" / formation)},
         opponent_spec={"name": defence, "formation_dir": str(root / "opponents" / defence)},
     )  # fmt: skip
-    job = msgspec.structs.replace(job, seed=seed, job_id=f"game-{taker}-{seed}")
+    job = msgspec.structs.replace(job, seed=seed, job_id=f"game-{Path(workdir).name}")
     for attempt in range(1, RETRIES + 1):  # as a farm would: a failed game is played again
         try:
             return RcssBackend().play(job, Path(workdir) / str(attempt))
@@ -83,7 +86,7 @@ def play(
 
 def summary(games: list[GameOutcome]) -> dict[str, float]:
     corners = [c for g in games for c in g.provenance["corners"]]
-    cpu = sum(g.provenance["cpu_s"] for g in games)
+    cpu = sum(game_cpu_s(g.provenance) for g in games)
     return {
         "corners": len(corners),
         "kick": float(np.mean([c[1] for c in corners])),
@@ -124,43 +127,50 @@ def cost(labels: tuple[str, str], summaries: tuple[dict[str, float], dict[str, f
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--at-once", type=int, default=2)
+    parser.add_argument(
+        "--variant", default="{taker_at_ball: true}", help="backend params to compare (YAML)"
+    )
+    parser.add_argument("--games", type=int, default=0, help="games per arm (0: for power)")
     args = parser.parse_args()
+    variant = yaml.safe_load(args.variant)
+    if not isinstance(variant, dict) or not variant:
+        parser.error(f"--variant must be a YAML mapping of backend params, got {args.variant!r}")
     if rcsskit.find_rcss()[0] is None:
         print(f"skipped: {rcsskit.find_rcss()[1]}")
         return 0
+    labels = ("default", yaml.safe_dump(variant, default_flow_style=True, width=60).strip())
     started = time.monotonic()
     with (
-        tempfile.TemporaryDirectory(prefix="bench-taker-") as tmp,
+        tempfile.TemporaryDirectory(prefix="bench-setting-") as tmp,
         ProcessPoolExecutor(args.at_once) as pool,
     ):
         for name, (formation, defence, rate) in PAIRINGS.items():
-            games = math.ceil(corners_needed(rate) / CORNERS)
-            futures = {
-                taker: [
-                    pool.submit(
-                        play, formation, defence, taker, seed, f"{tmp}/{defence}-{taker}-{seed}"
-                    )
-                    for seed in range(games)
-                ]
-                for taker in (False, True)
-            }
-            played = {taker: [f.result() for f in fs] for taker, fs in futures.items()}
-            walk, placed = summary(played[False]), summary(played[True])
-            k = [round(s["success"] * s["corners"]) for s in (walk, placed)]
-            n = [walk["corners"], placed["corners"]]
+            games = args.games or math.ceil(corners_needed(rate) / CORNERS)
+            futures: dict[int, list] = {0: [], 1: []}
+            for seed in range(games):  # alternately, so both see the same machine
+                for arm, params in ((0, {}), (1, variant)):
+                    futures[arm].append(
+                        pool.submit(
+                            play, formation, defence, seed, f"{tmp}/{defence}-{arm}-{seed}",
+                            **params,
+                        )
+                    )  # fmt: skip
+            played = [[f.result() for f in futures[arm]] for arm in (0, 1)]
+            base, other = summary(played[0]), summary(played[1])
+            k = [round(s["success"] * s["corners"]) for s in (base, other)]
+            n = [base["corners"], other["corners"]]
             pooled = sum(k) / sum(n)
             z = (k[1] / n[1] - k[0] / n[0]) / math.sqrt(
                 pooled * (1 - pooled) * (1 / n[0] + 1 / n[1])
             )
             p_success = 2 * stats.norm.sf(abs(z))
-            print(f"{name}: {games} games of {CORNERS} corners per staging "
+            print(f"{name}: {games} games of {CORNERS} corners per arm "
                   f"({corners_needed(rate)} corners needed for 80% power at +{EFFECT:.2f} "
                   f"from {rate:.3f})")  # fmt: skip
-            labels = ("walk (default)", "taker_at_ball")
-            outcome_test("staging", labels, (played[False], played[True]))
-            print(f"  success rate: {walk['success']:.3f} vs {placed['success']:.3f}, "
+            outcome_test("setting", labels, (played[0], played[1]))
+            print(f"  success rate: {base['success']:.3f} vs {other['success']:.3f}, "
                   f"z = {z:.2f}, p = {p_success:.3f}")  # fmt: skip
-            cost(labels, (walk, placed))
+            cost(labels, (base, other))
     print(f"wall time {time.monotonic() - started:.0f} s")
     return 0
 
