@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from cornerfarm.worker.backends.base import GameOutcome
 from cornerfarm.worker.rcss.backend import RcssBackend
-from cornerfarm.worker.rcss.game import game_cpu_s
+from cornerfarm.worker.rcss.cpu import game_cpu_s
 from cornerfarm.worker.rcss.slots import auto_slots
 from tests import rcsskit
 

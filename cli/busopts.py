@@ -7,6 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+from cornerfarm.cli import argtypes
 from cornerfarm.common.bus import BusConfig
 from cornerfarm.common.errors import InvalidInputError
 
@@ -16,6 +17,7 @@ def add_bus_options(p: argparse.ArgumentParser, connect_required: bool) -> None:
         "--connect",
         action="append",
         default=None,
+        type=argtypes.endpoint,
         metavar="ENDPOINT",
         required=connect_required,
         help="router endpoint, e.g. tcp/10.0.0.5:7447 (repeatable)",
@@ -32,13 +34,14 @@ def add_bus_options(p: argparse.ArgumentParser, connect_required: bool) -> None:
         "--cfg",
         action="append",
         default=[],
+        type=argtypes.key_value,
         metavar="KEY:VALUE",
         help="a raw Zenoh setting, VALUE in JSON5 (repeatable), e.g. "
         "transport/auth/usrpwd/user:'\"worker\"'",
     )
     p.add_argument(
         "--lease-ms",
-        type=int,
+        type=argtypes.positive_int,
         default=None,
         help="Zenoh link lease: a cut link is noticed after this long",
     )

@@ -8,7 +8,7 @@ import json
 import sys
 from pathlib import Path
 
-from cornerfarm.cli import exitcodes
+from cornerfarm.cli import argtypes, exitcodes
 from cornerfarm.cli.busopts import add_bus_options, client_bus
 from cornerfarm.cli.paths import plot_directory, replaceable
 from cornerfarm.common.bus import open_session
@@ -49,7 +49,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     cluster.add_argument("logs", nargs="+", metavar="LOG", help="game logs or directories")
     cluster.add_argument(
         "--threshold",
-        type=float,
+        type=argtypes.non_negative,
         default=DEFAULT_THRESHOLD,
         help=f"largest distance (metres per defender) between clusters that are merged "
         f"(default {DEFAULT_THRESHOLD:g})",
@@ -63,7 +63,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     cluster.add_argument(
         "--support",
-        type=int,
+        type=argtypes.positive_int,
         default=None,
         metavar="N",
         help=f"points each team's positions are compressed to (default {SUPPORT_POINTS}, "
@@ -132,9 +132,6 @@ def run_cluster(args: argparse.Namespace) -> int:
     matrix_path = args.matrix or args.out.with_name("distances.csv")
     replaceable(args.out, _clusters_file, args.force, "--out")
     replaceable(matrix_path, _distance_csv, args.force, "--matrix")
-    if args.support is not None and args.support < 1:
-        print("cornerfarm cluster: --support must be at least 1", file=sys.stderr)
-        return exitcodes.USAGE
     collection = collect(args.logs, partition, args.support)
     for problem in collection.problems:
         print(f"cornerfarm: skipped {problem.message}", file=sys.stderr)

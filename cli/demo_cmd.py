@@ -16,11 +16,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-from cornerfarm.cli import exitcodes
+from cornerfarm.cli import argtypes, exitcodes
 from cornerfarm.cli.paths import plot_directory, replaceable
 from cornerfarm.cli.watch_cmd import file_progress
 from cornerfarm.common.bus import BusConfig
-from cornerfarm.common.errors import InvalidInputError, StoreError
+from cornerfarm.common.errors import StoreError
 from cornerfarm.coordinator.table import render
 
 WORKER_GRACE_S = 10.0
@@ -36,7 +36,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Start a coordinator on loopback and local workers "
         "on the paper's campaign, show live progress, print the table.",
     )
-    p.add_argument("--workers", type=int, default=4)
+    p.add_argument("--workers", type=argtypes.positive_int, default=4)
     p.add_argument(
         "--campaign",
         type=Path,
@@ -71,8 +71,6 @@ def cmd_demo(args: argparse.Namespace) -> int:
     from cornerfarm.coordinator.node import CoordinatorNode, CoordinatorOptions
     from cornerfarm.coordinator.service import open_store
 
-    if args.workers < 1:
-        raise InvalidInputError(f"--workers must be at least 1, got {args.workers}")
     campaign = load_campaign(args.campaign or example_path("paper.yaml"))
     if args.plot is not None:
         plot_directory(args.plot, "--plot")

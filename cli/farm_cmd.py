@@ -11,7 +11,7 @@ from typing import Any
 
 import msgspec
 
-from cornerfarm.cli import exitcodes
+from cornerfarm.cli import argtypes, exitcodes
 from cornerfarm.cli.busopts import add_bus_options, client_bus, coordinator_bus
 from cornerfarm.common.errors import InvalidInputError
 from cornerfarm.coordinator.table import FORMATS, render
@@ -58,7 +58,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "play them in separate processes, deliver the results.",
     )
     add_bus_options(p, connect_required=True)
-    p.add_argument("--slots", default="1", help="concurrent games, a number or 'auto'")
+    p.add_argument(
+        "--slots", default="1", type=argtypes.slots, help="concurrent games, a number or 'auto'"
+    )
     p.add_argument(
         "--backend",
         action="append",
@@ -66,7 +68,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         choices=("synthetic", "rcss"),
         help="game backend(s) this worker runs (default: synthetic)",
     )
-    p.add_argument("--id", default=None, help="worker id (default: HOSTNAME-PID)")
+    p.add_argument(
+        "--id", default=None, type=argtypes.worker_id, help="worker id (default: HOSTNAME-PID)"
+    )
     p.add_argument("--spool", type=Path, default=None, help="result spool file (SQLite)")
     p.add_argument("--workdir", type=Path, default=None, help="scratch directory for games")
     p.add_argument(
@@ -79,7 +83,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         type=Path,
         default=None,
         help="check at start-up that this machine can run every game of this campaign "
-        "(its programs and formation files)",
+        "(its programs and formation files), and play only that campaign's games",
     )
     p.add_argument("--max-jobs", type=int, default=None, help=argparse.SUPPRESS)
     p.set_defaults(func=cmd_worker)
@@ -152,6 +156,7 @@ def cmd_worker(args: argparse.Namespace) -> int:
         workdir=args.workdir,
         exit_when_done=args.exit_when_done,
         max_jobs=args.max_jobs,
+        campaign=campaign,
     )
     if args.id:
         options.worker_id = args.id

@@ -11,7 +11,7 @@ from typing import Any
 from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
-from cornerfarm.cli import exitcodes
+from cornerfarm.cli import argtypes, exitcodes
 from cornerfarm.common.errors import CornerfarmError
 from cornerfarm.common.stats.policy import (
     ALLOCATIONS,
@@ -33,20 +33,24 @@ def register(subparsers: Any) -> None:
         "decision engine deciding. Prints a table per bin; optionally JSON and a figure.",
     )
     defaults = ValidationSettings()
-    parser.add_argument("--n", type=_positive, default=defaults.n, help="samples per step (20)")
+    parser.add_argument(
+        "--n", type=argtypes.positive_int, default=defaults.n, help="samples per step (20)"
+    )
     parser.add_argument(
         "--max-steps",
-        type=_positive,
+        type=argtypes.positive_int,
         default=defaults.max_steps,
         help="steps before a pair counts as undecided (50)",
     )
     parser.add_argument(
         "--pairs-per-bin",
-        type=_positive,
+        type=argtypes.positive_int,
         default=defaults.pairs_per_bin,
         help="pairs per 0.01-wide bin (10)",
     )
-    parser.add_argument("--bins", type=_positive, default=defaults.bins, help="bins (10)")
+    parser.add_argument(
+        "--bins", type=argtypes.positive_int, default=defaults.bins, help="bins (10)"
+    )
     parser.add_argument("--rule", choices=RULES, default=defaults.rule, help="paper, glr or odds")
     parser.add_argument(
         "--allocation",
@@ -67,7 +71,7 @@ def register(subparsers: Any) -> None:
     )
     parser.add_argument(
         "--delta",
-        type=float,
+        type=argtypes.open_fraction,
         default=DecisionPolicy().delta,
         help="glr and odds rules: error probability (0.05)",
     )
@@ -87,16 +91,6 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--json", type=Path, metavar="OUT", help="write the results as JSON")
     parser.add_argument("--plot", type=Path, metavar="OUT.png", help="write the figure")
     parser.set_defaults(func=run)
-
-
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
 
 
 def run(args: argparse.Namespace) -> int:

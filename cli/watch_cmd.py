@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import sys
 import threading
 import time
@@ -17,6 +18,8 @@ from cornerfarm.common.bus import BusConfig, ask_until_answered, open_session
 from cornerfarm.common.errors import BusError, InvalidInputError
 from cornerfarm.common.keys import Keys
 from cornerfarm.coordinator.table import FORMATS, PER_TEAM_COLUMNS, render
+
+log = logging.getLogger(__name__)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -67,10 +70,26 @@ def snapshot(bus: BusConfig, prefix: str, timeout: float = 5.0) -> dict[str, Any
     state: dict[str, Any] = {"summary": None, "clusters": {}, "workers": {}}
     with open_session(bus) as session:
         for sample in ask_until_answered(session, keys.progress_all, timeout):
-            file_progress(state, str(sample.key_expr), json.loads(sample.payload.to_bytes()), keys)
+            body = progress_body(sample)
+            if body is not None:
+                file_progress(state, str(sample.key_expr), body, keys)
     if state["summary"] is None:
         raise BusError(f"no coordinator answered on {keys.progress_all} within {timeout:g} s")
     return state
+
+
+def progress_body(sample: Any) -> dict[str, Any] | None:
+    """A progress sample's JSON object, or None (logged) for anything else: anyone on the
+    bus can publish under the progress keys."""
+    try:
+        body = json.loads(sample.payload.to_bytes())
+    except ValueError as exc:
+        log.info("monitor: ignored a progress sample on %s: %s", sample.key_expr, exc)
+        return None
+    if not isinstance(body, dict):
+        log.info("monitor: ignored a progress sample on %s: not a JSON object", sample.key_expr)
+        return None
+    return body
 
 
 def file_progress(state: dict[str, Any], key: str, body: dict[str, Any], keys: Keys) -> None:
@@ -114,10 +133,11 @@ def cmd_monitor(args: argparse.Namespace) -> int:
     state = {"summary": None, "clusters": {}, "workers": {}}
     lock = threading.Lock()
 
-    def on_sample(sample: Any) -> None:
-        body = json.loads(sample.payload.to_bytes())
-        with lock:
-            file_progress(state, str(sample.key_expr), body, keys)
+    def on_sample(sample: Any) -> None:  # on Zenoh's thread: nothing may escape
+        body = progress_body(sample)
+        if body is not None:
+            with lock:
+                file_progress(state, str(sample.key_expr), body, keys)
 
     with open_session(bus) as session:
         session.declare_subscriber(keys.progress_all, on_sample)
@@ -191,7 +211,14 @@ def fetch_table(bus: BusConfig, prefix: str, timeout: float = 5.0) -> dict[str, 
     keys = Keys(prefix)
     with open_session(bus) as session:
         for sample in ask_until_answered(session, keys.table, timeout):
-            return json.loads(sample.payload.to_bytes())
+            try:
+                table = json.loads(sample.payload.to_bytes())
+            except ValueError as exc:
+                raise BusError(f"the reply on {keys.table} is not JSON: {exc}") from None
+            rows = table.get("rows") if isinstance(table, dict) else None
+            if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
+                raise BusError(f"the reply on {keys.table} is not an association table")
+            return table
     raise BusError(f"no coordinator answered on {keys.table} within {timeout:g} s")
 
 

@@ -27,6 +27,11 @@ class Keys:
         """Subscriber (coordinator): LeaseRenewal messages from workers."""
         return f"{self.prefix}/renew"
 
+    @property
+    def stop(self) -> str:
+        """Subscriber (workers): StopGames from the coordinator, games nobody needs now."""
+        return f"{self.prefix}/stop"
+
     def worker_token(self, worker: str) -> str:
         """Liveliness token of one worker."""
         return f"{self.prefix}/workers/{worker}"

@@ -90,6 +90,9 @@ class AckStatus(StrEnum):
     """The game failed too often: the job is given up and its pairing flagged."""
     REJECTED = "rejected"
     """Final: the result can never be folded; the worker drops it from its spool."""
+    CANCELLED = "cancelled"
+    """The game was stopped because nobody needs it any more (its formation retired or
+    its cluster decided while it ran): the job is cancelled, not re-issued."""
 
 
 class JobRequest(_Message, tag="job-request"):
@@ -157,6 +160,8 @@ class Result(_OfAGame, tag="result"):
     worker: WorkerId
     reason: Text = ""
     provenance: Settings = {}
+    stopped: bool = False
+    """The worker stopped this game because a StopGames message named it (ok is False)."""
 
 
 class Ack(_Message, tag="ack"):
@@ -173,6 +178,15 @@ class LeaseRenewal(_Message, tag="lease-renewal"):
     """A worker says it is still playing these jobs, so their leases are extended."""
 
     worker: WorkerId
+    jobs: Annotated[list[tuple[Name, Attempt]], Meta(max_length=MAX_RENEWAL_JOBS)]
+    """[job_id, attempt] pairs."""
+
+
+class StopGames(_Message, tag="stop-games"):
+    """The coordinator no longer needs these games (their formation retired or their
+    cluster is decided): a worker playing or holding one stops it and reports it failed,
+    and its job is cancelled. Published again while any of them is still leased."""
+
     jobs: Annotated[list[tuple[Name, Attempt]], Meta(max_length=MAX_RENEWAL_JOBS)]
     """[job_id, attempt] pairs."""
 
@@ -206,9 +220,17 @@ class SelectQuery(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     distribution: Annotated[list[Annotated[float, Meta(ge=0.0, le=11.0)]], Meta(max_length=64)] = []
 
 
-Message = JobRequest | Job | JobBatch | Result | Ack | LeaseRenewal
-M = TypeVar("M", JobRequest, Job, JobBatch, Result, Ack, LeaseRenewal)
-MESSAGE_TYPES: tuple[type[_Message], ...] = (JobRequest, Job, JobBatch, Result, Ack, LeaseRenewal)
+Message = JobRequest | Job | JobBatch | Result | Ack | LeaseRenewal | StopGames
+M = TypeVar("M", JobRequest, Job, JobBatch, Result, Ack, LeaseRenewal, StopGames)
+MESSAGE_TYPES: tuple[type[_Message], ...] = (
+    JobRequest,
+    Job,
+    JobBatch,
+    Result,
+    Ack,
+    LeaseRenewal,
+    StopGames,
+)
 
 _encoder = msgspec.msgpack.Encoder()
 _decoders = {cls: msgspec.msgpack.Decoder(cls) for cls in MESSAGE_TYPES}
@@ -338,6 +360,7 @@ def result_of(
     worker: str,
     reason: str = "",
     provenance: dict[str, Any] | None = None,
+    stopped: bool = False,
 ) -> Result:
     """The Result of one attempt at `job`: the job's identity, the game's counts.
 
@@ -356,4 +379,5 @@ def result_of(
         worker=worker,
         reason=cut(reason),
         provenance=provenance or {},
+        stopped=stopped,
     )

@@ -26,14 +26,17 @@ class Refusal:
 
 
 def checked_provenance(
-    result: Result, corner_kicks: int, success: tuple[str, ...]
+    result: Result,
+    corner_kicks: int,
+    success: tuple[str, ...],
+    outcomes_known: frozenset[str] | None = None,
 ) -> str | Refusal:
     """The result's provenance as the JSON the ledger stores, or why it cannot be folded.
 
     Its counts must be possible for the job: at most the job's corner kicks, every kick
     given one outcome (the outcome counts sum to n), and the successes exactly the kicks
-    whose outcome the campaign calls a success. Its provenance must be JSON of a bounded
-    size.
+    whose outcome the campaign calls a success, each outcome one its backend reports
+    (`outcomes_known`; None: any). Its provenance must be JSON of a bounded size.
     """
     n, k = result.n, result.k
     if not 0 <= n <= corner_kicks:
@@ -43,6 +46,9 @@ def checked_provenance(
     outcomes = result.outcomes
     if any(c < 0 for c in outcomes.values()) or sum(outcomes.values()) != n:
         return Refusal(f"outcome counts {outcomes} do not add up to n={n}")
+    if outcomes_known is not None and not outcomes_known.issuperset(outcomes):
+        strange = sorted(set(outcomes) - outcomes_known)
+        return Refusal(f"outcomes {strange} are not outcomes of the campaign's backend")
     successes = sum(outcomes.get(name, 0) for name in set(success))
     if successes != k:
         return Refusal(f"k={k}, but the outcomes {outcomes} hold {successes} successes")

@@ -13,15 +13,22 @@ from collections import deque
 
 import numpy as np
 
-from cornerfarm.common.campaign.jobs import job_for
 from cornerfarm.common.campaign.model import Campaign
-from cornerfarm.common.messages import Ack, AckStatus, Job, Result, WorkerStatus, ack_of
-from cornerfarm.common.stats.association import Association
+from cornerfarm.common.campaign.outcomes import outcome_names
+from cornerfarm.common.messages import (
+    Ack,
+    AckStatus,
+    Result,
+    WorkerStatus,
+    ack_of,
+)
+from cornerfarm.common.stats.association import Association, FormationState
 from cornerfarm.common.stats.beta import PosteriorSummary
 from cornerfarm.common.stats.compare import Verdict
 from cornerfarm.common.stats.planner import ArmCounts, ClusterPlan, PairVerdict, plan_cluster
 from cornerfarm.common.stats.policy import Goal, Rule
 from cornerfarm.coordinator.admission import Refusal, checked_provenance, final_refusal
+from cornerfarm.coordinator.leases import Leases
 from cornerfarm.coordinator.rejections import RejectionLog
 from cornerfarm.coordinator.store import JobRow, JobState, Store
 from cornerfarm.coordinator.workers import WorkerBook
@@ -37,7 +44,7 @@ RATE_WINDOW_S = 300.0
 """Throughput (games/hour) is measured over the folds of the last five minutes."""
 
 
-class Engine:
+class Engine(Leases):
     """The farm's state machine for one campaign, over its store."""
 
     def __init__(self, campaign: Campaign, store: Store) -> None:
@@ -137,6 +144,10 @@ class Engine:
                 d.detail,
                 f"; {d.worse} retired" if retires else "",
             )
+        if new and not self.campaign.per_team:
+            for status in plan.formations:  # its queued games are not needed any more
+                if status.status == FormationState.RETIRED:
+                    self.store.cancel_queued(cluster, now, formation=status.formation)
         stored = self.associations.get(cluster)
         if stored is None and plan.finished and plan.association is not None:
             stored = a = plan.association
@@ -242,79 +253,6 @@ class Engine:
     def finished(self) -> bool:
         return all(self.cluster_finished(c) for c in self.campaign.clusters)
 
-    # -- handing out jobs ------------------------------------------------------------
-    def lease_jobs(self, worker: str, slots: int, backends: list[str], now: float) -> list[Job]:
-        """Up to `slots` queued jobs for `worker`, oldest first, each a new attempt."""
-        record = self.workers.note(worker, now, self._unforgettable)
-        if record is None:
-            self.reject("jobs", f"worker {worker!r}: {self.workers.cap} workers are known", now)
-            return []
-        record.asked = max(record.asked, slots)
-        if self.campaign.backend not in backends or slots <= 0:
-            return []
-        lease_s = self.campaign.bus.job_lease_s
-        jobs: list[Job] = []
-        for row in self.store.queued(slots):
-            leased = self.store.lease(row, worker, now + lease_s, now)
-            jobs.append(self.job_message(leased))
-        if len(jobs) < slots:  # the queue ran short: the planner may want more games queued
-            self.dirty.update(c for c in self.campaign.clusters if c not in self.associations)
-        return jobs
-
-    def job_message(self, row: JobRow) -> Job:
-        return job_for(
-            self.campaign,
-            row.job_id,
-            row.attempt,
-            row.cluster,
-            row.formation,
-            row.opponent,
-            row.seed,
-        )
-
-    def renew(self, worker: str, jobs: list[tuple[str, int]], now: float) -> int:
-        """Extend the leases a worker says it is still playing; only its own count.
-
-        Costs at most the worker's own leases, whatever the message holds (the wire caps
-        a renewal at MAX_RENEWAL_JOBS entries)."""
-        mine = {(j.job_id, j.attempt) for j in self.store.leased_to(worker)}
-        if mine:
-            self.workers.note(worker, now, self._unforgettable)
-        expires = now + self.campaign.bus.job_lease_s
-        return sum(
-            self.store.renew(job_id, attempt, worker, expires)
-            for job_id, attempt in mine.intersection(jobs)
-        )
-
-    def resume_leases(self, now: float) -> int:
-        """Give the leases a previous run left a full term from `now` (its clock is not
-        this run's: see `coordinator/clock.py`)."""
-        return self.store.extend_leases(now + self.campaign.bus.job_lease_s)
-
-    def worker_lost(self, worker: str, now: float) -> list[str]:
-        """Re-issue every job leased to a worker whose liveliness token went away."""
-        lost = [j.job_id for j in self.store.leased_to(worker)]
-        for job_id in lost:
-            self.store.requeue(job_id, now, error=f"worker {worker} went away")
-        self.reissued += len(lost)
-        self.workers.forget(worker)
-        if lost:
-            log.warning("coordinator: worker %s went away; re-issuing %s", worker, lost)
-        return lost
-
-    def expire_leases(self, now: float, alive: set[str] | None = None) -> list[str]:
-        """Re-issue leased jobs whose lease ran out (or whose worker is not alive)."""
-        expired = []
-        for job in self.store.jobs(JobState.LEASED):
-            gone = alive is not None and job.worker not in alive
-            if gone or (job.lease_expires is not None and job.lease_expires < now):
-                self.store.requeue(job.job_id, now, error="lease expired")
-                expired.append(job.job_id)
-        self.reissued += len(expired)
-        if expired:
-            log.warning("coordinator: leases expired, re-issuing %s", expired)
-        return expired
-
     # -- folding results -------------------------------------------------------------
     def reject(self, key: str, reason: str, now: float) -> None:
         """Count one refused message; the store keeps it whole or in a summary row."""
@@ -371,9 +309,21 @@ class Engine:
         ):
             return refuse("cluster, formation or opponent do not match the job")
         if not result.ok:
-            return self._failed(job, result.reason or "game failed", now)
+            reason = result.reason or "game failed"
+            if self.unwanted(job):  # stopped, or failed, after nobody needed it: not retried
+                self.store.cancel_leased(job, f"not needed any more ({reason})", now)
+                return ack_of(job.job_id, job.attempt, AckStatus.CANCELLED, reason)
+            if result.stopped:  # a StopGames it should not have obeyed: no failure of its own
+                self.store.requeue(job.job_id, now, error=reason)
+                self.reissued += 1
+                return ack_of(job.job_id, job.attempt, AckStatus.RETRY, reason)
+            return self._failed(job, reason, now)
+        games = self.campaign.games
         checked = checked_provenance(
-            result, self.campaign.games.corner_kicks, self.campaign.games.success
+            result,
+            games.corner_kicks,
+            games.success,
+            outcome_names(self.campaign.backend, games.success),
         )
         if isinstance(checked, Refusal):
             # The lease holder's own result for the attempt in force, and impossible: the

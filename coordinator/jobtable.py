@@ -207,26 +207,47 @@ class JobTable:
         self.counts.flagged.setdefault(job.cluster, {})[(job.formation, job.opponent)] = reason
 
     def cancel_queued(
-        self, cluster: str, now: float, pairing: tuple[str, str] | None = None
+        self,
+        cluster: str,
+        now: float,
+        pairing: tuple[str, str] | None = None,
+        formation: str | None = None,
     ) -> int:
-        """Queued jobs no longer needed: all of a finished cluster's, or those of one
-        (formation, opponent) pairing whose games fail."""
-        if pairing is None:
-            cur = self.conn.execute(
-                "UPDATE jobs SET state = 'cancelled', last_error = 'cluster finished',"
-                " updated = ? WHERE cluster = ? AND state = 'queued'",
-                (now, cluster),
+        """Queued jobs no longer needed: all of a finished cluster's, those of a formation
+        retired in it, or those of one (formation, opponent) pairing whose games fail."""
+        where, args, why = "cluster = ?", [cluster], "cluster finished"
+        if pairing is not None:
+            where, args, why = (
+                where + " AND formation = ? AND opponent = ?",
+                [cluster, *pairing],
+                "pairing flagged",
             )
-        else:
-            cur = self.conn.execute(
-                "UPDATE jobs SET state = 'cancelled', last_error = 'pairing flagged',"
-                " updated = ? WHERE cluster = ? AND formation = ? AND opponent = ?"
-                " AND state = 'queued'",
-                (now, cluster, *pairing),
+        elif formation is not None:
+            where, args, why = (
+                where + " AND formation = ?",
+                [cluster, formation],
+                "formation retired",
             )
+        cur = self.conn.execute(
+            "UPDATE jobs SET state = 'cancelled', last_error = ?, updated = ?"
+            f" WHERE {where} AND state = 'queued'",
+            (why, now, *args),
+        )
         if cur.rowcount:  # rare (a cluster's end): recounting is simpler than tracking
             self.recount()
         return cur.rowcount
+
+    def cancel_leased(self, job: JobRow, reason: str, now: float) -> bool:
+        """A leased job whose game was stopped because nobody needs it any more: cancelled,
+        not re-issued, and not a failure of its pairing."""
+        cur = self.conn.execute(
+            "UPDATE jobs SET state = 'cancelled', worker = NULL, lease_expires = NULL,"
+            " last_error = ?, updated = ? WHERE job_id = ? AND attempt = ? AND state = 'leased'",
+            (reason, now, job.job_id, job.attempt),
+        )
+        if cur.rowcount == 1:
+            self.counts.move(job, JobState.CANCELLED)
+        return cur.rowcount == 1
 
     def counts_by_state(self) -> dict[str, int]:
         return {state: c for state, c in sorted(self.counts.by_state.items()) if c > 0}

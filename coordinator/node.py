@@ -7,7 +7,6 @@ commits (durable), and only then replies: an Ack always follows a durable fold.
 
 from __future__ import annotations
 
-import json
 import logging
 import queue
 import threading
@@ -18,13 +17,14 @@ from typing import Any
 import zenoh
 
 from cornerfarm.common import messages
-from cornerfarm.common.bus import JSON, MSGPACK, BusConfig, open_session
+from cornerfarm.common.bus import MSGPACK, BusConfig, open_session
 from cornerfarm.common.campaign.model import Campaign
-from cornerfarm.common.errors import CornerfarmError, DecodeError
+from cornerfarm.common.errors import DecodeError
 from cornerfarm.common.keys import Keys, worker_of_token
 from cornerfarm.coordinator import progress
 from cornerfarm.coordinator.clock import SteadyClock
 from cornerfarm.coordinator.engine import Engine
+from cornerfarm.coordinator.outbound import Outbound
 from cornerfarm.coordinator.replies import payload_of, reply, reply_error
 from cornerfarm.coordinator.store import Store
 
@@ -71,7 +71,7 @@ class CoordinatorOptions:
     """Epoch seconds that never step (`coordinator/clock.py`): leases are durations."""
 
 
-class CoordinatorNode:
+class CoordinatorNode(Outbound):
     """Runs one campaign on the bus until it is finished (or stopped)."""
 
     def __init__(
@@ -202,6 +202,7 @@ class CoordinatorNode:
             if now - last_progress >= PROGRESS_EVERY_S:
                 last_progress = now
                 self._publish_progress(session, now)
+                self._publish_stops(session)
             if not self.announced and self._finished_and_drained(now):
                 self.announced = True
                 self._publish_progress(session, now)
@@ -345,7 +346,16 @@ class CoordinatorNode:
             jobs = []
             if not waiting.tried or queued > 0:
                 waiting.tried = True
-                jobs = self.engine.lease_jobs(r.worker, r.slots, r.backends, now)
+                try:  # like every event: what goes wrong undoes this request's leases alone
+                    with self.store.savepoint():
+                        jobs = self.engine.lease_jobs(r.worker, r.slots, r.backends, now)
+                except Exception as exc:
+                    log.exception("coordinator: could not lease jobs to %s", r.worker)
+                    reason = f"could not be handled: {type(exc).__name__}: {exc}"[:500]
+                    self.engine.reject("jobs", reason, now)
+                    query = waiting.query
+                    replies.append(lambda q=query, why=reason: reply_error(q, f"rejected: {why}"))
+                    continue
                 queued = max(0, queued - len(jobs))
             if jobs or r.slots <= 0 or not r.hold or now >= waiting.deadline:
                 replies.append(self._batch_reply(waiting.query, jobs, waiting.acks))
@@ -407,56 +417,3 @@ class CoordinatorNode:
         self.engine.reject(key, str(exc), now)
         reason = f"rejected: {exc}"
         return [lambda: reply_error(query, reason)]
-
-    # -- progress and table ------------------------------------------------------------
-    def table_payload(self) -> dict[str, Any]:
-        from cornerfarm.coordinator.table import association_table
-
-        return association_table(self.store, self.campaign.decision.mass)
-
-    def progress_items(self, now: float) -> list[tuple[str, dict[str, Any]]]:
-        return progress.items(self.engine, self.keys, now)
-
-    def _publish_progress(self, session: zenoh.Session, now: float) -> None:
-        items = self.progress_items(now)
-        self.last_progress = items  # read by an in-process dashboard (the demo)
-        for key, body in items:
-            session.put(key, json.dumps(body), encoding=JSON)
-
-    def _progress_reply(self, query: zenoh.Query, now: float) -> Callable[[], None]:
-        selector = str(query.key_expr)
-        items = [
-            (k, b)
-            for k, b in self.progress_items(now)
-            if zenoh.KeyExpr(k).intersects(zenoh.KeyExpr(selector))
-        ]
-
-        def send() -> None:
-            try:
-                for key, body in items:
-                    query.reply(key, json.dumps(body), encoding=JSON)
-            finally:
-                query.drop()
-
-        return send
-
-    def _reply_json(self, query: zenoh.Query, key: str, body: Any) -> Callable[[], None]:
-        return lambda: reply(query, key, json.dumps(body), JSON)
-
-    def _select_reply(self, query: zenoh.Query, now: float) -> Callable[[], None]:
-        assert self.options.selector is not None
-        body = payload_of(query)
-        if not body:  # `?team=NAME`: checked as the same query
-            body = json.dumps({"team": query.parameters.get("team") or ""}).encode()
-        try:
-            asked = messages.decode_select(body)
-        except DecodeError as exc:
-            self.engine.reject("select", str(exc), now)
-            message = f"rejected: {exc}"
-            return lambda: reply_error(query, message)
-        try:
-            answer = self.options.selector(asked)
-        except CornerfarmError as exc:  # the Selector's own errors, named in the reply
-            message = f"{type(exc).__name__}: {exc}"
-            return lambda: reply_error(query, message)
-        return self._reply_json(query, self.keys.select, answer)

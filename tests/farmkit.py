@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import queue
 import re
 import signal
 import socket
@@ -225,3 +226,24 @@ def run_to_the_end(campaign: Path, tmp: Path, port: int, workers: int = 2) -> No
     ]
     assert coordinator.wait(timeout=120) == 0, logs(tmp)
     assert all(w.wait(timeout=60) == 0 for w in started), logs(tmp)
+
+
+class JobsAnswerer:
+    """Plays the coordinator's jobs queryable for a real worker: hands out `jobs` to the
+    first request, none after; collects every result a request carries, acking each with
+    `status`."""
+
+    def __init__(self, jobs: list[m.Job], status: m.AckStatus = m.AckStatus.FOLDED) -> None:
+        self.jobs, self.status = list(jobs), status
+        self.results: queue.Queue[m.Result] = queue.Queue()
+
+    def __call__(self, query: zenoh.Query) -> None:
+        request = m.decode(query.payload.to_bytes(), m.JobRequest)
+        acks = []
+        for entry in request.results:
+            result = m.result_from_dict(entry)
+            self.results.put(result)
+            acks.append(m.to_dict(m.ack_of(result.job_id, result.attempt, self.status)))
+        batch, self.jobs = [m.to_dict(j) for j in self.jobs], []
+        query.reply(query.key_expr, m.encode(m.JobBatch(jobs=batch, acks=acks)))
+        query.drop()

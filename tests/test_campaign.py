@@ -155,3 +155,25 @@ def test_per_team_settings(tmp_path: Path) -> None:
     assert c.per_team and c.per_team_min_games == 4
     with pytest.raises(ConfigError, match=r"per_team\.min_games"):
         load_campaign(write(tmp_path, MINIMAL + "per_team: {min_games: 0}\n"))
+
+
+def test_a_success_that_is_not_an_outcome_of_real_games_is_named(tmp_path: Path) -> None:
+    """`success: [goals]` would count no corner as a success: it is a problem instead."""
+    text = (
+        example_path("helios.yaml")
+        .read_text()
+        .replace("success: [goal, shot_on_target]", "success: [goals, shot_on_target]")
+    )
+    with pytest.raises(ConfigError) as info:
+        load_campaign(write(tmp_path, text))
+    assert any(
+        "key 'games.success[0]': 'goals' is not an outcome of backend rcss: one of captured," in p
+        for p in info.value.problems
+    ), info.value.problems
+
+
+def test_every_outcome_the_trainer_decides_is_declared_for_the_campaign() -> None:
+    from cornerfarm.common.campaign import rcss_spec
+    from cornerfarm.worker.rcss.outcomes import OUTCOMES
+
+    assert rcss_spec.OUTCOMES == OUTCOMES

@@ -3,6 +3,7 @@ a traceback; nothing is replaced by surprise; an interrupted campaign says so (1
 
 from __future__ import annotations
 
+import json
 import os
 import signal
 import subprocess
@@ -52,7 +53,15 @@ def finished_db(tmp_path_factory: pytest.TempPathFactory) -> Path:
         (("select", "--db", "none.db", "--team", "x"), 6, "no such campaign database"),
         (("select", "--db", "{db}", "--team", "Stranger"), 5, "unknown team 'Stranger'"),
         (("worker",), 2, "the following arguments are required: --connect"),
-        (("worker", "--connect", "127.0.0.1:7447"), 3, "needs its protocol: e.g. tcp/"),
+        (("worker", "--connect", "127.0.0.1:7447"), 2, "needs its protocol: e.g. tcp/"),
+        (("worker", "--connect", "tcp/127.0.0.1:1", "--slots", "0"), 2, "integer or 'auto'"),
+        (("worker", "--connect", "tcp/127.0.0.1:1", "--cfg", "nocolon"), 2, "expected KEY:VALUE"),
+        (("worker", "--connect", "tcp/127.0.0.1:1", "--id", "a/b"), 2, "cannot be a worker id"),
+        (("worker", "--connect", "tcp/127.0.0.1:1", "--lease-ms", "-5"), 2, "positive integer"),
+        (("demo", "--workers", "0"), 2, "--workers: expected a positive integer"),
+        (("validate", "--delta", "2"), 2, "strictly between 0 and 1"),
+        (("cluster", "x.rcg", "--threshold", "-1"), 2, "--threshold: expected a number >= 0"),
+        (("table", "--connect", "nohost"), 2, "needs its protocol"),
         (("monitor", "--connect", "tcp/127.0.0.1:1", "--once"), 4, "cannot connect to"),
         (("monitor", "--connect", "tcp/127.0.0.1:1", "--web", "--port", "0"), 2, "--port"),
         (("table", "--connect", "tcp/127.0.0.1:1"), 4, "cannot connect to"),
@@ -161,3 +170,33 @@ def _cmdline(pid: str) -> bytes:
         return Path(f"/proc/{pid}/cmdline").read_bytes()
     except OSError:
         return b""
+
+
+def test_a_strangers_replies_on_the_bus_give_a_message_not_a_traceback(tmp_path: Path) -> None:
+    """Anyone can answer the table and progress keys: a reply that is not what the
+    coordinator sends is refused (table: exit 4, named), or skipped (monitor)."""
+    from cornerfarm.common.bus import BusConfig, open_session
+
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+
+    def answer(query, body: bytes, key: str | None = None) -> None:
+        query.reply(key or str(query.key_expr), body)
+        query.drop()
+
+    def progress(query) -> None:
+        query.reply("cornerfarm/progress/cluster/x", b"[1, 2]")
+        query.reply("cornerfarm/progress/worker/y", b"not json")
+        query.reply("cornerfarm/progress/summary", b'{"campaign": "c", "games_done": 3}')
+        query.drop()
+
+    with open_session(BusConfig(mode="router", listen=(endpoint,))) as router:
+        router.declare_queryable("cornerfarm/table", lambda q: answer(q, b"[1, 2]"))
+        router.declare_queryable("cornerfarm/progress/**", progress)
+        done = run("table", "--connect", endpoint, cwd=tmp_path)
+        assert done.returncode == 4, done.stderr
+        assert "is not an association table" in done.stderr
+        done = run("monitor", "--connect", endpoint, "--once", "--json", cwd=tmp_path)
+        assert done.returncode == 0, done.stderr
+        state = json.loads(done.stdout)
+        assert state["summary"]["games_done"] == 3 and state["clusters"] == {}

@@ -341,3 +341,49 @@ def test_the_odds_rules_game_pairs_face_the_same_opponent(tmp_path: Path) -> Non
     pairs = min(len(faced["F1"]), len(faced["F2"]))
     assert pairs >= 2 and set(faced["F1"]) == {"a1", "a2"}
     assert faced["F1"][:pairs] == faced["F2"][:pairs]
+
+
+def test_a_retired_formations_games_are_cancelled_queued_and_stopped_leased(
+    tmp_path: Path,
+) -> None:
+    """Decided pairs stop costing games: once F3 retires, its queued games are cancelled,
+    its leased ones are named to stop, and a stopped or orphaned one is cancelled, not
+    re-issued (`tests/test_stop_games.py` runs the same over the bus)."""
+    engine = engine_for(
+        tmp_path,
+        rates={"a1": {"F1": 0.5, "F2": 0.5, "F3": 0.0}},
+        decision={"rule": "odds", "allocation": "balanced"},
+        extra={"formations": [{"name": f} for f in ("F1", "F2", "F3")]},
+        lease_s=10.0,
+    )
+    held: list[m.Job] = []
+    with engine.store.transaction():
+        for now in range(4):  # balanced: the queue grows with the slots asked for
+            held += engine.lease_jobs("w", 12, ["synthetic"], float(now))
+            engine.replan_all(float(now))
+    by = {f: [j for j in held if j.formation == f] for f in ("F1", "F2", "F3")}
+    assert min(len(jobs) for jobs in by.values()) >= 3, {f: len(j) for f, j in by.items()}
+    assert engine.games_to_stop() == []
+    with engine.store.transaction():  # F1 and F3 game pairs, in issue order, until F3 retires
+        for first, third in zip(by["F1"][:-1], by["F3"][:-1], strict=False):
+            engine.accept_result(play(first), 5.0)
+            engine.accept_result(play(third), 5.0)
+            engine.replan_all(5.0)
+            if engine.unwanted(engine.store.job(by["F3"][-1].job_id)):
+                break
+    statuses = {s.formation: s.status for s in engine.plans["A"].formations}
+    assert statuses["F3"] == "retired" and statuses["F1"] == "active"
+    assert [j for j in engine.store.jobs("queued") if j.formation == "F3"] == []
+    leased_f3 = [j for j in engine.store.jobs("leased") if j.formation == "F3"]
+    assert leased_f3 and set(engine.games_to_stop()) == {(j.job_id, j.attempt) for j in leased_f3}
+    with engine.store.transaction():
+        job = next(j for j in held if j.job_id == leased_f3[0].job_id)
+        stopped = m.result_of(
+            job, ok=False, n=0, k=0, outcomes={}, worker="w", reason="stopped", stopped=True
+        )
+        assert engine.accept_result(stopped, 6.0).status == "cancelled"
+        assert engine.expire_leases(100.0)  # every lease ran out: F3's cancelled, others queued
+    states = {j.job_id: j.state for j in engine.store.jobs()}
+    assert all(states[j.job_id] == "cancelled" for j in leased_f3)
+    assert engine.store.failed_attempts("A").get("F3", 0) == 0
+    assert any(states[j.job_id] == "queued" for j in by["F2"])  # still needed: re-issued

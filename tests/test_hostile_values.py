@@ -122,6 +122,11 @@ def test_checked_provenance_names_each_bound() -> None:
     )
     wrong_k = msgspec.structs.replace(good, k=good.k + 1)
     assert f"the outcomes {good.outcomes} hold {good.k} successes" in (_refusal(wrong_k) or "")
+    strange = msgspec.structs.replace(good, outcomes={"goal": good.k, "zzz": 37 - good.k})
+    known = frozenset({"goal", "captured"})
+    refusal = checked_provenance(strange, 37, ("goal",), known)
+    assert isinstance(refusal, Refusal) and "['zzz'] are not outcomes" in refusal.reason
+    assert checked_provenance(good, 37, ("goal",), known) == "{}"
 
 
 def test_an_event_that_fails_is_undone_alone_and_refused(tmp_path: Path, monkeypatch) -> None:

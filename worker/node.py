@@ -29,13 +29,18 @@ from typing import Any, TypeVar
 import zenoh
 
 from cornerfarm.common import messages
-from cornerfarm.common.bus import MSGPACK, BusConfig, open_session, reply_payload
+from cornerfarm.common.bus import BusConfig, open_session, reply_payload
+from cornerfarm.common.campaign.jobs import mismatch
+from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.common.errors import BusError, DecodeError, InvalidInputError
 from cornerfarm.common.keys import Keys
 from cornerfarm.common.messages import WorkerState
+from cornerfarm.worker.answers import result_of_answer
+from cornerfarm.worker.heartbeat import Heartbeat
 from cornerfarm.worker.pace import Pace
 from cornerfarm.worker.slot_pool import SlotAnswer, SlotPool
 from cornerfarm.worker.spool import Spool
+from cornerfarm.worker.stops import MAX_STOP_BYTES, StopOrders
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -48,8 +53,6 @@ IDLE_RETRY_S = 1.0
 FINISHED_RETRY_S = 5.0
 CONNECT_RETRY_FIRST_S = 1.0
 CONNECT_RETRY_MAX_S = 10.0
-STATE_COUNTS_EVERY_S = 1.0
-STATE_HEARTBEAT_S = 5.0
 DRAIN_DELIVERY_S = 30.0
 """While draining, keep trying to deliver spooled results this long; the rest stay spooled."""
 
@@ -65,6 +68,8 @@ class WorkerOptions:
     """Exit once the coordinator says its campaign is finished (demos and tests)."""
     max_jobs: int | None = None
     """Stop asking after this many jobs (benchmarks)."""
+    campaign: Campaign | None = None
+    """`--campaign`: play only jobs that are games of this campaign as written here."""
 
 
 @dataclass
@@ -81,13 +86,14 @@ class _Exchange:
     acked: set[tuple[str, int]] = field(default_factory=set)
 
 
-class WorkerNode:
+class WorkerNode(Heartbeat):
     """One worker process with `slots` game slots."""
 
     def __init__(self, bus: BusConfig, prefix: str, options: WorkerOptions) -> None:
         self.bus = bus
         self.keys = Keys(prefix)
         self.options = options
+        self.slot_count = options.slots
         self.id = options.worker_id
         try:  # the id is a key chunk and a field of every message: refuse a bad one now
             messages.check(messages.JobRequest(self.id, 0, []))
@@ -101,8 +107,10 @@ class WorkerNode:
         self.spool = Spool(self.spool_path)
         self.workdir = options.workdir or root / f"cornerfarm-games-{self.id}"
         self.events: queue.Queue[tuple[str, Any]] = queue.Queue()
-        """("slot", SlotAnswer), ("reply", (token, body)), ("done", token), ("wake", None)."""
+        """("slot", SlotAnswer), ("reply", (token, body)), ("done", token), ("wake", None),
+        ("stop", body or its size)."""
         self.slots = SlotPool(self.events)
+        self.stops = StopOrders()
         self.backlog: deque[messages.Job] = deque()
         """Jobs leased to this worker and not started yet (the prefetch)."""
         self.exchange: _Exchange | None = None
@@ -111,7 +119,6 @@ class WorkerNode:
         self.starved = False
         """The last request for jobs came back empty: ask again only when a game ends."""
         self.pace = Pace()
-        self.lease_s = 60.0
         self.draining = threading.Event()
         self.stopping = threading.Event()
         self.jobs_taken = 0
@@ -156,42 +163,8 @@ class WorkerNode:
         answer = event.answer
         if answer.get("ok"):
             self.pace.game(time.monotonic() - started)
-        provenance = {
-            **answer.get("provenance", {}),
-            "worker": self.id,
-            "host": self.host,
-            "backend": job.backend,
-            "seed": job.seed,
-            "wall_s": answer.get("wall_s"),
-            "children_cpu_s": answer.get("children_cpu_s"),
-        }
-        ok = bool(answer.get("ok"))
-        result = messages.result_of(
-            job,
-            ok=ok,
-            n=int(answer.get("n", 0)) if ok else 0,
-            k=int(answer.get("k", 0)) if ok else 0,
-            outcomes={str(k): int(v) for k, v in answer.get("outcomes", {}).items()},
-            worker=self.id,
-            reason=str(answer.get("reason", "")),
-            provenance=provenance,
-        )
-        game = f"{job.job_id} (cluster {job.cluster}, {job.formation} against {job.opponent})"
-        seconds = time.monotonic() - started
-        if ok:
-            log.info(
-                "worker %s: game %s: %d of %d corner kicks succeeded, %.1f s",
-                self.id,
-                game,
-                result.k,
-                result.n,
-                seconds,
-            )
-        else:
-            log.warning(
-                "worker %s: game %s failed after %.1f s: %s", self.id, game, seconds, result.reason
-            )
-        return result
+        stopped = self.stops.was_stopped((job.job_id, job.attempt)) and not answer.get("ok")
+        return result_of_answer(job, answer, self.id, self.host, started, stopped)
 
     # -- bus ---------------------------------------------------------------------------
     def _send_exchange(
@@ -238,14 +211,29 @@ class WorkerNode:
             log.error("worker %s: bad job batch: %s", self.id, exc)
             return
         jobs = self._entries(batch.jobs, messages.job_from_dict)
-        acks = self._entries(batch.acks, messages.ack_from_dict)
+        carried = {(r.job_id, r.attempt) for r in exchange.results}
+        acks = []
+        for ack in self._entries(batch.acks, messages.ack_from_dict):
+            if (ack.job_id, ack.attempt) in carried:  # an ack for any other is not ours to take
+                acks.append(ack)
+            else:
+                log.error("worker %s: an ack for %s attempt %d, a result this request did not "
+                          "carry, ignored", self.id, ack.job_id, ack.attempt)  # fmt: skip
         exchange.answered = True
         exchange.finished = exchange.finished or batch.finished
         exchange.jobs += len(jobs)
         for job in jobs:
-            self.lease_s = job.lease_s
             self.jobs_taken += 1
-            self.backlog.append(job)
+            refused = self._refusal(job)
+            if refused is None:
+                self.backlog.append(job)
+            else:
+                log.error("worker %s: %s attempt %d not played: %s", self.id, job.job_id,
+                          job.attempt, refused)  # fmt: skip
+                self.spool.put_many([messages.result_of(
+                    job, ok=False, n=0, k=0, outcomes={}, worker=self.id,
+                    reason=f"not played: {refused}",
+                )])  # fmt: skip
         self.spool.ack_many([(a.job_id, a.attempt) for a in acks])
         for ack in acks:
             exchange.acked.add((ack.job_id, ack.attempt))
@@ -266,6 +254,17 @@ class WorkerNode:
                     ack.status,
                     ack.reason,
                 )
+
+    def _refusal(self, job: messages.Job) -> str | None:
+        """Why this worker will not play `job` (None: it will): a backend it does not run,
+        or (with `--campaign`) a game that is not one of that campaign's."""
+        if job.backend not in self.options.backends:
+            return f"backend {job.backend!r} is not one this worker runs"
+        if self.options.campaign is not None:
+            why = mismatch(self.options.campaign, job)
+            if why is not None:
+                return f"not a game of campaign {self.options.campaign.name!r}: {why}"
+        return None
 
     def _entries(self, entries: list[Any], decode: Callable[[Any], T]) -> list[T]:
         """The entries of a batch that decode; a bad one is logged and skipped alone (its
@@ -321,51 +320,6 @@ class WorkerNode:
             return 0, False
         return want, hold
 
-    def _report_state(self, session: zenoh.Session, force: bool = False) -> None:
-        """Publish this worker's own state (running, draining, stopped) when it changes,
-        its counts at most once a second, and a heartbeat every STATE_HEARTBEAT_S."""
-        state = (
-            WorkerState.DRAINING
-            if self.draining.is_set() and self.state != WorkerState.STOPPED
-            else self.state
-        )
-        snapshot = (state, self.running(), len(self.spool))
-        now = time.monotonic()
-        same_state = self.last_state is not None and self.last_state[0] == state
-        if not force and same_state:  # a new state goes out at once
-            pause = STATE_HEARTBEAT_S if snapshot == self.last_state else STATE_COUNTS_EVERY_S
-            if now - self.last_state_at < pause:
-                return
-        self.last_state, self.last_state_at = snapshot, now
-        status = messages.WorkerStatus(
-            worker=self.id,
-            state=state,
-            slots=self.options.slots,
-            running=snapshot[1],
-            spooled=snapshot[2],
-            jobs_taken=self.jobs_taken,
-            host=self.host[:255],
-        )
-        session.put(
-            self.keys.worker_state(self.id),
-            messages.encode_status(status),
-            encoding="application/json",
-        )
-
-    def _renew(self, session: zenoh.Session) -> None:
-        now = time.monotonic()
-        if now - self.last_renewal < max(0.5, self.lease_s / 3):
-            return
-        self.last_renewal = now
-        held = self.slots.jobs() + list(self.backlog)
-        if held:
-            jobs = [[job.job_id, job.attempt] for job in held]
-            session.put(
-                self.keys.renew,
-                messages.encode(messages.LeaseRenewal(self.id, jobs)),
-                encoding=MSGPACK,
-            )
-
     # -- main loop ---------------------------------------------------------------------
     def run(self) -> int:
         self.slots.start(self.options.slots)
@@ -375,6 +329,7 @@ class WorkerNode:
                 return 0
             with session:
                 token = session.liveliness().declare_token(self.keys.worker_token(self.id))
+                stops = session.declare_subscriber(self.keys.stop, self._on_stop)
                 log.info(
                     "worker %s: connected to %s with %d slots (%s), %d results spooled",
                     self.id,
@@ -387,6 +342,7 @@ class WorkerNode:
                 self._loop(session)
                 self.state = WorkerState.STOPPED
                 self._report_state(session, force=True)
+                stops.undeclare()
                 token.undeclare()
         finally:
             self.slots.stop()
@@ -465,6 +421,12 @@ class WorkerNode:
             self._on_reply(*payload)
         elif kind == "done":
             self._on_exchange_done(payload)
+        elif kind == "stop":
+            answers += self.stops.apply(payload, self.backlog, self.slots, self.id)
+
+    def _on_stop(self, sample: zenoh.Sample) -> None:  # on Zenoh's thread: hand on only
+        body = sample.payload.to_bytes()
+        self.events.put(("stop", body if len(body) <= MAX_STOP_BYTES else len(body)))
 
     def _connect(self) -> zenoh.Session | None:
         """Open the session, waiting for the coordinator's router if it is not up yet."""

@@ -130,6 +130,18 @@ class SlotPool:
             self.slots[event.index] = self._start(event.index)
         return job, started
 
+    def stop_game(self, job_id: str, attempt: int) -> bool:
+        """Stop the game a slot is playing for this attempt: SIGTERM to the slot's process,
+        whose game backend then ends its processes on its way out. Its death reaches the
+        event queue as any other (the slot is then started anew). Whether one was playing."""
+        for slot in self.slots:
+            job = slot.job
+            if job is not None and (job.job_id, job.attempt) == (job_id, attempt):
+                with contextlib.suppress(ProcessLookupError, PermissionError):
+                    os.killpg(slot.process.pid, signal.SIGTERM)
+                return True
+        return False
+
     def stop(self) -> None:
         """End every slot: idle ones by closing their input, playing ones by SIGTERM to
         their process group, and SIGKILL for any that does not end in time."""

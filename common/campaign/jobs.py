@@ -50,3 +50,25 @@ def probe_jobs(campaign: Campaign) -> list[Job]:
     return [
         job_for(campaign, f"probe{i}", 0, o.cluster, f, o.name, 0) for i, (f, o) in enumerate(pairs)
     ]
+
+
+def mismatch(campaign: Campaign, job: Job) -> str | None:
+    """Why `job` is not a game of `campaign` as this side read it, or None when it is: a
+    worker started with the campaign file plays only the launch commands and settings
+    written there, whoever answered its request."""
+    if job.campaign != campaign.name:
+        return f"campaign {job.campaign!r} is not {campaign.name!r}"
+    if job.formation not in {f.name for f in campaign.formations}:
+        return f"no formation {job.formation!r} in it"
+    if job.opponent not in {o.name for o in campaign.opponents}:
+        return f"no opponent {job.opponent!r} in it"
+    own = job_for(
+        campaign, job.job_id, job.attempt, job.cluster, job.formation, job.opponent, job.seed
+    )
+    for name in ("cluster", "corner_kicks", "success", "backend", "formation_spec",
+                 "opponent_spec", "params"):  # fmt: skip
+        if name == "cluster" and job.cluster not in campaign.clusters:
+            return f"no cluster {job.cluster!r} in it"
+        if name != "cluster" and getattr(job, name) != getattr(own, name):
+            return f"its {name} differs from the campaign file's"
+    return None

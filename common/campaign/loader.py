@@ -38,6 +38,7 @@ from cornerfarm.common.campaign.model import (
     GamesSettings,
     Opponent,
 )
+from cornerfarm.common.campaign.outcomes import outcome_names
 from cornerfarm.common.errors import ConfigError, DecodeError, InvalidInputError
 from cornerfarm.common.opponents.clusters_file import load_clusters
 from cornerfarm.common.stats.policy import DecisionPolicy
@@ -130,6 +131,11 @@ class _Reader(ProblemReader):
         opponents, members = self.apply_clusters(opponents, clusters)
         if backend in BACKEND_SPECS:
             self.backend_specs(BACKEND_SPECS[backend], params, formations, opponents)
+        known = outcome_names(backend, games.success)
+        for i, outcome in enumerate(games.success):
+            if known is not None and outcome not in known:
+                self.problem(("games", "success", i), f"{outcome!r} is not an outcome of "
+                             f"backend {backend}: one of {', '.join(sorted(known))}")  # fmt: skip
         if self.problems:
             raise ConfigError(self.problems)
         assert decision is not None

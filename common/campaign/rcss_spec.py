@@ -94,6 +94,9 @@ RULE_KEYS = {
     "shot_min_speed",
     "shot_max_x",
 }
+OUTCOMES = ("goal", "shot_on_target", "captured", "out", "foul", "offside", "timeout")
+"""What a real corner ends as (the trainer's `Outcome`s): the names `games.success` may
+use with this backend, and the only ones a result's outcome counts may hold."""
 CORNER_SIDES = {"alternate": (-1, 1), "top": (-1,), "bottom": (1,)}
 
 

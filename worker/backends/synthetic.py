@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from cornerfarm.common import __version__
+from cornerfarm.common.campaign.outcomes import SYNTHETIC_FAILURES
 from cornerfarm.common.errors import BackendError, GameFailedError
 from cornerfarm.common.messages import Job
 from cornerfarm.worker.backends.base import GameOutcome
@@ -46,7 +47,7 @@ class SyntheticBackend:
         n = job.corner_kicks
         k = int(np.random.default_rng(job.seed).binomial(n, rate))
         success = job.success[0] if job.success else "goal"
-        failure = next(name for name in ("captured", "missed", "other") if name not in job.success)
+        failure = next(name for name in SYNTHETIC_FAILURES if name not in job.success)
         return GameOutcome(
             n=n,
             k=k,

@@ -10,19 +10,18 @@ from __future__ import annotations
 
 import hashlib
 import os
-import resource
 import shutil
 import signal
 import socket
 import time
-from collections.abc import Mapping
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Protocol
 
 from cornerfarm.common.errors import GameFailedError
 from cornerfarm.common.messages import Job
 from cornerfarm.worker.backends.base import GameOutcome
 from cornerfarm.worker.rcss import settings as cfg
+from cornerfarm.worker.rcss.cpu import children_cpu, cpu_split
 from cornerfarm.worker.rcss.formations import Formation, read_formation
 from cornerfarm.worker.rcss.outcomes import OUTCOMES
 from cornerfarm.worker.rcss.ports import lease_ports
@@ -79,7 +78,7 @@ class Game:
 
     def run(self) -> GameOutcome:
         started = time.monotonic()
-        cpu0, trainer0 = _children_cpu(), time.thread_time()
+        cpu0, trainer0 = children_cpu(), time.thread_time()
         self.deadline = started + self.p.time_limit(self.job.corner_kicks)
         dirs = {
             side: self._lay_out(team, side) for side, team in (("l", self.ours), ("r", self.theirs))
@@ -121,7 +120,7 @@ class Game:
             trainer.connect(INIT_TIMEOUT_S)
             side = self._start_teams(trainer, dirs, env, ports)
             record = self._play(trainer, side, dirs)
-            split = self._cpu_split(time.thread_time() - trainer0)
+            split = cpu_split(self.group.cpu_s(), self.server_label, time.thread_time() - trainer0)
             end_game(trainer, lambda: server.poll() is not None, SERVER_EXIT_S)
             try:
                 rc = server.wait(timeout=SERVER_EXIT_S)
@@ -139,20 +138,6 @@ class Game:
                 transcript.close()
             lease.release()
         return self._outcome(record, side, ports.port, started, cpu0, dirs, split)
-
-    def _cpu_split(self, trainer_s: float) -> dict[str, float]:
-        """CPU seconds so far by role: the trainer (this thread: it judges every cycle),
-        rcssserver, the 22 players and the two online coaches."""
-        split = {"players": 0.0, "rcssserver": 0.0, "coaches": 0.0, "trainer": trainer_s}
-        for label, seconds in self.group.cpu_s().items():
-            if label == self.server_label:
-                role = "rcssserver"
-            elif label.endswith(" coach"):
-                role = "coaches"
-            else:
-                role = "players"
-            split[role] += seconds
-        return {role: round(seconds, 3) for role, seconds in split.items()}
 
     # -- teams ----------------------------------------------------------------------
 
@@ -352,7 +337,7 @@ class Game:
             "side": side,
             "cycles": record.steps,
             "wall_s": round(time.monotonic() - started, 3),
-            "cpu_s": round(_children_cpu() - cpu0, 3),
+            "cpu_s": round(children_cpu() - cpu0, 3),
             "trainer_cpu_s": cpu_split["trainer"],
             "cpu_split_s": cpu_split,
             "restaged": len(record.restaged),
@@ -394,13 +379,3 @@ class Game:
             if path.is_file():
                 digest.update(name.encode() + b"\0" + self.backend.file_hash(path).encode())
         return digest.hexdigest()
-
-
-def game_cpu_s(provenance: Mapping[str, Any]) -> float:
-    """CPU seconds a game cost: its processes (server, players, coaches) and its trainer."""
-    return float(provenance.get("cpu_s", 0.0)) + float(provenance.get("trainer_cpu_s", 0.0))
-
-
-def _children_cpu() -> float:
-    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return usage.ru_utime + usage.ru_stime

@@ -59,7 +59,7 @@ def measured_slots(job: Any, workdir: Path) -> tuple[int, float]:
     """(slots, cores one game used) from a probe game of `job`, PROBE_CORNERS corner
     kicks long: the server's, the players', the coaches' and the trainer's CPU."""
     from cornerfarm.worker.rcss.backend import RcssBackend
-    from cornerfarm.worker.rcss.game import game_cpu_s
+    from cornerfarm.worker.rcss.cpu import game_cpu_s
 
     probe = msgspec.structs.replace(job, corner_kicks=PROBE_CORNERS, job_id="slots-probe")
     started = time.monotonic()
