@@ -7,7 +7,8 @@ alternating, and prints per arm:
 - the outcome counts (goal, shot on target, captured, out, foul, offside, timeout) and
   a chi-square test of equal outcome distributions;
 - the success rate (goal or shot on target) and a two-proportion z-test;
-- cycles per corner by phase and corners per CPU-minute.
+- cycles per corner by phase, corners per CPU-minute (every process of the game and its
+  trainer) and per minute of a game slot (wall time: what a farm's slot delivers).
 
 Games per arm are chosen before the run, per pairing, for 80% power to detect a
 5-point change of the success rate at the 5% level (two-sided, normal approximation),
@@ -93,6 +94,7 @@ def summary(games: list[GameOutcome]) -> dict[str, float]:
         "verdict": float(np.mean([c[2] - c[1] for c in corners])),
         "cycles": sum(g.provenance["cycles"] for g in games) / len(corners),
         "per_cpu_minute": len(corners) / cpu * 60,
+        "per_slot_minute": len(corners) / sum(g.provenance["wall_s"] for g in games) * 60,
         "success": sum(g.outcomes[s] for g in games for s in SUCCESS) / len(corners),
     }
 
@@ -118,10 +120,12 @@ def cost(labels: tuple[str, str], summaries: tuple[dict[str, float], dict[str, f
         print(
             f"  {label:<{width}} cycles per corner {s['cycles']:.1f} (to kick "
             f"{s['kick']:.1f}, to verdict {s['verdict']:.1f}); "
-            f"{s['per_cpu_minute']:.1f} corners per CPU-minute"
+            f"{s['per_cpu_minute']:.1f} corners per CPU-minute, "
+            f"{s['per_slot_minute']:.1f} per minute of a game slot"
         )
     gain = summaries[1]["per_cpu_minute"] / summaries[0]["per_cpu_minute"]
-    print(f"  corners per CPU-minute: {gain:.2f}x", flush=True)
+    wall = summaries[1]["per_slot_minute"] / summaries[0]["per_slot_minute"]
+    print(f"  corners per CPU-minute: {gain:.2f}x; per slot-minute: {wall:.2f}x", flush=True)
 
 
 def main() -> int:

@@ -5,11 +5,14 @@ from __future__ import annotations
 import argparse
 import json
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from cornerfarm.cli import argtypes
 from cornerfarm.common.bus import BusConfig
 from cornerfarm.common.errors import InvalidInputError
+
+if TYPE_CHECKING:
+    from cornerfarm.common.campaign.model import Campaign
 
 
 def add_bus_options(p: argparse.ArgumentParser, connect_required: bool) -> None:
@@ -71,7 +74,7 @@ def client_bus(args: argparse.Namespace) -> BusConfig:
 
 
 def coordinator_bus(
-    campaign: Any,
+    campaign: Campaign,
     listen: list[str] | None = None,
     connect: list[str] | None = None,
     zenoh_config: Path | None = None,

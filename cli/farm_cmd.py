@@ -7,7 +7,7 @@ import logging
 import os
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import msgspec
 
@@ -15,6 +15,9 @@ from cornerfarm.cli import argtypes, exitcodes
 from cornerfarm.cli.busopts import add_bus_options, client_bus, coordinator_bus
 from cornerfarm.common.errors import InvalidInputError
 from cornerfarm.coordinator.table import FORMATS, render
+
+if TYPE_CHECKING:
+    from cornerfarm.common.campaign.model import Campaign
 
 log = logging.getLogger(__name__)
 
@@ -102,7 +105,7 @@ def cmd_coordinator(args: argparse.Namespace) -> int:
 
 
 # -- worker ---------------------------------------------------------------------------
-def _rcss_auto_slots(campaign: Any) -> int:
+def _rcss_auto_slots(campaign: Campaign | None) -> int:
     """Measured from a probe game of the campaign's when it is given, else the ratio."""
     from cornerfarm.worker.rcss.slots import auto_slots, available_cores, measured_slots
 
@@ -124,7 +127,7 @@ def _rcss_auto_slots(campaign: Any) -> int:
     return slots
 
 
-def resolve_slots(value: str, backends: list[str], campaign: Any = None) -> int:
+def resolve_slots(value: str, backends: list[str], campaign: Campaign | None = None) -> int:
     if value == "auto":
         if "rcss" in backends:
             return _rcss_auto_slots(campaign)

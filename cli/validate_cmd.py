@@ -12,7 +12,8 @@ from rich.console import Console
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
 from cornerfarm.cli import argtypes, exitcodes
-from cornerfarm.common.errors import CornerfarmError
+from cornerfarm.cli.paths import replaceable
+from cornerfarm.common.errors import CornerfarmError, InvalidInputError
 from cornerfarm.common.stats.policy import (
     ALLOCATIONS,
     CHECK_ORDERS,
@@ -90,10 +91,43 @@ def register(subparsers: Any) -> None:
     parser.add_argument("--seed", type=int, default=defaults.seed, help="random seed (0)")
     parser.add_argument("--json", type=Path, metavar="OUT", help="write the results as JSON")
     parser.add_argument("--plot", type=Path, metavar="OUT.png", help="write the figure")
+    parser.add_argument(
+        "--force", action="store_true", help="replace --json/--plot files it did not write"
+    )
     parser.set_defaults(func=run)
 
 
+def _a_report(path: Path) -> bool:
+    """Whether `path` holds a report that `cornerfarm validate --json` wrote."""
+    try:
+        body = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, ValueError):
+        return False
+    return isinstance(body, dict) and {"settings", "bins"} <= set(body)
+
+
+def _an_image(path: Path) -> bool:
+    """Whether `path` is a PNG image (a figure; written again, it is replaced)."""
+    try:
+        with path.open("rb") as f:
+            return f.read(8) == b"\x89PNG\r\n\x1a\n"
+    except OSError:
+        return False
+
+
+def _check_outputs(args: argparse.Namespace) -> None:
+    """Refuse, before the run, an output that cannot be written or would replace a file
+    this command did not write."""
+    for option, path, ours in (("--json", args.json, _a_report), ("--plot", args.plot, _an_image)):
+        if path is None:
+            continue
+        if not path.parent.is_dir():
+            raise InvalidInputError(f"{option} {path}: no directory {path.parent}")
+        replaceable(path, ours, args.force, option)
+
+
 def run(args: argparse.Namespace) -> int:
+    _check_outputs(args)
     policy = DecisionPolicy(
         check_order=args.check_order,
         hdi_shortcut=args.hdi_shortcut,

@@ -13,7 +13,7 @@ from collections import deque
 
 import numpy as np
 
-from cornerfarm.common.campaign.model import Campaign
+from cornerfarm.common.campaign.model import Campaign, SeedPolicy
 from cornerfarm.common.campaign.outcomes import outcome_names
 from cornerfarm.common.messages import (
     Ack,
@@ -194,7 +194,7 @@ class Engine(Leases):
         folded = self.store.per_team_sums()
         flying = self.store.in_flight_by_team(cluster)
         flagged = self.store.flagged_pairings(cluster)
-        fixed = self.campaign.games.seed_policy == "fixed"
+        fixed = self.campaign.games.seed_policy == SeedPolicy.FIXED
         pending = 0
         for opponent in self.campaign.opponents_of(cluster):
             for formation in (f.name for f in self.campaign.formations):
@@ -239,7 +239,7 @@ class Engine(Leases):
     def _schedule(self, cluster: str, formations: tuple[str, ...], now: float) -> None:
         """Queue one game per entry; the cluster's opponents take turns, except those the
         formation's games fail against (a flagged pairing is never issued again)."""
-        fixed = self.campaign.games.seed_policy == "fixed"
+        fixed = self.campaign.games.seed_policy == SeedPolicy.FIXED
         playable = {f: self._playable(cluster, f) for f in set(formations)}
         for formation in formations:
             opponents = playable[formation]

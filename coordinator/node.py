@@ -26,7 +26,7 @@ from cornerfarm.coordinator.clock import SteadyClock
 from cornerfarm.coordinator.engine import Engine
 from cornerfarm.coordinator.outbound import Outbound
 from cornerfarm.coordinator.replies import payload_of, reply, reply_error
-from cornerfarm.coordinator.store import Store
+from cornerfarm.coordinator.store import JobState, Store
 
 log = logging.getLogger(__name__)
 
@@ -154,7 +154,7 @@ class CoordinatorNode(Outbound):
             if self.options.selector is not None:
                 entities.append(session.declare_queryable(self.keys.select, self._on_select))
             self.session = session
-            done = self.store.counts_by_state().get("done", 0)
+            done = self.store.counts_by_state().get(JobState.DONE, 0)
             log.info(
                 "coordinator: campaign %s (%s) on %s, store %s",
                 self.campaign.name,
@@ -238,7 +238,7 @@ class CoordinatorNode(Outbound):
         if self.finished_at is None:
             self.finished_at = now
             log.info("coordinator: every cluster is finished")
-        leased = self.store.counts_by_state().get("leased", 0)
+        leased = self.store.counts_by_state().get(JobState.LEASED, 0)
         return leased == 0 or now - self.finished_at > FINISH_GRACE_S
 
     # -- applying events ---------------------------------------------------------------

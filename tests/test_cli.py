@@ -44,8 +44,8 @@ def test_a_worker_starts_without_the_statistics_stack() -> None:
     [
         (("bogus",), 2, "invalid choice"),
         (("worker", "--connect", "tcp/127.0.0.1:1", "--cfg", "bogus/key:1"), 3, "bogus/key"),
-        (("worker", "--connect", "tcp/127.0.0.1:1", "--slots", "0"), 1, "at least 1"),
-        (("worker", "--connect", "tcp/127.0.0.1:1", "--id", "a b"), 1, "cannot be used on the bus"),
+        (("worker", "--connect", "tcp/127.0.0.1:1", "--slots", "0"), 2, "integer or 'auto'"),
+        (("worker", "--connect", "tcp/127.0.0.1:1", "--id", "a b"), 2, "cannot be a worker id"),
         (("table", "--db", "/nonexistent/farm.db"), 6, "no such campaign database"),
         (("coordinator", "/nonexistent/c.yaml"), 3, "cannot read the file"),
     ],

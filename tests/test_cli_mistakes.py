@@ -68,6 +68,8 @@ def finished_db(tmp_path_factory: pytest.TempPathFactory) -> Path:
         (("coordinator", "missing.yaml"), 3, "missing.yaml"),
         (("coordinator", "{campaign}", "--db", "notes.txt"), 6, "notes.txt"),
         (("validate", "--no-such-option"), 2, "unrecognized arguments"),
+        (("validate", "--json", "notes.txt"), 1, "notes.txt exists and was not written by"),
+        (("validate", "--plot", "nodir/v.png"), 1, "--plot nodir/v.png: no directory nodir"),
         (("cluster", "missing.rcg"), 1, "no team with defended corner kicks"),
     ],
 )

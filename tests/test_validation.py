@@ -121,4 +121,5 @@ def test_validate_command_refuses_bad_arguments(args: tuple[str, ...]) -> None:
 
 def test_validate_command_reports_unwritable_output(tmp_path: Path) -> None:
     done = cornerfarm("validate", "--json", str(tmp_path / "missing" / "v.json"))
-    assert done.returncode == 1 and "cannot write" in done.stderr
+    assert done.returncode == 1 and "no directory" in done.stderr
+    assert done.stdout == ""  # refused before the run: no table was printed

@@ -2,14 +2,17 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import TYPE_CHECKING
 
 from cornerfarm.common.campaign.jobs import probe_jobs
 from cornerfarm.common.errors import BackendError
 from cornerfarm.worker.backends import load_backend
 
+if TYPE_CHECKING:
+    from cornerfarm.common.campaign.model import Campaign
 
-def preflight(backends: list[str], campaign: Any | None = None) -> None:
+
+def preflight(backends: list[str], campaign: Campaign | None = None) -> None:
     """Raise BackendError listing everything this machine lacks for these backends.
 
     With the campaign (`cornerfarm worker --campaign FILE`), also every formation and

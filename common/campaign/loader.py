@@ -37,6 +37,7 @@ from cornerfarm.common.campaign.model import (
     Formation,
     GamesSettings,
     Opponent,
+    SeedPolicy,
 )
 from cornerfarm.common.campaign.outcomes import outcome_names
 from cornerfarm.common.errors import ConfigError, DecodeError, InvalidInputError
@@ -418,7 +419,8 @@ class _Reader(ProblemReader):
         retry = self.typed(entry, "retry_limit", int, DEFAULT_RETRY_LIMIT, key)
         if not 1 <= retry <= wire.MAX_ATTEMPT:
             self.problem((*key, "retry_limit"), f"must be 1 to {wire.MAX_ATTEMPT}, got {retry}")
-        return GamesSettings(corners, tuple(success), policy, retry)
+        seed_policy = SeedPolicy(policy) if policy in SEED_POLICIES else SeedPolicy.PER_JOB
+        return GamesSettings(corners, tuple(success), seed_policy, retry)
 
     def backend(self, data: Any) -> tuple[str, dict[str, Any]]:
         key: KeyPath = ("backend",)

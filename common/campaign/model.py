@@ -6,6 +6,7 @@ Frozen values only; `loader.load_campaign` builds them from a campaign file.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
@@ -21,8 +22,18 @@ DEFAULT_JOB_LEASE_S = 120.0
 DEFAULT_PER_TEAM_MIN_GAMES = 10
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_PREFIX = "cornerfarm"
-SEED_POLICIES = ("per-job", "fixed")
-"""per-job: each job gets its own seed from the campaign seed; fixed: every game the same seed."""
+
+
+class SeedPolicy(StrEnum):
+    """How a game's seed is chosen."""
+
+    PER_JOB = "per-job"
+    """Each game its own seed, from the campaign's seed and the game's place in its pairing."""
+    FIXED = "fixed"
+    """Every game the campaign's seed."""
+
+
+SEED_POLICIES = tuple(SeedPolicy)
 BUS_MODES = ("router", "client")
 BACKENDS = ("synthetic", "rcss")
 
@@ -96,7 +107,7 @@ class Opponent:
 class GamesSettings:
     corner_kicks: int = DEFAULT_CORNER_KICKS
     success: tuple[str, ...] = DEFAULT_SUCCESS
-    seed_policy: str = "per-job"
+    seed_policy: SeedPolicy = SeedPolicy.PER_JOB
     retry_limit: int = DEFAULT_RETRY_LIMIT
 
 

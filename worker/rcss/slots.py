@@ -5,8 +5,8 @@ it plays one short probe game of the campaign's first pairing and divides the co
 the cores that game kept busy (`measured_slots`). Without it, the ratio below is used.
 
 A whole 6000-cycle synch-mode game of two helios-base teams keeps about 1.6 cores busy;
-a corner-kick-only game with players moved home measured about 1.0 core for server and
-teams (12.5 CPU-s in 12.4 s wall) plus the trainer, because the agents wait on each
+a corner-kick-only game with players moved home measured 1.0-1.4 cores in two runs of
+`benchmarks/bench_rcss.py` (server, teams and trainer), because the agents wait on each
 other in synch mode. Synch mode never misses a cycle, it only runs slower when cores are
 short, so mild oversubscription costs nothing and fills the cores one game leaves idle:
 the number of games is the cores divided by the cores a game uses, rounded up
@@ -20,9 +20,12 @@ import math
 import os
 import time
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING
 
 import msgspec
+
+if TYPE_CHECKING:
+    from cornerfarm.common.messages import Job
 
 CORES_PER_GAME = 1.2
 """Cores one corner-kick-only game of two helios-base teams, trainer included, keeps busy."""
@@ -55,7 +58,7 @@ def slots_for(cores: int, cpu_s: float, wall_s: float) -> int:
     return auto_slots(cores, max(cpu_s / wall_s, 0.05))
 
 
-def measured_slots(job: Any, workdir: Path) -> tuple[int, float]:
+def measured_slots(job: Job, workdir: Path) -> tuple[int, float]:
     """(slots, cores one game used) from a probe game of `job`, PROBE_CORNERS corner
     kicks long: the server's, the players', the coaches' and the trainer's CPU."""
     from cornerfarm.worker.rcss.backend import RcssBackend
