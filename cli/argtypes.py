@@ -70,7 +70,10 @@ def endpoint(text: str) -> str:
 
 
 def worker_id(text: str) -> str:
-    """A name the bus can carry: a key chunk and a field of every message."""
+    """A name the bus can carry: a key chunk and a field of every message ('' stands for
+    the default, HOSTNAME-PID)."""
+    if text == "":
+        return text
     try:
         messages.check(messages.JobRequest(text, 0, []))
     except DecodeError:

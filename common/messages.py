@@ -323,8 +323,13 @@ def ack_from_dict(body: Any) -> Ack:
 
 
 def to_dict(message: Message) -> dict[str, Any]:
-    """Field name -> value (an entry of another message). Values are plain data already."""
-    return msgspec.structs.asdict(message)
+    """Field name -> value (an entry of another message). Values are plain data already.
+    A Result's `stopped` goes only when true: a coordinator that predates the field
+    (which forbids unknown fields) still reads every result it can have asked for."""
+    body = msgspec.structs.asdict(message)
+    if isinstance(message, Result) and not message.stopped:
+        del body["stopped"]
+    return body
 
 
 def job_to_dict(job: Job) -> dict[str, Any]:

@@ -308,16 +308,8 @@ class Engine(Leases):
             job.opponent,
         ):
             return refuse("cluster, formation or opponent do not match the job")
-        if not result.ok:
-            reason = result.reason or "game failed"
-            if self.unwanted(job):  # stopped, or failed, after nobody needed it: not retried
-                self.store.cancel_leased(job, f"not needed any more ({reason})", now)
-                return ack_of(job.job_id, job.attempt, AckStatus.CANCELLED, reason)
-            if result.stopped:  # a StopGames it should not have obeyed: no failure of its own
-                self.store.requeue(job.job_id, now, error=reason)
-                self.reissued += 1
-                return ack_of(job.job_id, job.attempt, AckStatus.RETRY, reason)
-            return self._failed(job, reason, now)
+        if not result.ok:  # a stopped game of a job still needed fails like any other
+            return self._failed(job, result.reason or "game failed", now)
         games = self.campaign.games
         checked = checked_provenance(
             result,
@@ -360,6 +352,11 @@ class Engine(Leases):
         return final
 
     def _failed(self, job: JobRow, reason: str, now: float) -> Ack:
+        """A game that did not count: cancelled if nobody needs it any more (stopped, or
+        failed after its formation retired), else retried, or given up at the limit."""
+        if self.unwanted(job):
+            self.store.cancel_leased(job, reason, now)
+            return ack_of(job.job_id, job.attempt, AckStatus.CANCELLED, reason)
         if job.failures + 1 >= self.campaign.games.retry_limit:
             self.store.give_up(job, reason, now)
             self.store.cancel_queued(job.cluster, now, pairing=(job.formation, job.opponent))

@@ -16,6 +16,10 @@ from typing import Any
 from cornerfarm.common.errors import StoreError
 from cornerfarm.coordinator.schema import SELECT_JOBS, JobCounts, JobRow, JobState
 
+NOT_NEEDED = "not needed any more"
+"""How the last error of a job cancelled while leased begins: its last attempt was played
+or stopped, never re-queued (`Store.reissue_count` counts on it)."""
+
 
 class JobTable:
     """Jobs: queued, leased, retried, given up, cancelled; and the counts that follow."""
@@ -237,9 +241,11 @@ class JobTable:
             self.recount()
         return cur.rowcount
 
-    def cancel_leased(self, job: JobRow, reason: str, now: float) -> bool:
-        """A leased job whose game was stopped because nobody needs it any more: cancelled,
-        not re-issued, and not a failure of its pairing."""
+    def cancel_leased(self, job: JobRow, why: str, now: float) -> bool:
+        """A leased job whose game nobody needs any more (stopped, failed, or its worker
+        gone): cancelled, not re-issued, and not a failure of its pairing. Its last error
+        reads NOT_NEEDED (why)."""
+        reason = f"{NOT_NEEDED} ({why})"
         cur = self.conn.execute(
             "UPDATE jobs SET state = 'cancelled', worker = NULL, lease_expires = NULL,"
             " last_error = ?, updated = ? WHERE job_id = ? AND attempt = ? AND state = 'leased'",

@@ -91,7 +91,8 @@ class Leases:
         lost = [j.job_id for j in leased]
         self.workers.forget(worker)
         if lost:
-            log.warning("coordinator: worker %s went away; re-issuing %s", worker, lost)
+            log.warning("coordinator: worker %s went away; its jobs %s re-issued or, if "
+                        "nobody needs them, cancelled", worker, lost)  # fmt: skip
         return lost
 
     def expire_leases(self, now: float, alive: set[str] | None = None) -> list[str]:
@@ -103,7 +104,8 @@ class Leases:
                 self._release(job, "lease expired", now)
                 expired.append(job.job_id)
         if expired:
-            log.warning("coordinator: leases expired, re-issuing %s", expired)
+            log.warning("coordinator: leases expired: %s re-issued or, if nobody needs "
+                        "them, cancelled", expired)  # fmt: skip
         return expired
 
     def unwanted(self, job: JobRow) -> bool:
@@ -131,7 +133,7 @@ class Leases:
     def _release(self, job: JobRow, why: str, now: float) -> None:
         """A leased job whose lease is gone: re-issued, or cancelled if nobody needs it."""
         if self.unwanted(job):
-            self.store.cancel_leased(job, f"not needed any more ({why})", now)
+            self.store.cancel_leased(job, why, now)
         else:
             self.store.requeue(job.job_id, now, error=why)
             self.reissued += 1

@@ -349,12 +349,11 @@ class CoordinatorNode(Outbound):
                 try:  # like every event: what goes wrong undoes this request's leases alone
                     with self.store.savepoint():
                         jobs = self.engine.lease_jobs(r.worker, r.slots, r.backends, now)
-                except Exception as exc:
+                except Exception as exc:  # no jobs then, but the acks of its folds still go
                     log.exception("coordinator: could not lease jobs to %s", r.worker)
                     reason = f"could not be handled: {type(exc).__name__}: {exc}"[:500]
                     self.engine.reject("jobs", reason, now)
-                    query = waiting.query
-                    replies.append(lambda q=query, why=reason: reply_error(q, f"rejected: {why}"))
+                    replies.append(self._batch_reply(waiting.query, [], waiting.acks))
                     continue
                 queued = max(0, queued - len(jobs))
             if jobs or r.slots <= 0 or not r.hold or now >= waiting.deadline:

@@ -23,7 +23,7 @@ from cornerfarm.common.campaign.fingerprint import changes, fingerprint_body, le
 from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.common.errors import StoreError
 from cornerfarm.common.stats.association import Association, AssociationReason
-from cornerfarm.coordinator.jobtable import JobTable
+from cornerfarm.coordinator.jobtable import NOT_NEEDED, JobTable
 from cornerfarm.coordinator.schema import (  # noqa: F401 (the store's API)
     INDEXES,
     JOB_STATES,
@@ -344,11 +344,14 @@ class Store(JobTable):
 
     def reissue_count(self) -> int:
         """Games handed out again so far (a lease lost or a failed game), from the jobs
-        table: a queued or cancelled job was re-queued once per attempt it had, any other
-        once per attempt after its first."""
+        table: a queued job, or one cancelled while queued, was re-queued once per attempt
+        it had; any other (one cancelled while leased among them: its last attempt was
+        played or stopped, never re-queued) once per attempt after its first."""
         row = self.conn.execute(
-            "SELECT COALESCE(SUM(CASE WHEN state IN ('queued', 'cancelled') THEN attempt"
-            " ELSE MAX(attempt - 1, 0) END), 0) FROM jobs"
+            "SELECT COALESCE(SUM(CASE WHEN state = 'queued' OR (state = 'cancelled'"
+            " AND COALESCE(last_error, '') NOT LIKE ?) THEN attempt"
+            " ELSE MAX(attempt - 1, 0) END), 0) FROM jobs",
+            (f"{NOT_NEEDED}%",),
         ).fetchone()
         return int(row[0])
 

@@ -387,3 +387,11 @@ def test_a_retired_formations_games_are_cancelled_queued_and_stopped_leased(
     assert all(states[j.job_id] == "cancelled" for j in leased_f3)
     assert engine.store.failed_attempts("A").get("F3", 0) == 0
     assert any(states[j.job_id] == "queued" for j in by["F2"])  # still needed: re-issued
+    # what a restart reads back: a job cancelled while leased was not re-issued
+    assert engine.store.reissue_count() == engine.reissued
+    with engine.store.transaction():  # a stop nobody sent: a failure like any other
+        (again,) = [j for j in engine.lease_jobs("w", 12, ["synthetic"], 101.0) if
+                    j.formation == "F2"][:1]  # fmt: skip
+        lied = m.result_of(again, ok=False, n=0, k=0, outcomes={}, worker="w", stopped=True)
+        assert engine.accept_result(lied, 101.0).status == "retry-scheduled"
+    assert engine.store.failed_attempts("A").get("F2", 0) == 1

@@ -122,6 +122,8 @@ class WorkerNode(Heartbeat):
         self.draining = threading.Event()
         self.stopping = threading.Event()
         self.jobs_taken = 0
+        self.misconfigured = False
+        """A job was refused as not a game of this worker's --campaign: it drains."""
         self.state = WorkerState.STARTING
         self.last_renewal = 0.0
         self.last_state: tuple[str, int, int] | None = None
@@ -224,16 +226,24 @@ class WorkerNode(Heartbeat):
         exchange.jobs += len(jobs)
         for job in jobs:
             self.jobs_taken += 1
-            refused = self._refusal(job)
-            if refused is None:
+            refusal = self._refusal(job)
+            if refusal is None:
                 self.backlog.append(job)
-            else:
-                log.error("worker %s: %s attempt %d not played: %s", self.id, job.job_id,
-                          job.attempt, refused)  # fmt: skip
-                self.spool.put_many([messages.result_of(
-                    job, ok=False, n=0, k=0, outcomes={}, worker=self.id,
-                    reason=f"not played: {refused}",
-                )])  # fmt: skip
+                continue
+            refused, of_campaign = refusal
+            log.error("worker %s: %s attempt %d not played: %s", self.id, job.job_id,
+                      job.attempt, refused)  # fmt: skip
+            self.spool.put_many([messages.result_of(
+                job, ok=False, n=0, k=0, outcomes={}, worker=self.id,
+                reason=f"not played: {refused}",
+            )])  # fmt: skip
+            if of_campaign and not self.misconfigured:
+                # A file that is not the coordinator's would refuse game after game and
+                # flag every pairing: stop taking games, say why, and exit with 1.
+                self.misconfigured = True
+                log.error("worker %s: stopping: its --campaign file is not the "
+                          "coordinator's campaign; restart it with that file", self.id)  # fmt: skip
+                self.draining.set()
         self.spool.ack_many([(a.job_id, a.attempt) for a in acks])
         for ack in acks:
             exchange.acked.add((ack.job_id, ack.attempt))
@@ -255,15 +265,15 @@ class WorkerNode(Heartbeat):
                     ack.reason,
                 )
 
-    def _refusal(self, job: messages.Job) -> str | None:
-        """Why this worker will not play `job` (None: it will): a backend it does not run,
-        or (with `--campaign`) a game that is not one of that campaign's."""
+    def _refusal(self, job: messages.Job) -> tuple[str, bool] | None:
+        """Why this worker will not play `job`, and whether it is not a game of its
+        `--campaign`; None: it will. Else its backend is not one this worker runs."""
         if job.backend not in self.options.backends:
-            return f"backend {job.backend!r} is not one this worker runs"
+            return f"backend {job.backend!r} is not one this worker runs", False
         if self.options.campaign is not None:
             why = mismatch(self.options.campaign, job)
             if why is not None:
-                return f"not a game of campaign {self.options.campaign.name!r}: {why}"
+                return f"not a game of campaign {self.options.campaign.name!r}: {why}", True
         return None
 
     def _entries(self, entries: list[Any], decode: Callable[[Any], T]) -> list[T]:
@@ -352,7 +362,7 @@ class WorkerNode(Heartbeat):
                 _remove_spool(self.spool_path)  # its default one in the temporary directory
                 shutil.rmtree(self.workdir, ignore_errors=True)
         log.info("worker %s: stopped (%d jobs played)", self.id, self.jobs_taken)
-        return 0
+        return 1 if self.misconfigured else 0
 
     def _loop(self, session: zenoh.Session) -> None:
         """One thread, one queue of events: slot answers, replies, the end of a round

@@ -37,6 +37,9 @@ class GameSlot:
     """Which of the pool's processes this is (the n-th started)."""
     job: messages.Job | None = None
     started: float = 0.0
+    signalled: bool = False
+    """Sent SIGTERM to stop its game: it takes no new job, and is started anew on its
+    next answer (its game may have ended just before the signal)."""
 
 
 @dataclass(frozen=True)
@@ -101,7 +104,7 @@ class SlotPool:
         return [s.job for s in self.slots if s.job is not None]
 
     def free(self) -> list[GameSlot]:
-        return [s for s in self.slots if s.job is None]
+        return [s for s in self.slots if s.job is None and not s.signalled]
 
     def dispatch(self, slot: GameSlot, job: messages.Job, workdir: Path) -> None:
         """Hand `job` to a free slot; a slot whose process is gone answers that at once."""
@@ -126,7 +129,7 @@ class SlotPool:
             return None
         job, started = slot.job, slot.started
         slot.job = None
-        if event.died:
+        if event.died or slot.signalled:  # a signalled process dies: never reuse it
             self.slots[event.index] = self._start(event.index)
         return job, started
 
@@ -137,6 +140,7 @@ class SlotPool:
         for slot in self.slots:
             job = slot.job
             if job is not None and (job.job_id, job.attempt) == (job_id, attempt):
+                slot.signalled = True
                 with contextlib.suppress(ProcessLookupError, PermissionError):
                     os.killpg(slot.process.pid, signal.SIGTERM)
                 return True
