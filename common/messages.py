@@ -187,6 +187,8 @@ class StopGames(_Message, tag="stop-games"):
     cluster is decided): a worker playing or holding one stops it and reports it failed,
     and its job is cancelled. Published again while any of them is still leased."""
 
+    campaign: Name
+    """Job ids are the campaign's own: two campaigns may share a prefix."""
     jobs: Annotated[list[tuple[Name, Attempt]], Meta(max_length=MAX_RENEWAL_JOBS)]
     """[job_id, attempt] pairs."""
 

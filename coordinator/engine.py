@@ -298,6 +298,8 @@ class Engine(Leases):
             return refuse("already folded", status=AckStatus.DUPLICATE)
         if result.attempt != job.attempt:
             return refuse(f"stale attempt (current attempt is {job.attempt})")
+        if job.state == JobState.CANCELLED:  # e.g. a stopped result sent again
+            return refuse("cancelled: nobody needs its game any more", AckStatus.CANCELLED)
         if job.state != JobState.LEASED:
             return refuse(f"job is {job.state}, not leased")
         if result.worker != job.worker:

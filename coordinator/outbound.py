@@ -62,7 +62,9 @@ class Outbound:
             return
         try:
             session.put(
-                self.keys.stop, messages.encode(messages.StopGames(jobs=stop)), encoding=MSGPACK
+                self.keys.stop,
+                messages.encode(messages.StopGames(campaign=self.campaign.name, jobs=stop)),
+                encoding=MSGPACK,
             )
         except zenoh.ZError as exc:  # the session is closing: the leases cover it
             log.info("coordinator: stop-games not published: %s", exc)

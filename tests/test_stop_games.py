@@ -89,6 +89,7 @@ def test_a_decided_clusters_leased_games_are_named_stopped_and_cancelled(tmp_pat
             assert named == {(j.job_id, j.attempt) for j in rest}
             # stopped: cancelled, neither retried nor a failure of its pairing
             assert _ack(session, _stopped(rest[0])).status == "cancelled"
+            assert _ack(session, _stopped(rest[0])).status == "cancelled"  # sent again
             state = "SELECT state || ' ' || failures FROM jobs WHERE job_id = ?"
             assert db_value(db, state, (rest[0].job_id,)) == "cancelled 0"
             # a game that ended before the stop reached its worker still counts
@@ -130,11 +131,16 @@ def test_a_worker_stops_the_game_it_is_told_nobody_needs(tmp_path: Path) -> None
             for junk in (b"\xc1 junk", m.encode(m.LeaseRenewal("x", [("j0000001", 1)])),
                          b"\x00" * 70_000):  # fmt: skip
                 router.put(KEYS.stop, junk)
-            router.put(KEYS.stop, m.encode(m.StopGames(jobs=[("j0000009", 1), ("j0000001", 2)])))
+            others = [("j0000009", 1), ("j0000001", 2)]
+            router.put(KEYS.stop, m.encode(m.StopGames(campaign="stoptest", jobs=others)))
+            other_campaign = m.StopGames(campaign="another", jobs=[("j0000001", 1)])
+            router.put(KEYS.stop, m.encode(other_campaign))
             time.sleep(1.0)
-            assert results.empty() and worker.poll() is None  # junk and others' games: ignored
+            assert results.empty() and worker.poll() is None  # junk, others' games: ignored
             told = time.monotonic()
-            router.put(KEYS.stop, m.encode(m.StopGames(jobs=[("j0000001", 1)])))
+            router.put(
+                KEYS.stop, m.encode(m.StopGames(campaign="stoptest", jobs=[("j0000001", 1)]))
+            )
             result = results.get(timeout=10)
             assert time.monotonic() - told < 3.0
             assert (result.job_id, result.attempt, result.ok, result.stopped) == (
@@ -151,9 +157,10 @@ def test_a_worker_stops_the_game_it_is_told_nobody_needs(tmp_path: Path) -> None
 def test_stop_orders_refuse_junk_and_name_each_game_once() -> None:
     orders = StopOrders()
     assert orders.named(b"\xc1") == [] and orders.named(70_000) == []
-    good = m.encode(m.StopGames(jobs=[("j1", 1)]))
-    assert orders.named(msgspec.msgpack.encode({"type": "stop-games", "jobs": [["j1", 0]]})) == []
+    good = m.encode(m.StopGames(campaign="c", jobs=[("j1", 1)]))
+    junk = {"type": "stop-games", "campaign": "c", "jobs": [["j1", 0]]}
+    assert orders.named(msgspec.msgpack.encode(junk)) == []
     assert orders.refused == 3
-    assert orders.named(good) == [("j1", 1)]
+    assert orders.named(good) == [("c", "j1", 1)]
     orders.stopping.add(("j1", 1))
     assert orders.was_stopped(("j1", 1)) and not orders.was_stopped(("j1", 1))

@@ -38,9 +38,10 @@ class StopOrders:
         """Running games this worker stopped: their slot's death is a stopped result."""
         self._warned_at = float("-inf")
 
-    def named(self, body: bytes | int) -> list[GameKey]:
-        """The games a message on the stop key names, or [] when it is refused (`body`
-        is the payload, or its size when it was too large to be handed on)."""
+    def named(self, body: bytes | int) -> list[tuple[str, str, int]]:
+        """The games (campaign, job_id, attempt) a message on the stop key names, or []
+        when it is refused (`body` is the payload, or its size when it was too large to
+        be handed on)."""
         if isinstance(body, int) or len(body) > MAX_STOP_BYTES:
             size = body if isinstance(body, int) else len(body)
             self._refuse(f"{size} bytes (at most {MAX_STOP_BYTES})")
@@ -50,7 +51,7 @@ class StopOrders:
         except DecodeError as exc:
             self._refuse(str(exc))
             return []
-        return [(job_id, attempt) for job_id, attempt in stop.jobs]
+        return [(stop.campaign, job_id, attempt) for job_id, attempt in stop.jobs]
 
     def apply(
         self, body: bytes | int, backlog: deque[messages.Job], slots: SlotPool, worker: str
@@ -62,7 +63,7 @@ class StopOrders:
         if not named:
             return []
         answers = []
-        for job in [j for j in backlog if (j.job_id, j.attempt) in named]:
+        for job in [j for j in backlog if (j.campaign, j.job_id, j.attempt) in named]:
             backlog.remove(job)
             answers.append(
                 messages.result_of(
@@ -74,7 +75,8 @@ class StopOrders:
                      STOPPED_REASON)  # fmt: skip
         for job in slots.jobs():
             key = (job.job_id, job.attempt)
-            if key in named and key not in self.stopping and slots.stop_game(*key):
+            ours = (job.campaign, *key) in named
+            if ours and key not in self.stopping and slots.stop_game(*key):
                 self.stopping.add(key)
                 log.info("worker %s: stopping %s attempt %d: %s", worker, job.job_id,
                          job.attempt, STOPPED_REASON)  # fmt: skip
