@@ -350,8 +350,9 @@ def test_a_lease_holders_result_is_folded_exactly_when_its_counts_are_possible(
                     folded[0] += 1
                 else:
                     # Refused: the lease holder's game counts as failed (its job is queued
-                    # again), unless the message cannot even name its job.
-                    failed = (m.AckStatus.RETRY, m.AckStatus.FAILED)
+                    # again, or cancelled if the prober's own results decided its
+                    # cluster meanwhile), unless the message cannot even name its job.
+                    failed = (m.AckStatus.RETRY, m.AckStatus.FAILED, m.AckStatus.CANCELLED)
                     assert ack is None or ack.status in failed, (ack, body)
                     if ack is not None:
                         held.clear()
