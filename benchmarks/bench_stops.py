@@ -40,7 +40,7 @@ RATES = {
     "man-marking": {"F1": 0.235, "F2": 0.011, "F3": 0.095},
     "high-line": {"F1": 0.444, "F2": 0.027, "F3": 0.319},
 }
-"""Goal or shot on target per corner kick, from real campaigns (issue 12's figures)."""
+"""Goal or shot on target per corner kick, from real rcssserver campaigns with helios-base teams."""
 
 
 def campaign_file(directory: Path, seed: int) -> Path:
