@@ -61,7 +61,7 @@ REAL_CASES = {
     "high-line F1/F2/F3": (0.444, 0.027, 0.319),
 }
 """Goal or shot on target per corner kick, 370 kicks per formation and cluster, measured in
-real rcssserver campaigns with helios-base teams (370 corner kicks per formation and cluster)."""
+real rcssserver campaigns with helios-base teams."""
 GAME_KICKS = 37
 GAME_METHODS = (
     ("paper", "blocks", {}),
