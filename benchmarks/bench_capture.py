@@ -40,7 +40,15 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from bench_setting import CORNERS, PAIRINGS, corners_needed, cost, outcome_test, play, summary
+from bench_setting import (
+    CORNERS,
+    PAIRINGS,
+    corners_needed,
+    cost,
+    outcome_test,
+    play_arms,
+    summary,
+)
 
 from cornerfarm.worker.rcss.outcomes import OUTCOMES, Rules
 from cornerfarm.worker.rcss.trainer import replay
@@ -97,16 +105,11 @@ def main() -> int:
     ):
         for name, (formation, defence, rate) in PAIRINGS.items():
             games = args.games or math.ceil(corners_needed(rate) / CORNERS)
-            futures: dict[str, list] = {"default": [], "live": []}
-            for seed in range(games):  # alternately, so both see the same machine
-                for arm, rules in (("default", {}), ("live", args.live)):
-                    futures[arm].append(
-                        pool.submit(
-                            play, formation, defence, seed, f"{tmp}/{defence}-{arm}-{seed}",
-                            transcript=True, rules=rules,
-                        )
-                    )  # fmt: skip
-            played = {arm: [f.result() for f in fs] for arm, fs in futures.items()}
+            played = play_arms(
+                pool, tmp, formation, defence, games,
+                {"default": {"transcript": True, "rules": {}},
+                 "live": {"transcript": True, "rules": args.live}},
+            )  # fmt: skip
             print(f"{name}: {games} games of {CORNERS} corners per rule")
 
             # 2. the default games' corners, judged again under every variant

@@ -85,6 +85,25 @@ def play(formation: str, defence: str, seed: int, workdir: str, **params: object
     raise AssertionError("unreachable")
 
 
+def play_arms(
+    pool: ProcessPoolExecutor,
+    root: str,
+    formation: str,
+    defence: str,
+    games: int,
+    arms: dict[str, dict[str, object]],
+) -> dict[str, list[GameOutcome]]:
+    """`games` games of the pairing per arm (arm -> backend params), submitted alternately
+    so that every arm sees the same machine; game `seed` of arm A plays in
+    ROOT/DEFENCE-A-SEED."""
+    futures: dict[str, list] = {arm: [] for arm in arms}
+    for seed in range(games):
+        for arm, params in arms.items():
+            workdir = f"{root}/{defence}-{arm}-{seed}"
+            futures[arm].append(pool.submit(play, formation, defence, seed, workdir, **params))
+    return {arm: [f.result() for f in fs] for arm, fs in futures.items()}
+
+
 def summary(games: list[GameOutcome]) -> dict[str, float]:
     corners = [c for g in games for c in g.provenance["corners"]]
     cpu = sum(game_cpu_s(g.provenance) for g in games)
@@ -150,16 +169,10 @@ def main() -> int:
     ):
         for name, (formation, defence, rate) in PAIRINGS.items():
             games = args.games or math.ceil(corners_needed(rate) / CORNERS)
-            futures: dict[int, list] = {0: [], 1: []}
-            for seed in range(games):  # alternately, so both see the same machine
-                for arm, params in ((0, {}), (1, variant)):
-                    futures[arm].append(
-                        pool.submit(
-                            play, formation, defence, seed, f"{tmp}/{defence}-{arm}-{seed}",
-                            **params,
-                        )
-                    )  # fmt: skip
-            played = [[f.result() for f in futures[arm]] for arm in (0, 1)]
+            arms = play_arms(
+                pool, tmp, formation, defence, games, {"default": {}, "variant": variant}
+            )
+            played = [arms["default"], arms["variant"]]
             base, other = summary(played[0]), summary(played[1])
             k = [round(s["success"] * s["corners"]) for s in (base, other)]
             n = [base["corners"], other["corners"]]

@@ -9,7 +9,6 @@ from typing import TYPE_CHECKING, Any
 
 from cornerfarm.cli import argtypes
 from cornerfarm.common.bus import BusConfig
-from cornerfarm.common.errors import InvalidInputError
 
 if TYPE_CHECKING:
     from cornerfarm.common.campaign.model import Campaign
@@ -53,9 +52,7 @@ def add_bus_options(p: argparse.ArgumentParser, connect_required: bool) -> None:
 def overrides(pairs: list[str]) -> dict[str, Any]:
     out: dict[str, Any] = {}
     for pair in pairs:
-        key, sep, value = pair.partition(":")
-        if not sep or not key:
-            raise InvalidInputError(f"--cfg takes KEY:VALUE, got {pair!r}")
+        key, _, value = argtypes.key_value(pair).partition(":")  # the rule `--cfg` was parsed with
         try:
             out[key] = json.loads(value)
         except json.JSONDecodeError:

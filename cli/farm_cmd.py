@@ -13,7 +13,6 @@ import msgspec
 
 from cornerfarm.cli import argtypes, exitcodes
 from cornerfarm.cli.busopts import add_bus_options, client_bus, coordinator_bus
-from cornerfarm.common.errors import InvalidInputError
 from cornerfarm.coordinator.table import FORMATS, render
 
 if TYPE_CHECKING:
@@ -132,13 +131,7 @@ def resolve_slots(value: str, backends: list[str], campaign: Campaign | None = N
         if "rcss" in backends:
             return _rcss_auto_slots(campaign)
         return os.cpu_count() or 1
-    try:
-        slots = int(value)
-    except ValueError:
-        raise InvalidInputError(f"--slots takes a number or 'auto', got {value!r}") from None
-    if slots < 1:
-        raise InvalidInputError(f"--slots must be at least 1, got {slots}")
-    return slots
+    return argtypes.positive_int(value)  # the rule `--slots` was parsed with
 
 
 def cmd_worker(args: argparse.Namespace) -> int:

@@ -62,13 +62,23 @@ def mismatch(campaign: Campaign, job: Job) -> str | None:
         return f"no formation {job.formation!r} in it"
     if job.opponent not in {o.name for o in campaign.opponents}:
         return f"no opponent {job.opponent!r} in it"
+    if job.cluster not in campaign.clusters:
+        return f"no cluster {job.cluster!r} in it"
     own = job_for(
         campaign, job.job_id, job.attempt, job.cluster, job.formation, job.opponent, job.seed
     )
-    for name in ("cluster", "corner_kicks", "success", "backend", "formation_spec",
-                 "opponent_spec", "params"):  # fmt: skip
-        if name == "cluster" and job.cluster not in campaign.clusters:
-            return f"no cluster {job.cluster!r} in it"
-        if name != "cluster" and getattr(job, name) != getattr(own, name):
+    for name in MATCHED_FIELDS:
+        if getattr(job, name) != getattr(own, name):
             return f"its {name} differs from the campaign file's"
     return None
+
+
+MATCHED_FIELDS = (
+    "corner_kicks",
+    "success",
+    "backend",
+    "formation_spec",
+    "opponent_spec",
+    "params",
+)
+"""The fields of a Job that the campaign file decides (besides its names)."""
