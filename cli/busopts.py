@@ -9,6 +9,7 @@ from typing import TYPE_CHECKING, Any
 
 from cornerfarm.cli import argtypes
 from cornerfarm.common.bus import BusConfig
+from cornerfarm.common.campaign.model import BusMode
 
 if TYPE_CHECKING:
     from cornerfarm.common.campaign.model import Campaign
@@ -62,7 +63,7 @@ def overrides(pairs: list[str]) -> dict[str, Any]:
 
 def client_bus(args: argparse.Namespace) -> BusConfig:
     return BusConfig(
-        mode="client",
+        mode=BusMode.CLIENT,
         connect=tuple(args.connect or ()),
         lease_ms=args.lease_ms,
         config_file=args.zenoh_config,
@@ -77,10 +78,12 @@ def coordinator_bus(
     zenoh_config: Path | None = None,
 ) -> BusConfig:
     bus = campaign.bus
-    mode = "client" if connect else bus.mode
+    mode = BusMode.CLIENT if connect else bus.mode
     return BusConfig(
         mode=mode,
-        listen=tuple(listen if listen is not None else (bus.listen if mode == "router" else ())),
+        listen=tuple(
+            listen if listen is not None else (bus.listen if mode == BusMode.ROUTER else ())
+        ),
         connect=tuple(connect if connect is not None else bus.connect),
         lease_ms=bus.lease_ms,
         config_file=zenoh_config or bus.zenoh_config,

@@ -20,6 +20,7 @@ from cornerfarm.cli import argtypes, exitcodes
 from cornerfarm.cli.paths import plot_directory, replaceable
 from cornerfarm.cli.watch_cmd import file_progress
 from cornerfarm.common.bus import BusConfig
+from cornerfarm.common.campaign.model import BusMode
 from cornerfarm.common.errors import StoreError
 from cornerfarm.coordinator.table import render
 
@@ -81,7 +82,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     store = open_store(campaign, args.db)
     node = CoordinatorNode(
-        campaign, store, BusConfig(mode="router", listen=(endpoint,)), CoordinatorOptions()
+        campaign, store, BusConfig(mode=BusMode.ROUTER, listen=(endpoint,)), CoordinatorOptions()
     )
     errors: list[BaseException] = []
 

@@ -13,6 +13,7 @@ import msgspec
 
 from cornerfarm.cli import argtypes, exitcodes
 from cornerfarm.cli.busopts import add_bus_options, client_bus, coordinator_bus
+from cornerfarm.common.campaign.model import Backend
 from cornerfarm.coordinator.table import FORMATS, render
 
 if TYPE_CHECKING:
@@ -67,7 +68,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "--backend",
         action="append",
         default=None,
-        choices=("synthetic", "rcss"),
+        choices=[str(b) for b in Backend],
         help="game backend(s) this worker runs (default: synthetic)",
     )
     p.add_argument(
@@ -108,7 +109,7 @@ def _rcss_auto_slots(campaign: Campaign | None) -> int:
     """Measured from a probe game of the campaign's when it is given, else the ratio."""
     from cornerfarm.worker.rcss.slots import auto_slots, available_cores, measured_slots
 
-    if campaign is None or campaign.backend != "rcss":
+    if campaign is None or campaign.backend != Backend.RCSS:
         slots = auto_slots()
         log.info("worker: --slots auto: %d (cores / 1.2; give --campaign to measure)", slots)
         return slots
@@ -126,9 +127,9 @@ def _rcss_auto_slots(campaign: Campaign | None) -> int:
     return slots
 
 
-def resolve_slots(value: str, backends: list[str], campaign: Campaign | None = None) -> int:
+def resolve_slots(value: str, backends: list[Backend], campaign: Campaign | None = None) -> int:
     if value == "auto":
-        if "rcss" in backends:
+        if Backend.RCSS in backends:
             return _rcss_auto_slots(campaign)
         return os.cpu_count() or 1
     return argtypes.positive_int(value)  # the rule `--slots` was parsed with
@@ -138,7 +139,7 @@ def cmd_worker(args: argparse.Namespace) -> int:
     from cornerfarm.worker.node import WorkerNode, WorkerOptions
     from cornerfarm.worker.preflight import preflight
 
-    backends = args.backend or ["synthetic"]
+    backends = [Backend(name) for name in args.backend or [Backend.SYNTHETIC]]
     campaign = None
     if args.campaign is not None:
         from cornerfarm.common.campaign.loader import load_campaign

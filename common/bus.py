@@ -16,6 +16,7 @@ from typing import Any
 
 import zenoh
 
+from cornerfarm.common.campaign.model import BusMode
 from cornerfarm.common.errors import BusError, ConfigError
 
 log = logging.getLogger(__name__)
@@ -28,7 +29,7 @@ JSON = "application/json"
 class BusConfig:
     """How to join the bus: as a router listening, or as a client of routers."""
 
-    mode: str = "client"
+    mode: BusMode = BusMode.CLIENT
     listen: Sequence[str] = ()
     connect: Sequence[str] = ()
     lease_ms: int | None = None
@@ -37,6 +38,13 @@ class BusConfig:
     overrides: Mapping[str, Any] = field(default_factory=dict)
     """Raw Zenoh settings (key path -> value), applied last: TLS, user/password, ..."""
     shared_memory: bool | None = None
+
+    def __post_init__(self) -> None:
+        try:  # a mode given as its name ("router") is kept as the enum
+            object.__setattr__(self, "mode", BusMode(self.mode))
+        except ValueError:
+            known = ", ".join(BusMode)
+            raise ConfigError(f"bus mode must be one of {known}, got {self.mode!r}") from None
 
 
 def zenoh_config(bus: BusConfig) -> zenoh.Config:
@@ -50,8 +58,11 @@ def zenoh_config(bus: BusConfig) -> zenoh.Config:
             raise ConfigError(
                 f"endpoint {endpoint!r} needs its protocol: e.g. tcp/{endpoint} (or tls/...)"
             )
-    settings: list[tuple[str, Any]] = [("mode", bus.mode), ("scouting/multicast/enabled", False)]
-    if bus.mode == "router":
+    settings: list[tuple[str, Any]] = [
+        ("mode", str(bus.mode)),
+        ("scouting/multicast/enabled", False),
+    ]
+    if bus.mode == BusMode.ROUTER:
         settings.append(("scouting/delay", 0))
     if bus.listen:
         settings.append(("listen/endpoints", list(bus.listen)))
@@ -80,8 +91,9 @@ def open_session(bus: BusConfig) -> zenoh.Session:
     try:
         return zenoh.open(conf)
     except zenoh.ZError as exc:
-        where = ", ".join(bus.listen) if bus.mode == "router" else ", ".join(bus.connect)
-        verb = "listen on" if bus.mode == "router" else "connect to"
+        router = bus.mode == BusMode.ROUTER
+        where = ", ".join(bus.listen if router else bus.connect)
+        verb = "listen on" if router else "connect to"
         raise BusError(
             f"cannot {verb} {where or 'the bus'}: {zenoh_reason(exc)} (is the coordinator "
             "running, the endpoint right, and are TLS/credentials as the router expects?)"

@@ -28,6 +28,7 @@ from cornerfarm.common.stats.compare import Verdict
 from cornerfarm.common.stats.planner import ArmCounts, ClusterPlan, PairVerdict, plan_cluster
 from cornerfarm.common.stats.policy import Goal, Rule
 from cornerfarm.coordinator.admission import Refusal, checked_provenance, final_refusal
+from cornerfarm.coordinator.events import Event
 from cornerfarm.coordinator.leases import Leases
 from cornerfarm.coordinator.rejections import RejectionLog
 from cornerfarm.coordinator.store import JobRow, JobState, Store
@@ -254,7 +255,7 @@ class Engine(Leases):
         return all(self.cluster_finished(c) for c in self.campaign.clusters)
 
     # -- folding results -------------------------------------------------------------
-    def reject(self, key: str, reason: str, now: float) -> None:
+    def reject(self, key: Event, reason: str, now: float) -> None:
         """Count one refused message; the store keeps it whole or in a summary row."""
         self.rejected += 1
         rows, kept = self.rejections.add(key, reason[:500], now)
@@ -284,7 +285,9 @@ class Engine(Leases):
         job = self.store.job(result.job_id)
 
         def counted(reason: str) -> None:
-            self.reject("results", f"job {result.job_id} attempt {result.attempt}: {reason}", now)
+            self.reject(
+                Event.RESULTS, f"job {result.job_id} attempt {result.attempt}: {reason}", now
+            )
 
         def refuse(reason: str, status: AckStatus = AckStatus.REJECTED) -> Ack:
             counted(reason)
@@ -304,11 +307,8 @@ class Engine(Leases):
             return refuse(f"job is {job.state}, not leased")
         if result.worker != job.worker:
             return refuse(f"job was leased to {job.worker}, not {result.worker}")
-        if (result.cluster, result.formation, result.opponent) != (
-            job.cluster,
-            job.formation,
-            job.opponent,
-        ):
+        pairing = (job.cluster, job.formation, job.opponent)
+        if (result.cluster, result.formation, result.opponent) != pairing:
             return refuse("cluster, formation or opponent do not match the job")
         if not result.ok:  # a stopped game of a job still needed fails like any other
             return self._failed(job, result.reason or "game failed", now)

@@ -15,6 +15,7 @@ from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.common.messages import MAX_RENEWAL_JOBS, Job
 from cornerfarm.common.stats.association import Association, FormationState
 from cornerfarm.common.stats.planner import ClusterPlan
+from cornerfarm.coordinator.events import Event
 from cornerfarm.coordinator.store import JobRow, JobState, Store
 from cornerfarm.coordinator.workers import WorkerBook
 
@@ -39,7 +40,7 @@ class Leases:
         """Up to `slots` queued jobs for `worker`, oldest first, each a new attempt."""
         record = self.workers.note(worker, now, self._unforgettable)
         if record is None:
-            self.reject("jobs", f"worker {worker!r}: {self.workers.cap} workers are known", now)
+            self.reject(Event.JOBS, f"worker {worker!r}: {self.workers.cap} workers are known", now)
             return []
         if self.campaign.backend not in backends or slots <= 0:
             return []

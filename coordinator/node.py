@@ -24,8 +24,10 @@ from cornerfarm.common.keys import Keys, worker_of_token
 from cornerfarm.coordinator import progress
 from cornerfarm.coordinator.clock import SteadyClock
 from cornerfarm.coordinator.engine import Engine
+from cornerfarm.coordinator.events import Event
 from cornerfarm.coordinator.outbound import Outbound
 from cornerfarm.coordinator.replies import payload_of, reply, reply_error
+from cornerfarm.coordinator.selector_desk import Selector, SelectorDesk
 from cornerfarm.coordinator.store import JobState, Store
 
 log = logging.getLogger(__name__)
@@ -42,10 +44,6 @@ FINISH_GRACE_S = 30.0
 FINISHED_LINGER_S = 2 * LONG_POLL_S + 3.0
 """After the end, keep answering "finished" this long so workers waiting for it hear it."""
 MAX_BATCH = 512
-QUERY_EVENTS = frozenset({"jobs", "result", "table", "progress", "select"})
-OWN_SAVEPOINTS = frozenset({"jobs", "result"})
-"""Events that write only through `_accept`, which holds each result in a savepoint."""
-"""Events that are Zenoh queries: a failure answers them with an error reply."""
 MAX_ALIVE = 4096
 """Liveliness tokens followed at most; more are refused (and counted)."""
 MAX_RENEWAL_BYTES = 64 * 1024
@@ -66,7 +64,7 @@ class CoordinatorOptions:
     serve: bool = False
     """Keep serving the table (and the Selector) after the campaign finished."""
     on_finished: Callable[[Engine], None] | None = None
-    selector: Callable[[messages.SelectQuery], dict[str, Any]] | None = None
+    selector: Selector | None = None
     clock: Callable[[], float] = field(default_factory=SteadyClock)
     """Epoch seconds that never step (`coordinator/clock.py`): leases are durations."""
 
@@ -87,7 +85,7 @@ class CoordinatorNode(Outbound):
         self.options = options or CoordinatorOptions()
         self.keys = Keys(campaign.bus.prefix)
         self.engine = Engine(campaign, store)
-        self.events: queue.Queue[tuple[str, Any]] = queue.Queue()
+        self.events: queue.Queue[tuple[Event, Any]] = queue.Queue()
         self.stop_event = threading.Event()
         self.alive = self.engine.alive
         """Workers whose liveliness token is up: the engine keeps their records."""
@@ -98,36 +96,41 @@ class CoordinatorNode(Outbound):
         self.told_finished: set[str] = set()
         self.last_progress: list[tuple[str, dict[str, Any]]] = []
         self.ready = threading.Event()
+        self.desk: SelectorDesk | None = None
 
     # -- callbacks: hand on, nothing else ----------------------------------------------
     def _on_jobs(self, query: zenoh.Query) -> None:
-        self.events.put(("jobs", query))
+        self.events.put((Event.JOBS, query))
 
     def _on_result(self, query: zenoh.Query) -> None:
-        self.events.put(("result", query))
+        self.events.put((Event.RESULTS, query))
 
     def _on_renew(self, sample: zenoh.Sample) -> None:
-        self.events.put(("renew", sample.payload.to_bytes()))
+        self.events.put((Event.RENEW, sample.payload.to_bytes()))
 
     def _on_token(self, sample: zenoh.Sample) -> None:
-        kind = "up" if sample.kind == zenoh.SampleKind.PUT else "down"
-        self.events.put((f"worker-{kind}", worker_of_token(str(sample.key_expr))))
+        kind = Event.WORKER_UP if sample.kind == zenoh.SampleKind.PUT else Event.WORKER_DOWN
+        self.events.put((kind, worker_of_token(str(sample.key_expr))))
 
     def _on_worker_state(self, sample: zenoh.Sample) -> None:
-        self.events.put(("worker-state", (str(sample.key_expr), sample.payload.to_bytes())))
+        self.events.put((Event.WORKER_STATE, (str(sample.key_expr), sample.payload.to_bytes())))
 
     def _on_table(self, query: zenoh.Query) -> None:
-        self.events.put(("table", query))
+        self.events.put((Event.TABLE, query))
 
     def _on_progress_query(self, query: zenoh.Query) -> None:
-        self.events.put(("progress", query))
+        self.events.put((Event.PROGRESS, query))
 
     def _on_select(self, query: zenoh.Query) -> None:
-        self.events.put(("select", query))
+        assert self.desk is not None  # declared only with it
+        self.desk.submit(query)
+
+    def _select_refused(self, reason: str) -> None:
+        self.events.put((Event.SELECT_REFUSED, reason))
 
     def stop(self) -> None:
         self.stop_event.set()
-        self.events.put(("wake", None))
+        self.events.put((Event.WAKE, None))
 
     # -- main loop ---------------------------------------------------------------------
     def run(self) -> int:
@@ -152,6 +155,9 @@ class CoordinatorNode(Outbound):
                 ),
             ]
             if self.options.selector is not None:
+                self.desk = SelectorDesk(
+                    self.options.selector, self.keys.select, self._select_refused
+                )
                 entities.append(session.declare_queryable(self.keys.select, self._on_select))
             self.session = session
             done = self.store.counts_by_state().get(JobState.DONE, 0)
@@ -168,6 +174,8 @@ class CoordinatorNode(Outbound):
             finally:
                 for entity in entities:
                     entity.undeclare()
+                if self.desk is not None:
+                    self.desk.close()
                 with self.store.transaction():  # the refusals counted, not yet written
                     self.engine.housekeeping(self.options.clock(), final=True)
         return 0
@@ -242,12 +250,12 @@ class CoordinatorNode(Outbound):
         return leased == 0 or now - self.finished_at > FINISH_GRACE_S
 
     # -- applying events ---------------------------------------------------------------
-    def _contained(self, kind: str, payload: Any, now: float) -> list[Callable[[], None]]:
+    def _contained(self, kind: Event, payload: Any, now: float) -> list[Callable[[], None]]:
         """Apply one event in its own savepoint. Whatever goes wrong while handling it
         undoes that event's writes alone, is counted as a rejection with its reason, and
         answers the asker with an error; the loop and the other events go on."""
         try:
-            if kind in OWN_SAVEPOINTS:  # their writes are all in `_accept`'s savepoints
+            if kind.own_savepoints:
                 return self._apply(kind, payload, now)
             with self.store.savepoint():
                 return self._apply(kind, payload, now)
@@ -255,73 +263,76 @@ class CoordinatorNode(Outbound):
             log.exception("coordinator: could not handle a %s event", kind)
             reason = f"could not be handled: {type(exc).__name__}: {exc}"[:500]
             self.engine.reject(kind, reason, now)
-            if kind in QUERY_EVENTS:
+            if kind.is_query:
                 return [lambda: reply_error(payload, f"rejected: {reason}")]
             return []
 
-    def _apply(self, kind: str, payload: Any, now: float) -> list[Callable[[], None]]:
-        if kind == "jobs":
+    def _apply(self, kind: Event, payload: Any, now: float) -> list[Callable[[], None]]:
+        if kind == Event.JOBS:
             return self._job_request(payload, now)
-        if kind == "result":
+        if kind == Event.RESULTS:
             return self._result(payload, now)
-        if kind == "renew":
+        if kind == Event.RENEW:
             if len(payload) > MAX_RENEWAL_BYTES:  # refused before decoding: it costs nothing
                 self.engine.reject(
-                    "renew", f"renewal of {len(payload)} bytes (at most {MAX_RENEWAL_BYTES})", now
+                    Event.RENEW,
+                    f"renewal of {len(payload)} bytes (at most {MAX_RENEWAL_BYTES})",
+                    now,
                 )
                 return []
             try:
                 renewal = messages.decode(payload, messages.LeaseRenewal)
             except DecodeError as exc:
-                self.engine.reject("renew", str(exc), now)
+                self.engine.reject(Event.RENEW, str(exc), now)
                 return []
             self.engine.renew(renewal.worker, renewal.jobs, now)
             return []
-        if kind == "worker-state":
+        if kind == Event.WORKER_STATE:
             key, body = payload
             try:
                 status = messages.decode_status(body)
             except DecodeError as exc:
-                self.engine.reject("worker-state", str(exc), now)
+                self.engine.reject(Event.WORKER_STATE, str(exc), now)
                 return []
             if status.worker != key.rsplit("/", 1)[-1]:
-                self.engine.reject("worker-state", f"{status.worker!r} published on {key}", now)
+                self.engine.reject(Event.WORKER_STATE, f"{status.worker!r} published on {key}", now)
                 return []
             self.engine.note_worker_state(status, now)
             return []
-        if kind == "worker-up":
+        if kind == Event.WORKER_UP:
             if payload not in self.alive and len(self.alive) >= MAX_ALIVE:
-                self.engine.reject("worker-up", f"{payload!r}: {MAX_ALIVE} workers are up", now)
+                self.engine.reject(Event.WORKER_UP, f"{payload!r}: {MAX_ALIVE} workers are up", now)
                 return []
             self.alive.add(payload)
             log.info("coordinator: worker %s is up", payload)
             return []
-        if kind == "worker-down":
+        if kind == Event.WORKER_DOWN:
             self.alive.discard(payload)
             self.waiting = [w for w in self.waiting if w.request.worker != payload]
             if self.engine.worker_lost(payload, now):
                 self.engine.replan_all(now)
             return []
-        if kind == "table":
+        if kind == Event.TABLE:
             return [self._reply_json(payload, self.keys.table, self.table_payload())]
-        if kind == "progress":
+        if kind == Event.PROGRESS:
             return [self._progress_reply(payload, now)]
-        if kind == "select":
-            return [self._select_reply(payload, now)]
+        if kind == Event.SELECT_REFUSED:
+            self.engine.reject(Event.SELECT, payload, now)
+            return []
         return []
 
     def _job_request(self, query: zenoh.Query, now: float) -> list[Callable[[], None]]:
         try:
             request = messages.decode(payload_of(query), messages.JobRequest)
         except DecodeError as exc:
-            return self._refuse(query, "jobs", exc, now)
+            return self._refuse(query, Event.JOBS, exc, now)
         acks = []
         for entry in request.results:
             try:
                 result = messages.result_from_dict(entry)
             except DecodeError as exc:
                 reason = f"result inside a job request: {exc}"
-                self.engine.reject("jobs", reason, now)
+                self.engine.reject(Event.JOBS, reason, now)
                 final = self.engine.undecodable_result(entry, reason, now)
                 if final is not None:  # so that its spool forgets it
                     acks.append(final)
@@ -352,7 +363,7 @@ class CoordinatorNode(Outbound):
                 except Exception as exc:  # no jobs then, but the acks of its folds still go
                     log.exception("coordinator: could not lease jobs to %s", r.worker)
                     reason = f"could not be handled: {type(exc).__name__}: {exc}"[:500]
-                    self.engine.reject("jobs", reason, now)
+                    self.engine.reject(Event.JOBS, reason, now)
                     replies.append(self._batch_reply(waiting.query, [], waiting.acks))
                     continue
                 queued = max(0, queued - len(jobs))
@@ -385,7 +396,7 @@ class CoordinatorNode(Outbound):
             result = messages.decode(data, messages.Result)
         except DecodeError as exc:
             reason = f"rejected: {exc}"
-            self.engine.reject("results", str(exc), now)
+            self.engine.reject(Event.RESULTS, str(exc), now)
             final = self.engine.undecodable_result(messages.peek(data), reason, now)
             if final is None:
                 return [lambda: reply_error(query, reason)]
@@ -404,13 +415,13 @@ class CoordinatorNode(Outbound):
         except Exception as exc:  # the store refused it: undo it alone, say why
             log.exception("coordinator: could not fold %s", result.job_id)
             reason = f"could not be folded: {type(exc).__name__}: {exc}"[:500]
-            self.engine.reject("results", f"job {result.job_id}: {reason}", now)
+            self.engine.reject(Event.RESULTS, f"job {result.job_id}: {reason}", now)
             return messages.ack_of(
                 result.job_id, result.attempt, messages.AckStatus.REJECTED, reason
             )
 
     def _refuse(
-        self, query: zenoh.Query, key: str, exc: DecodeError, now: float
+        self, query: zenoh.Query, key: Event, exc: DecodeError, now: float
     ) -> list[Callable[[], None]]:
         """Count an undecodable query as rejected; its error reply says why."""
         self.engine.reject(key, str(exc), now)

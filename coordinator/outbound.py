@@ -1,5 +1,6 @@
 """What the coordinator says without being asked to fold anything: progress, the table,
-the Selector's answers, and the games nobody needs any more.
+and the games nobody needs any more (the Selector answers on its own thread:
+`selector_desk`).
 
 `CoordinatorNode` is an Outbound: these run on its state thread, and whatever Zenoh
 refuses (a querier gone, a session closing) is logged, never raised into the loop.
@@ -17,11 +18,10 @@ import zenoh
 from cornerfarm.common import messages
 from cornerfarm.common.bus import JSON, MSGPACK
 from cornerfarm.common.campaign.model import Campaign
-from cornerfarm.common.errors import CornerfarmError, DecodeError
 from cornerfarm.common.keys import Keys
 from cornerfarm.coordinator import progress
 from cornerfarm.coordinator.engine import Engine
-from cornerfarm.coordinator.replies import payload_of, reply, reply_error
+from cornerfarm.coordinator.replies import reply
 from cornerfarm.coordinator.store import Store
 
 log = logging.getLogger("cornerfarm.coordinator.node")
@@ -90,22 +90,3 @@ class Outbound:
 
     def _reply_json(self, query: zenoh.Query, key: str, body: Any) -> Callable[[], None]:
         return lambda: reply(query, key, json.dumps(body), JSON)
-
-    def _select_reply(self, query: zenoh.Query, now: float) -> Callable[[], None]:
-        assert self.options.selector is not None
-        body = payload_of(query)
-        if not body:  # `?team=NAME`: checked as the same query
-            body = json.dumps({"team": query.parameters.get("team") or ""}).encode()
-        try:
-            asked = messages.decode_select(body)
-        except DecodeError as exc:
-            self.engine.reject("select", str(exc), now)
-            message = f"rejected: {exc}"
-            return lambda: reply_error(query, message)
-        try:
-            answer = self.options.selector(asked)
-        except CornerfarmError as exc:  # the Selector's own errors, named and counted
-            message = f"{type(exc).__name__}: {exc}"
-            self.engine.reject("select", message, now)
-            return lambda: reply_error(query, message)
-        return self._reply_json(query, self.keys.select, answer)

@@ -10,6 +10,7 @@ from pathlib import Path
 
 from cornerfarm.common import messages as m
 from cornerfarm.coordinator.clock import SteadyClock
+from cornerfarm.coordinator.events import Event
 from cornerfarm.coordinator.node import CoordinatorOptions
 from cornerfarm.coordinator.rejections import RejectionLog
 from cornerfarm.coordinator.workers import WorkerBook
@@ -65,7 +66,7 @@ def test_a_flood_costs_a_row_per_minute_and_every_refusal_counts(tmp_path: Path)
     engine = engine_for(tmp_path)
     with engine.store.transaction():
         for i in range(5000):
-            engine.reject("jobs", f"junk {i}", 1.0 + i * 0.01)
+            engine.reject(Event.JOBS, f"junk {i}", 1.0 + i * 0.01)
         engine.housekeeping(100.0, final=True)
     rows = engine.store.conn.execute("SELECT COUNT(*) FROM rejections").fetchone()[0]
     assert rows == 20 + 1

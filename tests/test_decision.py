@@ -26,7 +26,7 @@ from cornerfarm.common.stats.compare import (
     paper_codes,
 )
 from cornerfarm.common.stats.difference import diff_hdi_many
-from cornerfarm.common.stats.policy import DecisionPolicy, TieBreak
+from cornerfarm.common.stats.policy import DecisionPolicy, Goal, TieBreak
 from cornerfarm.common.stats.simulate import simulate
 
 ROPE = (-0.015, 0.015)
@@ -125,6 +125,9 @@ def test_the_proven_threshold_is_the_theorems() -> None:
     assert float(glr_threshold_proven(370, 37, 370, 37, 0.05, 4)) > float(
         glr_threshold_proven(370, 37, 370, 37, 0.05, 3)
     )
+    # goal best: the K - 1 tests against a best formation, not every pair
+    best = float(glr_threshold_proven(370, 37, 740, 111, 0.05, 5, Goal.BEST))
+    assert best == pytest.approx(expected - np.log(3 / 0.05) + np.log(4 / 0.05))
 
 
 def test_step_2_of_the_proof_holds_exactly() -> None:

@@ -18,7 +18,7 @@ from cornerfarm.common.errors import InvalidInputError
 from cornerfarm.common.stats import odds
 from cornerfarm.common.stats.allocation import balanced_picks
 from cornerfarm.common.stats.planner import ArmCounts, plan_cluster
-from cornerfarm.common.stats.policy import DecisionPolicy, Goal
+from cornerfarm.common.stats.policy import DecisionPolicy, Goal, wrong_pairs
 from cornerfarm.common.stats.simulate import simulate
 
 
@@ -88,16 +88,32 @@ def test_each_factor_has_mean_at_most_one_when_the_first_is_not_better(na: int, 
 
 
 def test_the_union_bound_counts_the_tests_that_can_make_an_answer_wrong() -> None:
-    assert [odds.wrong_pairs(k, Goal.BEST) for k in (2, 3, 4, 5, 6)] == [1, 2, 4, 6, 9]
-    assert [odds.wrong_pairs(k, Goal.RANKING) for k in (2, 3, 4, 5)] == [1, 3, 6, 10]
-    # floor(K^2 / 4) is the most pairs between m best formations and the K - m others
-    for k in range(2, 9):
-        assert odds.wrong_pairs(k, Goal.BEST) == max(m * (k - m) for m in range(1, k))
+    assert [wrong_pairs(k, Goal.BEST) for k in (2, 3, 4, 5, 6)] == [1, 2, 3, 4, 5]
+    assert [wrong_pairs(k, Goal.RANKING) for k in (2, 3, 4, 5)] == [1, 3, 6, 10]
     assert odds.odds_threshold(0.05, 3, Goal.BEST) == pytest.approx(math.log(40))
+    assert odds.odds_threshold(0.05, 5, Goal.BEST) == pytest.approx(math.log(80))
     with pytest.raises(InvalidInputError, match="delta"):
         odds.odds_threshold(1.0, 3, Goal.BEST)
     with pytest.raises(InvalidInputError, match="at least 2"):
-        odds.wrong_pairs(1, Goal.BEST)
+        wrong_pairs(1, Goal.BEST)
+
+
+def test_a_best_formation_is_retired_at_most_delta_of_the_time() -> None:
+    """The event goal best's union bound rests on: a fixed best formation b is retired
+    only by one of the K - 1 tests "j better than b". Five equal rates make every
+    formation a best one, and every retirement such an event: each formation's share of
+    retired runs must stay under delta (0.2, so that the share is large enough to tell).
+    The odds rule retires each in about 8% of runs here; proven GLR, whose threshold
+    shares the union bound, in under 1%."""
+    runs, formations, delta = 400, 5, 0.2
+    shares = {}
+    for rule in ("odds", "glr"):
+        policy = DecisionPolicy(rule=rule, allocation="balanced", delta=delta)
+        rng = np.random.default_rng(5)
+        result = simulate(np.full((runs, formations), 0.2), policy, rng, 2, 700, unit=37)
+        shares[rule] = result.board.retired().mean(axis=0)
+        assert shares[rule].max() < delta, (rule, shares[rule])
+    assert shares["odds"].min() > 0.02  # it does retire: the check can fail
 
 
 def test_bad_tables_are_refused_with_the_reason() -> None:

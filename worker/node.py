@@ -31,7 +31,7 @@ import zenoh
 from cornerfarm.common import messages
 from cornerfarm.common.bus import BusConfig, open_session, reply_payload
 from cornerfarm.common.campaign.jobs import mismatch
-from cornerfarm.common.campaign.model import Campaign
+from cornerfarm.common.campaign.model import Backend, Campaign
 from cornerfarm.common.errors import BusError, DecodeError, InvalidInputError
 from cornerfarm.common.keys import Keys
 from cornerfarm.common.messages import WorkerState
@@ -61,7 +61,7 @@ DRAIN_DELIVERY_S = 30.0
 class WorkerOptions:
     worker_id: str = field(default_factory=lambda: f"{socket.gethostname()}-{os.getpid()}")
     slots: int = 1
-    backends: tuple[str, ...] = ("synthetic",)
+    backends: tuple[Backend, ...] = (Backend.SYNTHETIC,)
     spool_path: Path | None = None
     workdir: Path | None = None
     exit_when_done: bool = False

@@ -6,7 +6,7 @@ and opponent before it takes any job, so both sides read a job one way.
 
 from __future__ import annotations
 
-from cornerfarm.common.campaign.model import Campaign
+from cornerfarm.common.campaign.model import Backend, Campaign
 from cornerfarm.common.messages import Job
 
 
@@ -23,7 +23,7 @@ def job_for(
     ours = campaign.formation(formation)
     theirs = campaign.opponent(opponent)
     params = dict(campaign.backend_params)
-    if campaign.backend == "synthetic":
+    if campaign.backend == Backend.SYNTHETIC:
         params["true_rate"] = theirs.true_rates[formation]
     return Job(
         job_id=job_id,

@@ -32,6 +32,8 @@ from cornerfarm.common.campaign.model import (
     GAMES_KEYS,
     SEED_POLICIES,
     TOP_KEYS,
+    Backend,
+    BusMode,
     BusSettings,
     Campaign,
     Formation,
@@ -46,8 +48,8 @@ from cornerfarm.common.stats.policy import DecisionPolicy
 from cornerfarm.common.yamlsource import KeyPath, ProblemReader, load_with_lines
 
 BACKEND_SPECS: dict[str, Callable[[str, dict[str, Any]], list[str]]] = {
-    "synthetic": synthetic_spec.check_spec,
-    "rcss": rcss_spec.check_spec,
+    Backend.SYNTHETIC: synthetic_spec.check_spec,
+    Backend.RCSS: rcss_spec.check_spec,
 }
 """Each backend's declaration of its settings (params, formation and opponent entries)."""
 
@@ -139,7 +141,7 @@ class _Reader(ProblemReader):
                              f"backend {backend}: one of {', '.join(sorted(known))}")  # fmt: skip
         if self.problems:
             raise ConfigError(self.problems)
-        assert decision is not None
+        assert decision is not None and backend is not None
         campaign = Campaign(
             name=name,
             seed=seed,
@@ -195,7 +197,9 @@ class _Reader(ProblemReader):
             out.append(Formation(name=fname, spec=dict(entry)))
         return out
 
-    def opponents(self, data: Any, formations: list[str], backend: str) -> list[Opponent]:
+    def opponents(
+        self, data: Any, formations: list[str], backend: Backend | None
+    ) -> list[Opponent]:
         key: KeyPath = ("opponents",)
         if not isinstance(data, list) or not data:
             self.problem(key, "expected a non-empty list of opponents ({name, cluster, ...})")
@@ -323,7 +327,7 @@ class _Reader(ProblemReader):
                 self.problem(("opponents", i), problem)
 
     def true_rates(
-        self, entry: dict[str, Any], at: KeyPath, formations: list[str], backend: str
+        self, entry: dict[str, Any], at: KeyPath, formations: list[str], backend: Backend | None
     ) -> dict[str, float]:
         rates = self.mapping(entry.get("true_rates"), (*at, "true_rates"))
         out: dict[str, float] = {}
@@ -340,7 +344,7 @@ class _Reader(ProblemReader):
                 )
             else:
                 out[fname] = float(rate)
-        if backend == "synthetic":
+        if backend == Backend.SYNTHETIC:
             for fname in formations:
                 if fname not in out and fname in formations and "true_rates" in entry:
                     self.problem((*at, "true_rates"), f"missing the rate of formation {fname!r}")
@@ -422,29 +426,33 @@ class _Reader(ProblemReader):
         seed_policy = SeedPolicy(policy) if policy in SEED_POLICIES else SeedPolicy.PER_JOB
         return GamesSettings(corners, tuple(success), seed_policy, retry)
 
-    def backend(self, data: Any) -> tuple[str, dict[str, Any]]:
+    def backend(self, data: Any) -> tuple[Backend | None, dict[str, Any]]:
+        """The backend's name (None, with a problem, for an unknown one) and params."""
         key: KeyPath = ("backend",)
         if isinstance(data, str):
             data = {"name": data}
         entry = self.mapping(data, key)
         self.unknown_keys(entry, {"name", "params"}, key)
-        name = self.typed(entry, "name", str, "synthetic", key)
+        name = self.typed(entry, "name", str, Backend.SYNTHETIC, key)
         if name not in BACKENDS:
             self.problem((*key, "name"), f"expected one of {', '.join(BACKENDS)}, got {name!r}")
         params = self.mapping(entry.get("params"), (*key, "params"))
         self.few_enough_keys(params, (*key, "params"))
-        return name, dict(params)
+        return (Backend(name) if name in BACKENDS else None), dict(params)
 
     def bus(self, data: Any) -> BusSettings:
         key: KeyPath = ("bus",)
         entry = self.mapping(data, key)
         self.unknown_keys(entry, BUS_KEYS, key)
-        mode = self.typed(entry, "mode", str, "router", key)
-        if mode not in BUS_MODES:
-            self.problem((*key, "mode"), f"expected one of {', '.join(BUS_MODES)}, got {mode!r}")
-        listen = self.endpoints(entry, "listen", [DEFAULT_ENDPOINT] if mode == "router" else [])
+        name = self.typed(entry, "mode", str, BusMode.ROUTER, key)
+        if name not in BUS_MODES:
+            self.problem((*key, "mode"), f"expected one of {', '.join(BUS_MODES)}, got {name!r}")
+        mode = BusMode(name) if name in BUS_MODES else BusMode.ROUTER
+        listen = self.endpoints(
+            entry, "listen", [DEFAULT_ENDPOINT] if mode == BusMode.ROUTER else []
+        )
         connect = self.endpoints(entry, "connect", [])
-        if mode == "client" and not connect:
+        if mode == BusMode.CLIENT and not connect:
             self.problem((*key, "connect"), "mode client needs at least one router endpoint")
         lease_ms = self.typed(entry, "lease_ms", int, None, key)
         job_lease = float(self.typed(entry, "job_lease_s", (int, float), DEFAULT_JOB_LEASE_S, key))

@@ -33,9 +33,27 @@ class SeedPolicy(StrEnum):
     """Every game the campaign's seed."""
 
 
+class BusMode(StrEnum):
+    """How a process joins the bus (Zenoh's modes that the farm uses)."""
+
+    ROUTER = "router"
+    """Listens on endpoints; others connect to it (the coordinator, by default)."""
+    CLIENT = "client"
+    """Connects to one or more routers."""
+
+
+class Backend(StrEnum):
+    """What plays a campaign's games."""
+
+    SYNTHETIC = "synthetic"
+    """Draws each corner kick from the formation's given rate against the opponent."""
+    RCSS = "rcss"
+    """Real games: rcssserver, the two teams and the trainer (worker/rcss/)."""
+
+
 SEED_POLICIES = tuple(SeedPolicy)
-BUS_MODES = ("router", "client")
-BACKENDS = ("synthetic", "rcss")
+BUS_MODES = tuple(BusMode)
+BACKENDS = tuple(Backend)
 
 TOP_KEYS = {
     "campaign",
@@ -113,7 +131,7 @@ class GamesSettings:
 
 @dataclass(frozen=True)
 class BusSettings:
-    mode: str = "router"
+    mode: BusMode = BusMode.ROUTER
     listen: tuple[str, ...] = (DEFAULT_ENDPOINT,)
     connect: tuple[str, ...] = ()
     lease_ms: int | None = None
@@ -132,7 +150,7 @@ class Campaign:
     opponents: tuple[Opponent, ...]
     decision: DecisionPolicy
     games: GamesSettings
-    backend: str
+    backend: Backend
     backend_params: dict[str, Any]
     bus: BusSettings
     store_path: Path

@@ -47,11 +47,13 @@ from cornerfarm.common.stats.odds import odds_codes, odds_threshold
 from cornerfarm.common.stats.policy import (
     CheckOrder,
     DecisionPolicy,
+    Goal,
     Rule,
     Threshold,
     TieBreak,
     check_rope,
     choice,
+    wrong_pairs,
 )
 
 
@@ -233,11 +235,17 @@ def mixture_cost(n: ArrayLike, k: ArrayLike) -> NDArray[np.float64]:
 
 
 def glr_threshold_proven(
-    n1: ArrayLike, k1: ArrayLike, n2: ArrayLike, k2: ArrayLike, delta: float, formations: int
+    n1: ArrayLike,
+    k1: ArrayLike,
+    n2: ArrayLike,
+    k2: ArrayLike,
+    delta: float,
+    formations: int,
+    goal: Goal = Goal.RANKING,
 ) -> NDArray[np.float64]:
-    """beta = log(K(K-1) / (2 delta)) + c(n1, k1) + c(n2, k2), K = `formations`, c the
-    `mixture_cost` (at most log(n + 1): the threshold is at most
-    log(K(K-1) / (2 delta)) + log(n1 + 1) + log(n2 + 1)).
+    """beta = log(U / delta) + c(n1, k1) + c(n2, k2), U = `policy.wrong_pairs(K, goal)`
+    (K(K-1)/2 for goal ranking, K - 1 for goal best), c the `mixture_cost` (at most
+    log(n + 1): the threshold is at most log(U / delta) + log(n1 + 1) + log(n2 + 1)).
 
     Theorem. Let a cluster's K formations have success rates mu_1..mu_K, each corner kick
     of formation a an independent Bernoulli(mu_a) draw, the formation of each kick chosen
@@ -245,8 +253,9 @@ def glr_threshold_proven(
     counted in an order that does not depend on what they scored: with games in flight, a
     game whose length depends on its corners can fold earlier because of them, which this
     proof does not cover and the odds rule's does). If a pair (i, j)
-    is decided "i better" only when Z_ij > beta, then with probability at least 1 - delta
-    no decision of the cluster, at any time, is wrong.
+    is decided "i better" only when Z_ij > beta, then with probability at least 1 - delta:
+    (goal ranking) no decision of the cluster, at any time, is wrong; (goal best) the
+    named formation has the highest rate.
 
     Proof. (1) For one formation with true rate mu, after n kicks with k successes, let
     M_n(mu) = integral over q in [0, 1] of q^k (1 - q)^(n - k) / (mu^k (1 - mu)^(n - k)) dq:
@@ -260,22 +269,23 @@ def glr_threshold_proven(
     (3) If mu_i <= mu_j, the pair (mu_i, mu_j) is one of the alternatives over which Z_ij
     takes its infimum (Z_ij = inf over l_i <= l_j of N_i d(p_i, l_i) + N_j d(p_j, l_j),
     reached at the pooled rate), so Z_ij <= N_i d(p_i, mu_i) + N_j d(p_j, mu_j) =
-    log(M^i M^j) + c_i + c_j. A wrong "i better" therefore needs
-    M^i M^j > K(K - 1) / (2 delta) at some time; by Ville's inequality (Ville 1939:
-    P(sup_t M_t >= c) <= 1/c for a non-negative martingale of mean 1) that has
-    probability at most 2 delta / (K(K - 1)). (4) A union bound over the K(K - 1)/2 pairs
-    (either direction of a pair is the same event) gives delta. Decisions implied
-    through others (A > B and B > C) are right whenever the direct ones are.
+    log(M^i M^j) + c_i + c_j. A wrong "i better" therefore needs M^i M^j > U / delta at
+    some time; by Ville's inequality (Ville 1939: P(sup_t M_t >= c) <= 1/c for a
+    non-negative martingale of mean 1) that has probability at most delta / U.
+    (4) goal ranking: a union bound over the U = K(K - 1)/2 pairs (either direction of
+    a pair is the same event) gives delta. Decisions implied through others (A > B and
+    B > C) are right whenever the direct ones are. goal best: fix a best formation b;
+    the named formation is wrong only if b was retired, which needs "j better than b"
+    for some j, with mu_j <= mu_b: U = K - 1 tests, each wrong with probability at most
+    delta / U.
 
     The mixture argument is the method of mixtures of Robbins (1970), as used for
     sequential tests by Kaufmann & Koolen (2021), "Mixture martingales revisited with
     applications to sequential tests and confidence intervals", JMLR 22(246).
     """
     _check_delta(delta)
-    if formations < 2:
-        raise InvalidInputError(f"a comparison needs at least 2 formations, got {formations}")
-    pairs = formations * (formations - 1) / 2.0
-    return np.log(pairs / delta) + mixture_cost(n1, k1) + mixture_cost(n2, k2)
+    union = wrong_pairs(formations, goal)
+    return np.log(union / delta) + mixture_cost(n1, k1) + mixture_cost(n2, k2)
 
 
 def glr_threshold(
@@ -290,7 +300,7 @@ def glr_threshold(
     """The policy's GLR threshold for pairs of counts, t kicks in the cluster."""
     if policy.threshold == Threshold.HEURISTIC:
         return glr_threshold_heuristic(t, policy.delta)
-    return glr_threshold_proven(n1, k1, n2, k2, policy.delta, formations)
+    return glr_threshold_proven(n1, k1, n2, k2, policy.delta, formations, policy.goal)
 
 
 def glr_codes(

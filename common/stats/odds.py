@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import special
 
 from cornerfarm.common.errors import InvalidInputError
-from cornerfarm.common.stats.policy import Goal
+from cornerfarm.common.stats.policy import Goal, wrong_pairs
 
 LOG_ODDS_GRID = np.exp(np.linspace(math.log(0.05), math.log(4.0), 64))
 """|log odds ratio| of the mixture's alternatives, log-spaced 0.05-4 (each weighs 1/64).
@@ -52,22 +52,8 @@ Floats = NDArray[np.float64]
 Ints = NDArray[np.int64]
 
 
-def wrong_pairs(formations: int, goal: Goal) -> int:
-    """How many one-sided tests can make a cluster's answer wrong (the union bound's U).
-
-    goal ranking: a wrong order is a test firing on a pair of different rates: K(K-1)/2.
-    goal best: only a test of a worse formation against one of the best formations (the
-    proof is `odds_threshold`'s): at most m (K - m) for m best ones, so floor(K^2 / 4).
-    """
-    if formations < 2:
-        raise InvalidInputError(f"a comparison needs at least 2 formations, got {formations}")
-    if goal == Goal.RANKING:
-        return formations * (formations - 1) // 2
-    return formations * formations // 4
-
-
 def odds_threshold(delta: float, formations: int, goal: Goal) -> float:
-    """log(U / delta): the log evidence that decides a pair, U = `wrong_pairs`.
+    """log(U / delta): the log evidence that decides a pair, U = `policy.wrong_pairs`.
 
     Theorem. Let a cluster's formations have rates mu_1..mu_K; given its corner kicks n
     and everything before it was issued, let each game of formation a have its successes
@@ -97,11 +83,11 @@ def odds_threshold(delta: float, formations: int, goal: Goal) -> float:
     E+_J only for J up to the first game not yet folded, so whatever it looks at, and
     when, a wrong "a better" needs that event. (5) goal ranking: a union bound over the
     K(K-1)/2 pairs with different rates (only one side of each can be wrong; pairs of
-    equal rates may be ordered either way). goal best: say the named formation is not
-    among the m best. Every best one was retired; the last of them to be retired was
-    decided worse than a formation still playing then, which is not a best one: a wrong
-    test between a best and a worse formation fired. There are m (K - m) <= floor(K^2/4)
-    such tests; a union bound gives delta.
+    equal rates may be ordered either way). goal best: fix a best formation b (by the
+    true rates). If the named formation's rate is not the highest, b was retired, so a
+    test "j better than b" fired for some j != b; mu_j <= mu_b, so that test's null
+    (theta <= 0, equality included) holds. There are K - 1 such tests; a union bound
+    gives delta.
     """
     if not 0.0 < delta < 1.0:
         raise InvalidInputError(f"delta must be strictly between 0 and 1, got {delta!r}")

@@ -30,10 +30,10 @@ class Threshold(StrEnum):
     """rule glr: how much evidence Z decides a pair (see `compare`)."""
 
     PROVEN = "proven"
-    """log(K(K-1) / (2 delta)) + c(n1, k1) + c(n2, k2), c(n, k) <= log(n + 1): every
-    decision of a cluster of K formations is right with probability at least 1 - delta,
-    whatever the allocation and whenever the comparisons are looked at
-    (`compare.glr_threshold_proven` gives the proof)."""
+    """log(U / delta) + c(n1, k1) + c(n2, k2), c(n, k) <= log(n + 1), U = `wrong_pairs`:
+    the cluster's answer (goal best: its best formation; goal ranking: every decision)
+    is right with probability at least 1 - delta, whatever the allocation and whenever
+    the comparisons are looked at (`compare.glr_threshold_proven` gives the proof)."""
     HEURISTIC = "heuristic"
     """log((1 + log t) / delta): Garivier & Kaufmann's (2016) recommendation from their
     experiments. A heuristic: it has no proof, and no term for the number of formations."""
@@ -100,6 +100,23 @@ DEFAULT_MAX_GAMES = 3000
 """Per-cluster budget in games; at the budget the ranking by posterior mean is reported."""
 DEFAULT_TOP_TWO_BETA = 0.5
 """Top-Two: probability of playing the posterior leader (Russo 2016)."""
+
+
+def wrong_pairs(formations: int, goal: Goal) -> int:
+    """U: how many one-sided tests can make a cluster's answer wrong (the union bound).
+
+    Both proven rules (`odds.odds_threshold`, `compare.glr_threshold_proven`) decide each
+    pair at delta / U. goal ranking: a wrong order needs a test firing on a pair of
+    different rates, K(K - 1) / 2 pairs. goal best: fix one best formation b (by the true
+    rates). The named formation is wrong only if b was retired, which needs a test "j
+    better than b" to fire for some other j; mu_j <= mu_b, so each of these K - 1 tests
+    is one whose null holds, and fires with probability at most delta / U.
+    """
+    if formations < 2:
+        raise InvalidInputError(f"a comparison needs at least 2 formations, got {formations}")
+    if goal == Goal.RANKING:
+        return formations * (formations - 1) // 2
+    return formations - 1
 
 
 def choice(kind: type[E], name: str, value: object) -> E:

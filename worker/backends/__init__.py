@@ -8,12 +8,13 @@ from __future__ import annotations
 
 import importlib
 
+from cornerfarm.common.campaign.model import Backend
 from cornerfarm.common.errors import BackendError
 from cornerfarm.worker.backends.base import GameBackend, GameOutcome
 
-BACKENDS: dict[str, str] = {
-    "synthetic": "cornerfarm.worker.backends.synthetic:SyntheticBackend",
-    "rcss": "cornerfarm.worker.rcss.backend:RcssBackend",
+BACKENDS: dict[Backend, str] = {
+    Backend.SYNTHETIC: "cornerfarm.worker.backends.synthetic:SyntheticBackend",
+    Backend.RCSS: "cornerfarm.worker.rcss.backend:RcssBackend",
 }
 
 

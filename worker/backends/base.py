@@ -11,6 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
+from cornerfarm.common.campaign.model import Backend
 from cornerfarm.common.messages import Job
 
 
@@ -29,7 +30,7 @@ class GameOutcome:
 class GameBackend(Protocol):
     """A way to play corner-kick-only games."""
 
-    name: str
+    name: Backend
 
     def version(self) -> str:
         """The version of what actually plays (e.g. rcssserver's), for provenance."""

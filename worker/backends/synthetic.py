@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from cornerfarm.common import __version__
+from cornerfarm.common.campaign.model import Backend
 from cornerfarm.common.campaign.outcomes import SYNTHETIC_FAILURES
 from cornerfarm.common.errors import BackendError, GameFailedError
 from cornerfarm.common.messages import Job
@@ -22,7 +23,7 @@ from cornerfarm.worker.backends.base import GameOutcome
 class SyntheticBackend:
     """Binomial(corner_kicks, true_rate) successes, after an optional simulated duration."""
 
-    name = "synthetic"
+    name = Backend.SYNTHETIC
 
     def version(self) -> str:
         return f"cornerfarm-synthetic {__version__}"

@@ -18,6 +18,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
+from cornerfarm.common.campaign.model import Backend
 from cornerfarm.common.errors import BackendError, ConfigError, InvalidInputError
 from cornerfarm.common.messages import Job
 from cornerfarm.worker.backends.base import GameOutcome
@@ -33,7 +34,7 @@ from cornerfarm.worker.rcss.teams import PLACEHOLDERS, expand, program_problem
 class RcssBackend:
     """Corner-kick-only games on a real rcssserver (see settings.py for the keys)."""
 
-    name = "rcss"
+    name = Backend.RCSS
 
     def __init__(self) -> None:
         self._versions: dict[str, str] = {}
