@@ -35,8 +35,9 @@ class Event(StrEnum):
 
     @property
     def own_savepoints(self) -> bool:
-        """Writes only through `_accept`, which holds each result in a savepoint."""
-        return self in (Event.JOBS, Event.RESULTS)
+        """Needs no savepoint around it: it writes only through `_accept`, which holds
+        each result in a savepoint, or it writes nothing (a table or progress query)."""
+        return self in (Event.JOBS, Event.RESULTS, Event.TABLE, Event.PROGRESS)
 
 
 _QUERIES = frozenset({Event.JOBS, Event.RESULTS, Event.TABLE, Event.PROGRESS})

@@ -95,6 +95,8 @@ class CoordinatorNode(Outbound):
         self.announced = False
         self.told_finished: set[str] = set()
         self.last_progress: list[tuple[str, dict[str, Any]]] = []
+        self.batch_answers: dict[str, Any] = {}
+        """Table and progress bodies of this batch of events (see `Outbound._once`)."""
         self.ready = threading.Event()
         self.desk: SelectorDesk | None = None
 
@@ -188,6 +190,7 @@ class CoordinatorNode(Outbound):
         while not self.stop_event.is_set():
             batch = self._next_batch()
             now = self.options.clock()
+            self.batch_answers = {}
             replies: list[Callable[[], None]] = []
             with self.store.transaction():
                 for kind, payload in batch:
@@ -313,7 +316,7 @@ class CoordinatorNode(Outbound):
                 self.engine.replan_all(now)
             return []
         if kind == Event.TABLE:
-            return [self._reply_json(payload, self.keys.table, self.table_payload())]
+            return [self._table_reply(payload)]
         if kind == Event.PROGRESS:
             return [self._progress_reply(payload, now)]
         if kind == Event.SELECT_REFUSED:

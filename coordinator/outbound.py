@@ -8,6 +8,7 @@ refuses (a querier gone, a session closing) is logged, never raised into the loo
 
 from __future__ import annotations
 
+import contextlib
 import json
 import logging
 from collections.abc import Callable
@@ -21,7 +22,7 @@ from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.common.keys import Keys
 from cornerfarm.coordinator import progress
 from cornerfarm.coordinator.engine import Engine
-from cornerfarm.coordinator.replies import reply
+from cornerfarm.coordinator.replies import reply, reply_error
 from cornerfarm.coordinator.store import Store
 
 log = logging.getLogger("cornerfarm.coordinator.node")
@@ -36,6 +37,7 @@ class Outbound:
     keys: Keys
     options: Any
     last_progress: list[tuple[str, dict[str, Any]]]
+    batch_answers: dict[str, Any]
 
     def table_payload(self) -> dict[str, Any]:
         from cornerfarm.coordinator.table import association_table
@@ -70,23 +72,52 @@ class Outbound:
             log.info("coordinator: stop-games not published: %s", exc)
 
     def _progress_reply(self, query: zenoh.Query, now: float) -> Callable[[], None]:
-        selector = str(query.key_expr)
-        items = [
-            (k, b)
-            for k, b in self.progress_items(now)
-            if zenoh.KeyExpr(k).intersects(zenoh.KeyExpr(selector))
-        ]
+        asked = str(query.key_expr)
+
+        def matching() -> list[tuple[str, str]]:
+            wanted = zenoh.KeyExpr(asked)
+            bodies = self._once("progress", lambda: self._progress_bodies(now))
+            return [(k, b) for k, b in bodies if zenoh.KeyExpr(k).intersects(wanted)]
 
         def send() -> None:
             try:
-                for key, body in items:
-                    query.reply(key, json.dumps(body), encoding=JSON)
+                for key, body in self._once(f"progress {asked}", matching):
+                    query.reply(key, body, encoding=JSON)
             except zenoh.ZError as exc:  # the querier is gone
                 log.info("coordinator: progress reply not delivered: %s", exc)
             finally:
                 query.drop()
 
-        return send
+        return self._guarded(query, send)
 
-    def _reply_json(self, query: zenoh.Query, key: str, body: Any) -> Callable[[], None]:
-        return lambda: reply(query, key, json.dumps(body), JSON)
+    def _table_reply(self, query: zenoh.Query) -> Callable[[], None]:
+        def send() -> None:
+            body = self._once("table", lambda: json.dumps(self.table_payload()))
+            reply(query, self.keys.table, body, JSON)
+
+        return self._guarded(query, send)
+
+    def _progress_bodies(self, now: float) -> list[tuple[str, str]]:
+        return [(key, json.dumps(body)) for key, body in self.progress_items(now)]
+
+    def _once(self, name: str, compute: Callable[[], Any]) -> Any:
+        """`compute()` at most once per batch of events: a batch's table or progress
+        queries, however many, cost one computation (`batch_answers` is emptied at
+        each batch)."""
+        if name not in self.batch_answers:
+            self.batch_answers[name] = compute()
+        return self.batch_answers[name]
+
+    def _guarded(self, query: zenoh.Query, send: Callable[[], None]) -> Callable[[], None]:
+        """`send`, run after the batch's commit: whatever it raises is logged and answered
+        with an error, never raised into the loop."""
+
+        def run() -> None:
+            try:
+                send()
+            except Exception as exc:
+                log.exception("coordinator: could not answer a query on %s", query.key_expr)
+                with contextlib.suppress(Exception):  # it may have been answered already
+                    reply_error(query, f"could not be answered: {type(exc).__name__}: {exc}")
+
+        return run
