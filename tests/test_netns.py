@@ -377,6 +377,29 @@ def table_rows(db: Path) -> list[tuple]:
 
 LOAD_WORKERS = 64
 LOAD_S = 20.0
+DRAIN_S = 60.0
+
+
+def _drained(workers: list[subprocess.Popen[bytes]], tmp: Path, within: float) -> list[int]:
+    """The exit codes of SIGTERMed load workers, or a failure naming those still up
+    `within` seconds later with the end of each one's log and the coordinator's."""
+    deadline = time.monotonic() + within
+    for w in workers:
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            w.wait(timeout=max(0.0, deadline - time.monotonic()))
+    stuck = [f"load{i:02d}" for i, w in enumerate(workers) if w.poll() is None]
+    if stuck:
+        tails = "\n".join(
+            f"--- {name}\n" + "\n".join((tmp / f"{name}.log").read_text().splitlines()[-15:])
+            for name in [*stuck[:4], "coordinator"]
+        )
+        for w in workers:
+            if w.poll() is None:
+                os.killpg(w.pid, signal.SIGKILL)
+        pytest.fail(
+            f"{len(stuck)} workers still draining {within:.0f} s after SIGTERM: {stuck}\n{tails}"
+        )
+    return [int(w.returncode) for w in workers]
 
 
 def test_load_64_workers_nothing_lost_nothing_doubled(lab, tmp_path: Path) -> None:
@@ -413,7 +436,7 @@ def test_load_64_workers_nothing_lost_nothing_doubled(lab, tmp_path: Path) -> No
     assert coordinator.poll() is None, logs(tmp_path)
     for w in workers:
         os.killpg(w.pid, signal.SIGTERM)
-    codes = [w.wait(timeout=60) for w in workers]
+    codes = _drained(workers, tmp_path, DRAIN_S)  # about 3.5 s when all goes well
     assert codes == [0] * LOAD_WORKERS, logs(tmp_path)
     elapsed = time.monotonic() - started
     folded_under_load = db_value(db, "SELECT COUNT(*) FROM ledger") - folded_at_start
