@@ -60,6 +60,7 @@ class Engine(Leases):
         self.fold_times: deque[float] = deque()
         self.rejected = store.rejection_count()
         self.reissued = store.reissue_count()
+        self.held_over: set[tuple[str, int]] = set()  # `Leases.resume_leases`
         """Re-issued games, counted on from what the database says (restarts included)."""
         self.associations: dict[str, Association] = {r.cluster: r for r in store.association()}
         """Decided clusters: sticky, whatever later games do to the posteriors."""

@@ -2,7 +2,8 @@
 
 The same names count refused messages (the store's rejections, by key), so an event and
 the refusals it causes read alike in the progress and the database. Selector queries
-are answered on their own thread (`selector_desk`); only their refusals come here.
+are answered on their own thread (`selector_desk`); the state thread counts their
+refusals at each batch.
 """
 
 from __future__ import annotations
@@ -22,9 +23,7 @@ class Event(StrEnum):
     TABLE = "table"
     PROGRESS = "progress"
     SELECT = "select"
-    """The key Selector refusals are counted under."""
-    SELECT_REFUSED = "select-refused"
-    """A Selector query refused on the Selector's thread: its reason, to be counted."""
+    """The key Selector refusals are counted under (the desk's, taken each batch)."""
     WAKE = "wake"
     """Nothing to apply: the loop is woken to see that it should stop."""
 
@@ -36,8 +35,9 @@ class Event(StrEnum):
     @property
     def own_savepoints(self) -> bool:
         """Needs no savepoint around it: it writes only through `_accept`, which holds
-        each result in a savepoint, or it writes nothing (a table or progress query)."""
-        return self in (Event.JOBS, Event.RESULTS, Event.TABLE, Event.PROGRESS)
+        each result in a savepoint, or it writes nothing (a table or progress query, a
+        wake-up)."""
+        return self in (Event.JOBS, Event.RESULTS, Event.TABLE, Event.PROGRESS, Event.WAKE)
 
 
 _QUERIES = frozenset({Event.JOBS, Event.RESULTS, Event.TABLE, Event.PROGRESS})

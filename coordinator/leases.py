@@ -32,6 +32,8 @@ class Leases:
     associations: dict[str, Association]
     dirty: set[str]
     reissued: int
+    held_over: set[tuple[str, int]]
+    """(job_id, attempt) of the leases a previous run left: the startup grace's concern."""
     reject: Callable[[str, str, float], None]
     _unforgettable: Callable[[], set[str]]
 
@@ -81,7 +83,8 @@ class Leases:
 
     def resume_leases(self, now: float) -> int:
         """Give the leases a previous run left a full term from `now` (its clock is not
-        this run's: see `coordinator/clock.py`)."""
+        this run's: see `coordinator/clock.py`), and remember them (`held_over`)."""
+        self.held_over = {(j.job_id, j.attempt) for j in self.store.jobs(JobState.LEASED)}
         return self.store.extend_leases(now + self.campaign.bus.job_lease_s)
 
     def worker_lost(self, worker: str, now: float) -> list[str]:
@@ -97,10 +100,14 @@ class Leases:
         return lost
 
     def expire_leases(self, now: float, alive: set[str] | None = None) -> list[str]:
-        """Re-issue leased jobs whose lease ran out (or whose worker is not alive)."""
+        """Re-issue leased jobs whose lease ran out; with `alive` (the startup grace), also
+        those held over from the previous run whose worker has not come back. A lease of
+        this run stands until it runs out or its worker's token goes: a worker whose token
+        reaches the coordinator after its first job request keeps its games."""
         expired = []
         for job in self.store.jobs(JobState.LEASED):
-            gone = alive is not None and job.worker not in alive
+            held_over = (job.job_id, job.attempt) in self.held_over
+            gone = alive is not None and held_over and job.worker not in alive
             if gone or (job.lease_expires is not None and job.lease_expires < now):
                 self._release(job, "lease expired", now)
                 expired.append(job.job_id)

@@ -7,6 +7,7 @@ commits (durable), and only then replies: an Ack always follows a durable fold.
 
 from __future__ import annotations
 
+import functools
 import logging
 import queue
 import threading
@@ -38,12 +39,14 @@ TICK_S = 0.25
 DIRTY_TICK_S = 0.01
 PROGRESS_EVERY_S = 1.0
 STARTUP_GRACE_S = 3.0
-"""After a restart, jobs leased to workers that have not reappeared by then are re-issued."""
+"""After a restart, jobs the previous run leased to workers that have not reappeared by
+then are re-issued."""
 FINISH_GRACE_S = 30.0
 """Once every cluster is finished, wait this long at most for leased games to report."""
 FINISHED_LINGER_S = 2 * LONG_POLL_S + 3.0
 """After the end, keep answering "finished" this long so workers waiting for it hear it."""
 MAX_BATCH = 512
+WAKE = (Event.WAKE, None)
 MAX_ALIVE = 4096
 """Liveliness tokens followed at most; more are refused (and counted)."""
 MAX_RENEWAL_BYTES = 64 * 1024
@@ -127,12 +130,9 @@ class CoordinatorNode(Outbound):
         assert self.desk is not None  # declared only with it
         self.desk.submit(query)
 
-    def _select_refused(self, reason: str) -> None:
-        self.events.put((Event.SELECT_REFUSED, reason))
-
     def stop(self) -> None:
         self.stop_event.set()
-        self.events.put((Event.WAKE, None))
+        self.events.put(WAKE)
 
     # -- main loop ---------------------------------------------------------------------
     def run(self) -> int:
@@ -158,7 +158,7 @@ class CoordinatorNode(Outbound):
             ]
             if self.options.selector is not None:
                 self.desk = SelectorDesk(
-                    self.options.selector, self.keys.select, self._select_refused
+                    self.options.selector, self.keys.select, wake=lambda: self.events.put(WAKE)
                 )
                 entities.append(session.declare_queryable(self.keys.select, self._on_select))
             self.session = session
@@ -179,7 +179,10 @@ class CoordinatorNode(Outbound):
                 if self.desk is not None:
                     self.desk.close()
                 with self.store.transaction():  # the refusals counted, not yet written
+                    late = self._selector_refusals(self.options.clock())
                     self.engine.housekeeping(self.options.clock(), final=True)
+                for answer in late:
+                    answer()
         return 0
 
     def _loop(self, session: zenoh.Session) -> None:
@@ -193,6 +196,7 @@ class CoordinatorNode(Outbound):
             self.batch_answers = {}
             replies: list[Callable[[], None]] = []
             with self.store.transaction():
+                replies.extend(self._selector_refusals(now))
                 for kind, payload in batch:
                     replies.extend(self._contained(kind, payload, now))
                 self.engine.replan_dirty(now)
@@ -241,6 +245,14 @@ class CoordinatorNode(Outbound):
             except queue.Empty:
                 break
         return batch
+
+    def _selector_refusals(self, now: float) -> list[Callable[[], None]]:
+        """Count the Selector's refusals; their error replies go once that is committed."""
+        answers: list[Callable[[], None]] = []
+        for refusal in self.desk.take_refusals() if self.desk is not None else ():
+            self.engine.reject(Event.SELECT, refusal.reason, now)
+            answers.append(functools.partial(reply_error, refusal.query, refusal.answer))
+        return answers
 
     def _finished_and_drained(self, now: float) -> bool:
         """Every cluster finished, and the games still leased reported (or grace over)."""
@@ -319,9 +331,6 @@ class CoordinatorNode(Outbound):
             return [self._table_reply(payload)]
         if kind == Event.PROGRESS:
             return [self._progress_reply(payload, now)]
-        if kind == Event.SELECT_REFUSED:
-            self.engine.reject(Event.SELECT, payload, now)
-            return []
         return []
 
     def _job_request(self, query: zenoh.Query, now: float) -> list[Callable[[], None]]:

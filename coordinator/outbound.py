@@ -8,7 +8,6 @@ refuses (a querier gone, a session closing) is logged, never raised into the loo
 
 from __future__ import annotations
 
-import contextlib
 import json
 import logging
 from collections.abc import Callable
@@ -22,7 +21,7 @@ from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.common.keys import Keys
 from cornerfarm.coordinator import progress
 from cornerfarm.coordinator.engine import Engine
-from cornerfarm.coordinator.replies import reply, reply_error
+from cornerfarm.coordinator.replies import reply
 from cornerfarm.coordinator.store import Store
 
 log = logging.getLogger("cornerfarm.coordinator.node")
@@ -79,45 +78,44 @@ class Outbound:
             bodies = self._once("progress", lambda: self._progress_bodies(now))
             return [(k, b) for k, b in bodies if zenoh.KeyExpr(k).intersects(wanted)]
 
+        items = self._once(f"progress {asked}", matching)
+
         def send() -> None:
             try:
-                for key, body in self._once(f"progress {asked}", matching):
+                for key, body in items:
                     query.reply(key, body, encoding=JSON)
             except zenoh.ZError as exc:  # the querier is gone
                 log.info("coordinator: progress reply not delivered: %s", exc)
             finally:
                 query.drop()
 
-        return self._guarded(query, send)
+        return send
 
     def _table_reply(self, query: zenoh.Query) -> Callable[[], None]:
-        def send() -> None:
-            body = self._once("table", lambda: json.dumps(self.table_payload()))
-            reply(query, self.keys.table, body, JSON)
-
-        return self._guarded(query, send)
+        body = self._once("table", lambda: json.dumps(self.table_payload()))
+        return lambda: reply(query, self.keys.table, body, JSON)
 
     def _progress_bodies(self, now: float) -> list[tuple[str, str]]:
         return [(key, json.dumps(body)) for key, body in self.progress_items(now)]
 
     def _once(self, name: str, compute: Callable[[], Any]) -> Any:
         """`compute()` at most once per batch of events: a batch's table or progress
-        queries, however many, cost one computation (`batch_answers` is emptied at
-        each batch)."""
+        queries, however many, cost one computation (`batch_answers` is emptied at each
+        batch). One that raised raises again for each query of the batch, each then
+        refused and counted by the event's containment, without computing again."""
         if name not in self.batch_answers:
-            self.batch_answers[name] = compute()
-        return self.batch_answers[name]
-
-    def _guarded(self, query: zenoh.Query, send: Callable[[], None]) -> Callable[[], None]:
-        """`send`, run after the batch's commit: whatever it raises is logged and answered
-        with an error, never raised into the loop."""
-
-        def run() -> None:
             try:
-                send()
+                self.batch_answers[name] = compute()
             except Exception as exc:
-                log.exception("coordinator: could not answer a query on %s", query.key_expr)
-                with contextlib.suppress(Exception):  # it may have been answered already
-                    reply_error(query, f"could not be answered: {type(exc).__name__}: {exc}")
+                self.batch_answers[name] = _Failed(exc)
+        value = self.batch_answers[name]
+        if isinstance(value, _Failed):
+            raise value.error
+        return value
 
-        return run
+
+class _Failed:
+    """A computation of this batch that raised (see `Outbound._once`)."""
+
+    def __init__(self, error: Exception) -> None:
+        self.error = error

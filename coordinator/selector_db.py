@@ -60,7 +60,9 @@ class SelectorData:
 
 
 def read_db(db_path: str | Path) -> SelectorData:
-    """Read the four tables the Selector uses, with SQLite opened read-only."""
+    """Read the tables the Selector uses, with SQLite opened read-only, in one read
+    transaction: a coordinator folding meanwhile commits either before or after it,
+    so the posteriors and the ledger always agree."""
     path = Path(db_path)
     if not path.is_file():
         raise StoreError(f"{path}: no such campaign database")
@@ -69,6 +71,7 @@ def read_db(db_path: str | Path) -> SelectorData:
     except sqlite3.Error as exc:
         raise StoreError(f"{path}: cannot open the campaign database: {exc}") from exc
     try:
+        connection.execute("BEGIN")  # one snapshot of every table (WAL)
         return _read_tables(connection, path)
     except sqlite3.Error as exc:
         raise StoreError(f"{path}: not a campaign database the Selector can read: {exc}") from exc

@@ -1,11 +1,13 @@
 """The Selector's answers, on a thread of their own: a flood of queries never holds a fold.
 
-One answer reads the campaign's database (its own read-only connection: the store's WAL
-lets it read while the state thread writes) and places the team; with 1,000 corners that
-takes about 80 ms. On the state thread, 128 such queries held every result, lease and
-progress answer for 9.6 s. Here queries wait in a queue of at most MAX_WAITING; one that
-does not fit is refused at once ("busy": ask again) and counted, like every refusal,
-by the state thread that writes the store (`refused`).
+One answer reads the campaign's database (its own read-only connection and read
+transaction: the store's WAL lets it read while the state thread writes) and places the
+team; with 1,000 corners that takes about 80 ms. When they were answered on the state
+thread, 128 such queries held every result, lease and progress answer for 9.6 s. Here
+queries wait in a queue of at most MAX_WAITING. A query refused (one that does not fit,
+"busy", or one that does not decode, or that the Selector cannot place) is handed to
+the state thread, which counts it, like every refusal, and answers it once the count is
+committed (`take_refusals`).
 """
 
 from __future__ import annotations
@@ -16,6 +18,7 @@ import logging
 import queue
 import threading
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import zenoh
@@ -30,35 +33,76 @@ log = logging.getLogger("cornerfarm.coordinator.node")
 MAX_WAITING = 32
 """Selector queries queued at most. A match asks once per corner; 32 waiting is a flood
 or a hundred matches at once, and at 80 ms each the last waits under 3 s."""
+CLOSE_S = 5.0
+"""At the end, queued queries are answered for this long at most."""
+STOPPING = "the coordinator is stopping; ask again when it is back"
 
 Selector = Callable[[messages.SelectQuery], dict[str, Any]]
+
+
+@dataclass(frozen=True)
+class Refusal:
+    query: zenoh.Query
+    reason: str
+    """What is counted."""
+    answer: str
+    """The error reply the asker gets."""
 
 
 class SelectorDesk:
     """Answers `cornerfarm/select` queries in order, one at a time, off the state thread."""
 
-    def __init__(self, selector: Selector, key: str, refused: Callable[[str], None]) -> None:
+    def __init__(self, selector: Selector, key: str, wake: Callable[[], None]) -> None:
         self.selector = selector
         self.key = key
-        self.refused = refused
-        """Called with the reason of each refusal, from any thread; it must not block."""
+        self.wake = wake
+        """Called when a refusal waits, so that the state thread counts and answers it now."""
+        self.refusals: list[Refusal] = []
+        self.lock = threading.Lock()
         self.waiting: queue.Queue[zenoh.Query | None] = queue.Queue(maxsize=MAX_WAITING)
+        self.closed = threading.Event()
         self.thread = threading.Thread(target=self._serve, name="selector", daemon=True)
         self.thread.start()
 
     def submit(self, query: zenoh.Query) -> None:
         """Queue one query (a Zenoh callback: it returns at once)."""
+        if self.closed.is_set():
+            reply_error(query, STOPPING)
+            return
         try:
             self.waiting.put_nowait(query)
         except queue.Full:
             reason = f"busy: {MAX_WAITING} Selector queries are waiting; ask again in a moment"
-            self.refused(reason)
-            reply_error(query, reason)
+            self._refuse(query, reason, reason)
 
-    def close(self) -> None:
-        """Answer what is queued, then stop (before the session closes)."""
-        self.waiting.put(None)
-        self.thread.join()
+    def take_refusals(self) -> list[Refusal]:
+        """The queries refused since the last call: the state thread counts each, then
+        answers it with its error."""
+        with self.lock:
+            taken, self.refusals = self.refusals, []
+        return taken
+
+    def close(self, timeout: float = CLOSE_S) -> None:
+        """Answer what is queued (for `timeout` seconds at most), then stop; whatever is
+        left, or comes later, gets an error reply. Before the session closes."""
+        self.closed.set()
+        with contextlib.suppress(queue.Full):
+            self.waiting.put(None, timeout=timeout)
+        self.thread.join(timeout)
+        while True:
+            try:
+                query = self.waiting.get_nowait()
+            except queue.Empty:
+                return
+            if query is not None:
+                reply_error(query, STOPPING)
+
+    def _refuse(self, query: zenoh.Query, reason: str, answer: str) -> None:
+        with self.lock:
+            first = not self.refusals
+            self.refusals.append(Refusal(query, reason, answer))
+        if first:  # the state thread takes them all at once
+            self.wake()
 
     def _serve(self) -> None:
         while (query := self.waiting.get()) is not None:
@@ -66,9 +110,8 @@ class SelectorDesk:
                 self._answer(query)
             except Exception as exc:  # one query must never end the desk
                 log.exception("coordinator: a Selector query could not be answered")
-                self.refused(f"could not be handled: {type(exc).__name__}: {exc}"[:500])
-                with contextlib.suppress(Exception):  # it may have been answered already
-                    reply_error(query, "the Selector failed on this query; see its log")
+                reason = f"could not be handled: {type(exc).__name__}: {exc}"[:500]
+                self._refuse(query, reason, "the Selector failed on this query; see its log")
 
     def _answer(self, query: zenoh.Query) -> None:
         body = payload_of(query)
@@ -77,14 +120,12 @@ class SelectorDesk:
         try:
             asked = messages.decode_select(body)
         except DecodeError as exc:
-            self.refused(str(exc))
-            reply_error(query, f"rejected: {exc}")
+            self._refuse(query, str(exc), f"rejected: {exc}")
             return
         try:
             answer = self.selector(asked)
         except CornerfarmError as exc:  # the Selector's own errors, named and counted
             message = f"{type(exc).__name__}: {exc}"
-            self.refused(message)
-            reply_error(query, message)
+            self._refuse(query, message, message)
             return
         reply(query, self.key, json.dumps(answer), JSON)

@@ -19,6 +19,7 @@ from cornerfarm.common.stats.compare import (
     compare_paper,
     first_wins_tie,
     glr_statistic,
+    glr_threshold,
     glr_threshold_heuristic,
     glr_threshold_proven,
     interval_codes,
@@ -125,9 +126,14 @@ def test_the_proven_threshold_is_the_theorems() -> None:
     assert float(glr_threshold_proven(370, 37, 370, 37, 0.05, 4)) > float(
         glr_threshold_proven(370, 37, 370, 37, 0.05, 3)
     )
-    # goal best: the K - 1 tests against a best formation, not every pair
-    best = float(glr_threshold_proven(370, 37, 740, 111, 0.05, 5, Goal.BEST))
-    assert best == pytest.approx(expected - np.log(3 / 0.05) + np.log(4 / 0.05))
+    # goal best: the K - 1 tests against a best formation, not every pair; the policy's
+    # goal is what the deciding path passes on
+    best = expected - np.log(3 / 0.05) + np.log(4 / 0.05)
+    assert float(glr_threshold_proven(370, 37, 740, 111, 0.05, 5, Goal.BEST)) == pytest.approx(best)
+    for goal, union in ((Goal.BEST, 4), (Goal.RANKING, 10)):
+        policy = DecisionPolicy(rule="glr", goal=goal)
+        got = float(glr_threshold(policy, 370, 37, 740, 111, 1110, 5))
+        assert got == pytest.approx(expected - np.log(3 / 0.05) + np.log(union / 0.05))
 
 
 def test_step_2_of_the_proof_holds_exactly() -> None:

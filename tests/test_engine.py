@@ -96,6 +96,20 @@ def test_expired_lease_is_reissued_and_the_late_result_refused(tmp_path: Path) -
     assert engine.store.ledger()[0].worker == "fast"
 
 
+def test_the_startup_grace_takes_back_only_leases_held_over_a_restart(tmp_path: Path) -> None:
+    """At the grace's end, a lease the previous run left to a worker that has not come
+    back is re-issued; one granted in this run stands even if its worker's liveliness
+    token has not reached the coordinator yet (it may come after the first request)."""
+    engine = engine_for(tmp_path, lease_s=600.0)
+    with engine.store.transaction():
+        (old,) = engine.lease_jobs("gone", 1, ["synthetic"], 0.0)
+        assert engine.resume_leases(100.0) == 1  # the coordinator restarted
+        (new,) = engine.lease_jobs("early", 1, ["synthetic"], 101.0)
+        assert engine.expire_leases(103.0, alive=set()) == [old.job_id]
+        assert engine.store.job(new.job_id).state == "leased"
+        assert engine.accept_result(play(new, worker="early"), 104.0).status == "folded"
+
+
 def test_renewal_keeps_a_long_game_and_ignores_other_workers_jobs(tmp_path: Path) -> None:
     engine = engine_for(tmp_path, lease_s=10.0)
     with engine.store.transaction():

@@ -103,17 +103,17 @@ def test_a_best_formation_is_retired_at_most_delta_of_the_time() -> None:
     only by one of the K - 1 tests "j better than b". Five equal rates make every
     formation a best one, and every retirement such an event: each formation's share of
     retired runs must stay under delta (0.2, so that the share is large enough to tell).
-    The odds rule retires each in about 8% of runs here; proven GLR, whose threshold
-    shares the union bound, in under 1%."""
+    The odds rule retires each in 5-8% of runs here. Ville's bound is loose, so this
+    cannot tell U = K - 1 from a somewhat smaller U (at U = 2 the shares are 13-16%),
+    but without a union bound (U = 1: 26-28%) it fails. Proven GLR, which shares U,
+    retires under 1.5% even at U = 1, so it is not checked here."""
     runs, formations, delta = 400, 5, 0.2
-    shares = {}
-    for rule in ("odds", "glr"):
-        policy = DecisionPolicy(rule=rule, allocation="balanced", delta=delta)
-        rng = np.random.default_rng(5)
-        result = simulate(np.full((runs, formations), 0.2), policy, rng, 2, 700, unit=37)
-        shares[rule] = result.board.retired().mean(axis=0)
-        assert shares[rule].max() < delta, (rule, shares[rule])
-    assert shares["odds"].min() > 0.02  # it does retire: the check can fail
+    policy = DecisionPolicy(rule="odds", allocation="balanced", delta=delta)
+    rng = np.random.default_rng(5)
+    result = simulate(np.full((runs, formations), 0.2), policy, rng, 2, 700, unit=37)
+    shares = result.board.retired().mean(axis=0)
+    assert shares.max() < delta, shares
+    assert shares.min() > 0.02  # it does retire
 
 
 def test_bad_tables_are_refused_with_the_reason() -> None:

@@ -269,7 +269,7 @@ class WorkerNode(Heartbeat):
         """Why this worker will not play `job`, and whether it is not a game of its
         `--campaign`; None: it will. Else its backend is not one this worker runs."""
         if job.backend not in self.options.backends:
-            return f"backend {job.backend!r} is not one this worker runs", False
+            return f"backend {str(job.backend)!r} is not one this worker runs", False
         if self.options.campaign is not None:
             why = mismatch(self.options.campaign, job)
             if why is not None:

@@ -254,8 +254,12 @@ def glr_threshold_proven(
     game whose length depends on its corners can fold earlier because of them, which this
     proof does not cover and the odds rule's does). If a pair (i, j)
     is decided "i better" only when Z_ij > beta, then with probability at least 1 - delta:
-    (goal ranking) no decision of the cluster, at any time, is wrong; (goal best) the
-    named formation has the highest rate.
+    (goal ranking) no decision of the cluster, at any time, is wrong; (goal best) a best
+    formation, fixed in advance by the rates, is never retired, so a cluster that ends
+    decided names a formation with the highest rate. Under goal best a decision between
+    two other formations is wrong with probability at most delta / U each, with no joint
+    guarantee, and at the budget the ranking by posterior mean has none (as for the odds
+    rule: `odds.odds_threshold` says what the theorems do not say).
 
     Proof. (1) For one formation with true rate mu, after n kicks with k successes, let
     M_n(mu) = integral over q in [0, 1] of q^k (1 - q)^(n - k) / (mu^k (1 - mu)^(n - k)) dq:
@@ -275,9 +279,9 @@ def glr_threshold_proven(
     (4) goal ranking: a union bound over the U = K(K - 1)/2 pairs (either direction of
     a pair is the same event) gives delta. Decisions implied through others (A > B and
     B > C) are right whenever the direct ones are. goal best: fix a best formation b;
-    the named formation is wrong only if b was retired, which needs "j better than b"
-    for some j, with mu_j <= mu_b: U = K - 1 tests, each wrong with probability at most
-    delta / U.
+    a decided cluster names a wrong formation only if b was retired, which needs "j
+    better than b" for some j, with mu_j <= mu_b: U = K - 1 tests, each wrong with
+    probability at most delta / U.
 
     The mixture argument is the method of mixtures of Robbins (1970), as used for
     sequential tests by Kaufmann & Koolen (2021), "Mixture martingales revisited with

@@ -61,9 +61,19 @@ def odds_threshold(delta: float, formations: int, goal: Goal) -> float:
     game depend only on results folded before (and the coordinator's own randomness),
     and let no game's n, or whether it is abandoned, depend on its successes. If a pair
     (a, b) is decided "a better" only when log E+_ab >= log(U / delta), then with
-    probability at least 1 - delta: (goal best) the named formation has the highest rate;
-    (goal ranking) no decided order puts a lower rate above a higher one. Results may be
-    folded in any order.
+    probability at least 1 - delta: (goal best) a best formation b, fixed in advance by
+    the rates, is never retired, so a cluster that ends decided names a formation with
+    the highest rate; (goal ranking) no decided order puts a lower rate above a higher
+    one. Results may be folded in any order.
+
+    What it does not say. "Highest" is among the formations not blocked (a blocked
+    formation's decisions are dropped). At the budget the ranking by posterior mean is
+    named, with no such guarantee (b is then among the formations not retired). Under
+    goal best a decision between two other formations is wrong with probability at most
+    delta / U each, with no joint guarantee: goal ranking gives that. With several
+    opponents in a cluster the k-th game of every formation is against the same
+    opponent, so a table pairs games against one opponent, and the rates are per
+    opponent: the statement holds when b is best against each.
 
     Proof. (1) Each formation's games, taken in issue order, are an independent sequence
     of draws: the joint law of choices and results is the same as when each formation's
@@ -87,7 +97,8 @@ def odds_threshold(delta: float, formations: int, goal: Goal) -> float:
     true rates). If the named formation's rate is not the highest, b was retired, so a
     test "j better than b" fired for some j != b; mu_j <= mu_b, so that test's null
     (theta <= 0, equality included) holds. There are K - 1 such tests; a union bound
-    gives delta.
+    gives delta: P(b is ever retired) <= delta. A cluster is decided when exactly one
+    formation is not retired (`judge.Board.finished`), and that one is then b.
     """
     if not 0.0 < delta < 1.0:
         raise InvalidInputError(f"delta must be strictly between 0 and 1, got {delta!r}")

@@ -31,9 +31,10 @@ class Threshold(StrEnum):
 
     PROVEN = "proven"
     """log(U / delta) + c(n1, k1) + c(n2, k2), c(n, k) <= log(n + 1), U = `wrong_pairs`:
-    the cluster's answer (goal best: its best formation; goal ranking: every decision)
-    is right with probability at least 1 - delta, whatever the allocation and whenever
-    the comparisons are looked at (`compare.glr_threshold_proven` gives the proof)."""
+    a decided cluster's answer (goal best: its best formation; goal ranking: every
+    decision) is right with probability at least 1 - delta, whatever the allocation and
+    whenever the comparisons are looked at (`compare.glr_threshold_proven` gives the
+    proof; at the budget there is no such guarantee)."""
     HEURISTIC = "heuristic"
     """log((1 + log t) / delta): Garivier & Kaufmann's (2016) recommendation from their
     experiments. A heuristic: it has no proof, and no term for the number of formations."""
@@ -108,9 +109,10 @@ def wrong_pairs(formations: int, goal: Goal) -> int:
     Both proven rules (`odds.odds_threshold`, `compare.glr_threshold_proven`) decide each
     pair at delta / U. goal ranking: a wrong order needs a test firing on a pair of
     different rates, K(K - 1) / 2 pairs. goal best: fix one best formation b (by the true
-    rates). The named formation is wrong only if b was retired, which needs a test "j
-    better than b" to fire for some other j; mu_j <= mu_b, so each of these K - 1 tests
-    is one whose null holds, and fires with probability at most delta / U.
+    rates). A decided cluster names a wrong formation only if b was retired, which needs
+    a test "j better than b" to fire for some other j; mu_j <= mu_b, so each of these
+    K - 1 tests is one whose null holds, and fires with probability at most delta / U.
+    Decisions between two other formations are then not covered jointly.
     """
     if formations < 2:
         raise InvalidInputError(f"a comparison needs at least 2 formations, got {formations}")
