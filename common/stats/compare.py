@@ -97,7 +97,10 @@ class Comparison:
 
 
 def interval_codes(
-    lo: ArrayLike, hi: ArrayLike, rope: tuple[float, float], order: str = "rope-first"
+    lo: ArrayLike,
+    hi: ArrayLike,
+    rope: tuple[float, float],
+    order: CheckOrder | str = CheckOrder.ROPE_FIRST,
 ) -> Codes:
     """The paper's verdict on intervals [lo, hi] of p1 - p2, in the documented order."""
     check_rope(rope)
@@ -105,7 +108,7 @@ def interval_codes(
     lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
     equal = (lo >= rope[0]) & (hi <= rope[1])
     sign = np.where(lo >= 0.0, GREATER, np.where(hi <= 0.0, LESS, UNDECIDED))
-    if order == "rope-first":
+    if order is CheckOrder.ROPE_FIRST:
         return np.where(equal, EQUAL, sign).astype(np.int8)
     return np.where(sign != UNDECIDED, sign, np.where(equal, EQUAL, UNDECIDED)).astype(np.int8)
 
@@ -133,7 +136,7 @@ def paper_codes(
     b2: ArrayLike,
     mass: float,
     rope: tuple[float, float],
-    order: str = "rope-first",
+    order: CheckOrder | str = CheckOrder.ROPE_FIRST,
     shortcut: bool = False,
     exact: bool = False,
 ) -> Codes:
@@ -167,7 +170,7 @@ def compare_paper(
     second: BetaPosterior,
     mass: float,
     rope: tuple[float, float],
-    order: str = "rope-first",
+    order: CheckOrder | str = CheckOrder.ROPE_FIRST,
     shortcut: bool = False,
 ) -> Comparison:
     """The paper's verdict on one pair, with the interval it judged (exact)."""
