@@ -78,7 +78,10 @@ BOUNDARY_INTS = [
 ]
 ints = st.one_of(st.sampled_from(BOUNDARY_INTS), st.integers(-(2**63), 2**64 - 1))
 small_ints = st.one_of(st.sampled_from([-1, 0, 1, 2, 3, 37, 38]), st.integers(-5, 40))
-REAL_NAMES = ["A", "B", "F1", "F2", "a1", "a2", "b1", "farmtest", "goal", "captured", "synthetic"]
+REAL_NAMES = [
+    "A", "B", "F1", "F2", "a1", "a2", "b1", "farmtest", "goal", "captured", "missed", "other",
+    "synthetic",
+]  # fmt: skip
 names = st.one_of(
     st.sampled_from(REAL_NAMES),
     st.sampled_from(["", "x" * m.MAX_NAME, "x" * (m.MAX_NAME + 1), "a/b", "w*", "two words"]),
@@ -241,8 +244,9 @@ def _assert_only_possible_games(db: Path) -> None:
 
 # -- the fold path -----------------------------------------------------------------------
 def possible(n: Any, k: Any, outcomes: dict[str, Any], provenance: Any) -> bool:
-    """The oracle, written apart from the coordinator's checks: could one game of 37
-    corner kicks, success "goal", have produced these counts and this provenance?"""
+    """The oracle, written apart from the coordinator's checks: could one synthetic game
+    of 37 corner kicks, success "goal", have produced these counts and this provenance?
+    Such a game ends each corner as a goal, or else captured, missed or other."""
 
     def plain(value: Any) -> bool:
         if isinstance(value, float):
@@ -257,7 +261,7 @@ def possible(n: Any, k: Any, outcomes: dict[str, Any], provenance: Any) -> bool:
     return (
         0 <= k <= n <= CORNERS
         and all(isinstance(c, int) and c >= 0 for c in counts)
-        and all(1 <= len(name) <= m.MAX_NAME for name in outcomes)
+        and set(outcomes) <= {"goal", "captured", "missed", "other"}
         and len(outcomes) <= m.MAX_OUTCOMES
         and sum(counts) == n
         and outcomes.get("goal", 0) == k
@@ -333,9 +337,9 @@ def test_a_lease_holders_result_is_folded_exactly_when_its_counts_are_possible(
             @SETTINGS
             @given(st.one_of(counted, drawn), st.one_of(st.just({}), json_like))
             def probe(counts: dict[str, Any], provenance: Any) -> None:
-                if not held:
-                    held.append(lease_one())
-                job = held[0]
+                # Taken out first, so that a failed example cannot leave the next one a
+                # lease in an unknown state (shrinking replays examples).
+                job = held.pop() if held else lease_one()
                 body = {
                     **m.to_dict(m.result_of(job, ok=True, n=0, k=0, outcomes={}, worker="prober")),
                     **counts,
@@ -346,7 +350,6 @@ def test_a_lease_holders_result_is_folded_exactly_when_its_counts_are_possible(
                 assert coordinator.poll() is None, logs(tmp_path)
                 if expected:
                     assert ack is not None and ack.status == m.AckStatus.FOLDED, (ack, body)
-                    held.clear()
                     folded[0] += 1
                 else:
                     # Refused: the lease holder's game counts as failed (its job is queued
@@ -354,8 +357,8 @@ def test_a_lease_holders_result_is_folded_exactly_when_its_counts_are_possible(
                     # cluster meanwhile), unless the message cannot even name its job.
                     failed = (m.AckStatus.RETRY, m.AckStatus.FAILED, m.AckStatus.CANCELLED)
                     assert ack is None or ack.status in failed, (ack, body)
-                    if ack is not None:
-                        held.clear()
+                    if ack is None:  # not named, so the lease still stands
+                        held.append(job)
                     refused[0] += 1
                 assert db_value(db, "SELECT COUNT(*) FROM ledger") == folded[0]
 
