@@ -17,6 +17,7 @@ import json
 import logging
 import queue
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
@@ -86,16 +87,19 @@ class SelectorDesk:
         """Answer what is queued (for `timeout` seconds at most), then stop; whatever is
         left, or comes later, gets an error reply. Before the session closes."""
         self.closed.set()
+        deadline = time.monotonic() + timeout
         with contextlib.suppress(queue.Full):
             self.waiting.put(None, timeout=timeout)
-        self.thread.join(timeout)
+        self.thread.join(max(0.0, deadline - time.monotonic()))
         while True:
             try:
                 query = self.waiting.get_nowait()
             except queue.Empty:
-                return
+                break
             if query is not None:
                 reply_error(query, STOPPING)
+        with contextlib.suppress(queue.Full):  # a thread still answering ends after it
+            self.waiting.put_nowait(None)
 
     def _refuse(self, query: zenoh.Query, reason: str, answer: str) -> None:
         with self.lock:
