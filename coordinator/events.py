@@ -34,9 +34,10 @@ class Event(StrEnum):
 
     @property
     def own_savepoints(self) -> bool:
-        """Needs no savepoint around it: it writes only through `_accept`, which holds
-        each result in a savepoint, or it writes nothing (a table or progress query, a
-        wake-up)."""
+        """Needs no savepoint around it: it writes only through `_accept` and
+        `_undecodable`, which hold each result in a savepoint of its own, and `lease_jobs`
+        in `_serve_waiting`, also in one of its own; or it writes nothing (a table or
+        progress query, a wake-up)."""
         return self in (Event.JOBS, Event.RESULTS, Event.TABLE, Event.PROGRESS, Event.WAKE)
 
 

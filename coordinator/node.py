@@ -23,6 +23,7 @@ from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.common.errors import DecodeError
 from cornerfarm.common.keys import Keys, worker_of_token
 from cornerfarm.coordinator import progress
+from cornerfarm.coordinator.admission import final_refusal
 from cornerfarm.coordinator.clock import SteadyClock
 from cornerfarm.coordinator.engine import Engine
 from cornerfarm.coordinator.events import Event
@@ -138,7 +139,6 @@ class CoordinatorNode(Outbound):
     def run(self) -> int:
         """Serve until finished (then exit 0), or until stop() is called."""
         now = self.options.clock()
-        self.started = now
         with self.store.transaction():
             # Leases held over from a previous run start a fresh term on this run's clock;
             # the startup grace re-issues those whose worker does not come back.
@@ -162,6 +162,9 @@ class CoordinatorNode(Outbound):
                 )
                 entities.append(session.declare_queryable(self.keys.select, self._on_select))
             self.session = session
+            # The grace counts from when workers' tokens can first be seen, not from a
+            # start whose planning or connecting may itself take seconds.
+            self.started = self.options.clock()
             done = self.store.counts_by_state().get(JobState.DONE, 0)
             log.info(
                 "coordinator: campaign %s (%s) on %s, store %s",
@@ -174,6 +177,11 @@ class CoordinatorNode(Outbound):
             try:
                 self._loop(session)
             finally:
+                # Held job requests: their folds are committed, so their acks go now, with
+                # no jobs (a worker would otherwise send those results again).
+                for waiting in self.waiting:
+                    self._batch_reply(waiting.query, [], waiting.acks)()
+                self.waiting = []
                 for entity in entities:
                     entity.undeclare()
                 if self.desk is not None:
@@ -345,7 +353,7 @@ class CoordinatorNode(Outbound):
             except DecodeError as exc:
                 reason = f"result inside a job request: {exc}"
                 self.engine.reject(Event.JOBS, reason, now)
-                final = self.engine.undecodable_result(entry, reason, now)
+                final = self._undecodable(entry, reason, now)
                 if final is not None:  # so that its spool forgets it
                     acks.append(final)
                 continue
@@ -409,7 +417,7 @@ class CoordinatorNode(Outbound):
         except DecodeError as exc:
             reason = f"rejected: {exc}"
             self.engine.reject(Event.RESULTS, str(exc), now)
-            final = self.engine.undecodable_result(messages.peek(data), reason, now)
+            final = self._undecodable(messages.peek(data), reason, now)
             if final is None:
                 return [lambda: reply_error(query, reason)]
             body = messages.encode(final)
@@ -431,6 +439,18 @@ class CoordinatorNode(Outbound):
             return messages.ack_of(
                 result.job_id, result.attempt, messages.AckStatus.REJECTED, reason
             )
+
+    def _undecodable(self, entry: object, reason: str, now: float) -> messages.Ack | None:
+        """A result that did not decode, its game failed in its own savepoint (as `_accept`
+        folds one); if the store refuses that, the attempt is left to its lease, and the
+        final ack still goes, so that the worker's spool forgets the result."""
+        try:
+            with self.store.savepoint():
+                return self.engine.undecodable_result(entry, reason, now)
+        except Exception as exc:
+            log.exception("coordinator: could not fail the game of an undecodable result")
+            self.engine.reject(Event.RESULTS, f"could not be handled: {exc}"[:500], now)
+            return final_refusal(entry, reason)
 
     def _refuse(
         self, query: zenoh.Query, key: Event, exc: DecodeError, now: float

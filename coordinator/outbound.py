@@ -11,6 +11,7 @@ from __future__ import annotations
 import json
 import logging
 from collections.abc import Callable
+from dataclasses import dataclass
 from typing import Any
 
 import zenoh
@@ -18,6 +19,7 @@ import zenoh
 from cornerfarm.common import messages
 from cornerfarm.common.bus import JSON, MSGPACK
 from cornerfarm.common.campaign.model import Campaign
+from cornerfarm.common.errors import CornerfarmError
 from cornerfarm.common.keys import Keys
 from cornerfarm.coordinator import progress
 from cornerfarm.coordinator.engine import Engine
@@ -101,21 +103,28 @@ class Outbound:
     def _once(self, name: str, compute: Callable[[], Any]) -> Any:
         """`compute()` at most once per batch of events: a batch's table or progress
         queries, however many, cost one computation (`batch_answers` is emptied at each
-        batch). One that raised raises again for each query of the batch, each then
-        refused and counted by the event's containment, without computing again."""
+        batch). One that raised fails each later query of the batch too, each then
+        refused and counted by the event's containment, without computing again: the
+        first query's error carries the traceback, the later ones a fresh short error
+        (raising one exception object again would grow its traceback query by query)."""
         if name not in self.batch_answers:
             try:
                 self.batch_answers[name] = compute()
             except Exception as exc:
-                self.batch_answers[name] = _Failed(exc)
+                self.batch_answers[name] = _Failed(f"{type(exc).__name__}: {exc}")
+                raise
         value = self.batch_answers[name]
         if isinstance(value, _Failed):
-            raise value.error
+            raise AnswerFailedError(f"the {name} answer failed in this batch: {value.reason}")
         return value
 
 
+class AnswerFailedError(CornerfarmError):
+    """A table or progress answer whose computation already failed in this batch."""
+
+
+@dataclass(frozen=True)
 class _Failed:
     """A computation of this batch that raised (see `Outbound._once`)."""
 
-    def __init__(self, error: Exception) -> None:
-        self.error = error
+    reason: str

@@ -7,7 +7,9 @@ thread, 128 such queries held every result, lease and progress answer for 9.6 s.
 queries wait in a queue of at most MAX_WAITING. A query refused (one that does not fit,
 "busy", or one that does not decode, or that the Selector cannot place) is handed to
 the state thread, which counts it, like every refusal, and answers it once the count is
-committed (`take_refusals`).
+committed (`take_refusals`). Once the coordinator is stopping, queries still queued and
+new ones are told so, and a query refused after the state thread's last look is
+answered by the desk itself, uncounted (`close`).
 """
 
 from __future__ import annotations
@@ -62,17 +64,25 @@ class SelectorDesk:
         self.lock = threading.Lock()
         self.waiting: queue.Queue[zenoh.Query | None] = queue.Queue(maxsize=MAX_WAITING)
         self.closed = threading.Event()
+        self.ended = False
+        """Set as `close` returns: the state thread takes the refusals once more, and
+        those that come later are answered by the desk itself, uncounted."""
         self.thread = threading.Thread(target=self._serve, name="selector", daemon=True)
         self.thread.start()
 
     def submit(self, query: zenoh.Query) -> None:
         """Queue one query (a Zenoh callback: it returns at once)."""
-        if self.closed.is_set():
+        with self.lock:  # so that nothing is queued once `close` has set `closed`
+            closed = self.closed.is_set()
+            try:
+                if not closed:
+                    self.waiting.put_nowait(query)
+                full = False
+            except queue.Full:
+                full = True
+        if closed:
             reply_error(query, STOPPING)
-            return
-        try:
-            self.waiting.put_nowait(query)
-        except queue.Full:
+        elif full:
             reason = f"busy: {MAX_WAITING} Selector queries are waiting; ask again in a moment"
             self._refuse(query, reason, reason)
 
@@ -85,8 +95,10 @@ class SelectorDesk:
 
     def close(self, timeout: float = CLOSE_S) -> None:
         """Answer what is queued (for `timeout` seconds at most), then stop; whatever is
-        left, or comes later, gets an error reply. Before the session closes."""
-        self.closed.set()
+        left, or comes later, gets an error reply. Before the session closes. Replies that
+        the coordinator is stopping are not refusals of a query: they are not counted."""
+        with self.lock:
+            self.closed.set()
         deadline = time.monotonic() + timeout
         with contextlib.suppress(queue.Full):
             self.waiting.put(None, timeout=timeout)
@@ -100,12 +112,19 @@ class SelectorDesk:
                 reply_error(query, STOPPING)
         with contextlib.suppress(queue.Full):  # a thread still answering ends after it
             self.waiting.put_nowait(None)
+        with self.lock:  # what is refused from now on is answered at once (`_refuse`)
+            self.ended = True
 
     def _refuse(self, query: zenoh.Query, reason: str, answer: str) -> None:
         with self.lock:
+            ended = self.ended
             first = not self.refusals
-            self.refusals.append(Refusal(query, reason, answer))
-        if first:  # the state thread takes them all at once
+            if not ended:
+                self.refusals.append(Refusal(query, reason, answer))
+        if ended:  # the query still gets its answer; nobody is left to count it
+            log.info("coordinator: a Selector query refused while stopping: %s", reason)
+            reply_error(query, answer)
+        elif first:  # the state thread takes them all at once
             self.wake()
 
     def _serve(self) -> None:

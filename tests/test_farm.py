@@ -163,6 +163,39 @@ def test_malformed_and_duplicate_messages_are_rejected_never_folded(tmp_path: Pa
         assert stop(coordinator) == INTERRUPTED
 
 
+def test_a_stopping_coordinator_answers_a_held_request_with_its_acks(tmp_path: Path) -> None:
+    """A job request that carries a result and waits for a job (a long poll) is answered
+    when the coordinator stops: the result is folded, so its ack goes, with no jobs."""
+    port = free_port()
+    coordinator = start_coordinator(write_campaign(tmp_path, port), tmp_path)
+    db = tmp_path / "farm.db"
+    keys = Keys()
+    bus = BusConfig(mode="client", connect=(f"tcp/127.0.0.1:{port}",))
+    try:
+        with open_session(bus) as session:
+            token = session.liveliness().declare_token(keys.worker_token("tester"))
+            (body,) = ask(session, keys.jobs, m.encode(m.JobRequest("tester", 64, ["synthetic"])))
+            jobs = [m.job_from_dict(j) for j in m.decode(body, m.JobBatch).jobs]
+            assert db_value(db, "SELECT COUNT(*) FROM jobs WHERE state = 'queued'") == 0
+            # One result back; the round waits for the others, so no job is queued and
+            # the request is held.
+            carrying = m.JobRequest(
+                "tester", 1, ["synthetic"], [m.to_dict(result_for(jobs[0], "tester"))], hold=True
+            )
+            pending = session.get(keys.jobs, payload=m.encode(carrying), timeout=10)
+            wait_for(lambda: db_value(db, "SELECT COUNT(*) FROM ledger") == 1, 5, "the fold")
+            os.killpg(coordinator.pid, signal.SIGTERM)
+            replies = [reply_payload(r) for r in pending]
+            token.undeclare()
+        assert coordinator.wait(timeout=20) == INTERRUPTED, logs(tmp_path)
+        assert len(replies) == 1 and replies[0] is not None, replies
+        batch = m.decode(replies[0], m.JobBatch)
+        assert batch.jobs == []
+        assert [(a["job_id"], a["status"]) for a in batch.acks] == [(jobs[0].job_id, "folded")]
+    finally:
+        assert stop(coordinator) == INTERRUPTED, logs(tmp_path)
+
+
 def test_table_and_monitor_over_the_bus(tmp_path: Path) -> None:
     port = free_port()
     campaign = write_campaign(tmp_path, port)

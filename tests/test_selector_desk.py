@@ -1,6 +1,7 @@
 """The Selector desk on a real Zenoh router, closing: it waits for its answers no longer
 than its timeout, the queries still queued and any that come later are told the
-coordinator is stopping, and every query gets exactly one reply."""
+coordinator is stopping, one refused after it closed is still answered, and every query
+gets exactly one reply."""
 
 from __future__ import annotations
 
@@ -15,6 +16,7 @@ import zenoh
 
 from cornerfarm.common import messages as m
 from cornerfarm.common.bus import BusConfig, open_session
+from cornerfarm.common.errors import SelectionError
 from cornerfarm.coordinator.replies import reply_error
 from cornerfarm.coordinator.selector_desk import MAX_WAITING, STOPPING, SelectorDesk
 
@@ -54,14 +56,19 @@ def test_a_closing_desk_answers_what_it_holds_then_says_it_is_stopping(
     release = threading.Event()
 
     def selector(asked: m.SelectQuery) -> dict[str, Any]:
-        """Holds the first query it answers until the test releases it."""
+        """Holds the first query it answers until the test releases it, then cannot
+        place its team: a refusal that comes after the desk has closed."""
         answering.set()
         release.wait(15)
-        return {"team": asked.team, "formation": "F1"}
+        raise SelectionError(f"team {asked.team!r} cannot be placed")
 
-    def answer_refusals() -> None:  # the state thread's part: count (here: none), answer
-        for refusal in desk.take_refusals():
-            reply_error(refusal.query, refusal.answer)
+    stopped = threading.Event()
+
+    def answer_refusals() -> None:
+        """The state thread's part (it counts, then answers), until its loop has ended."""
+        if not stopped.is_set():
+            for refusal in desk.take_refusals():
+                reply_error(refusal.query, refusal.answer)
 
     desk = SelectorDesk(selector, KEY, wake=answer_refusals)
     queryable = router.declare_queryable(KEY, desk.submit)
@@ -89,6 +96,8 @@ def test_a_closing_desk_answers_what_it_holds_then_says_it_is_stopping(
         started = time.monotonic()
         desk.close(timeout=0.5)  # the queue is full and its one query is held
         closing_s = time.monotonic() - started
+        answer_refusals()  # as the coordinator does once more after closing the desk
+        stopped.set()
         release.set()
         for thread in [first, *askers]:
             thread.join(15)
@@ -100,7 +109,8 @@ def test_a_closing_desk_answers_what_it_holds_then_says_it_is_stopping(
 
     assert 0.45 < closing_s < 0.6, closing_s  # its timeout, once, though nothing moved
     assert not desk.thread.is_alive()  # it ended after the query it was answering
-    assert [text(r) for r in got["t0"]] == [("ok", "t0")]
+    # refused after the state thread's last look: answered by the desk, not lost
+    assert [text(r) for r in got["t0"]] == [("error", "SelectionError: team 't0' cannot be placed")]
     assert all(len(got[t]) == 1 for t in teams), {t: len(got[t]) for t in teams}
     refused = [text(got[t][0]) for t in teams]
     assert refused[:MAX_WAITING] == [("error", STOPPING)] * MAX_WAITING, refused

@@ -9,6 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from cornerfarm.common import messages
+from cornerfarm.worker.events import WorkerEvent
 from cornerfarm.worker.slot_pool import SlotAnswer, SlotPool
 
 
@@ -29,14 +30,14 @@ def _job(job_id: str) -> messages.Job:
     )
 
 
-def _next(events: queue.Queue[tuple[str, Any]]) -> SlotAnswer:
+def _next(events: queue.Queue[tuple[WorkerEvent, Any]]) -> SlotAnswer:
     kind, payload = events.get(timeout=30)
-    assert kind == "slot" and isinstance(payload, SlotAnswer)
+    assert kind is WorkerEvent.SLOT and isinstance(payload, SlotAnswer)
     return payload
 
 
 def test_a_slot_plays_its_job_and_is_free_again(tmp_path: Path) -> None:
-    events: queue.Queue[tuple[str, Any]] = queue.Queue()
+    events: queue.Queue[tuple[WorkerEvent, Any]] = queue.Queue()
     pool = SlotPool(events)
     pool.start(2)
     try:
@@ -57,7 +58,7 @@ def test_a_slot_plays_its_job_and_is_free_again(tmp_path: Path) -> None:
 
 
 def test_a_slot_whose_process_dies_is_started_again(tmp_path: Path) -> None:
-    events: queue.Queue[tuple[str, Any]] = queue.Queue()
+    events: queue.Queue[tuple[WorkerEvent, Any]] = queue.Queue()
     pool = SlotPool(events)
     pool.start(1)
     try:
@@ -77,7 +78,7 @@ def test_a_death_reported_twice_restarts_the_slot_once(tmp_path: Path) -> None:
     """A job handed to a process that just died: the failed write and the reader both
     report the death. The first answer fails the job and starts one new process; the
     second names the dead process and is ignored, so no process is orphaned."""
-    events: queue.Queue[tuple[str, Any]] = queue.Queue()
+    events: queue.Queue[tuple[WorkerEvent, Any]] = queue.Queue()
     pool = SlotPool(events)
     pool.start(1)
     try:

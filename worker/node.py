@@ -36,6 +36,7 @@ from cornerfarm.common.errors import BusError, DecodeError, InvalidInputError
 from cornerfarm.common.keys import Keys
 from cornerfarm.common.messages import WorkerState
 from cornerfarm.worker.answers import result_of_answer
+from cornerfarm.worker.events import WorkerEvent
 from cornerfarm.worker.heartbeat import Heartbeat
 from cornerfarm.worker.pace import Pace
 from cornerfarm.worker.slot_pool import SlotAnswer, SlotPool
@@ -106,9 +107,8 @@ class WorkerNode(Heartbeat):
         self.spool_path = options.spool_path or root / f"cornerfarm-spool-{self.id}.db"
         self.spool = Spool(self.spool_path)
         self.workdir = options.workdir or root / f"cornerfarm-games-{self.id}"
-        self.events: queue.Queue[tuple[str, Any]] = queue.Queue()
-        """("slot", SlotAnswer), ("reply", (token, body)), ("done", token), ("wake", None),
-        ("stop", body or its size)."""
+        self.events: queue.Queue[tuple[WorkerEvent, Any]] = queue.Queue()
+        """(kind, payload): see `worker/events.py`."""
         self.slots = SlotPool(self.events)
         self.stops = StopOrders()
         self.backlog: deque[messages.Job] = deque()
@@ -142,7 +142,7 @@ class WorkerNode(Heartbeat):
                     "worker %s: draining (finishing %d running games)", self.id, self.running()
                 )
                 self.draining.set()
-            self.events.put(("wake", None))
+            self.events.put((WorkerEvent.WAKE, None))
 
         signal.signal(signal.SIGTERM, on_term)
         signal.signal(signal.SIGINT, on_term)
@@ -191,10 +191,10 @@ class WorkerNode(Heartbeat):
         events = self.events
 
         def on_reply(reply: zenoh.Reply) -> None:  # on Zenoh's thread: hand on, nothing else
-            events.put(("reply", (exchange.token, reply_payload(reply))))
+            events.put((WorkerEvent.REPLY, (exchange.token, reply_payload(reply))))
 
         def on_done() -> None:
-            events.put(("done", exchange.token))
+            events.put((WorkerEvent.DONE, exchange.token))
 
         session.get(
             self.keys.jobs,
@@ -422,21 +422,21 @@ class WorkerNode(Heartbeat):
             self.spool.put_many(answers)
             self.starved = False  # a slot is free: ask again
 
-    def _handle(self, kind: str, payload: Any, answers: list[messages.Result]) -> None:
-        if kind == "slot":
+    def _handle(self, kind: WorkerEvent, payload: Any, answers: list[messages.Result]) -> None:
+        if kind is WorkerEvent.SLOT:
             result = self._take_answer(payload)
             if result is not None:
                 answers.append(result)
-        elif kind == "reply":
+        elif kind is WorkerEvent.REPLY:
             self._on_reply(*payload)
-        elif kind == "done":
+        elif kind is WorkerEvent.DONE:
             self._on_exchange_done(payload)
-        elif kind == "stop":
+        elif kind is WorkerEvent.STOP:
             answers += self.stops.apply(payload, self.backlog, self.slots, self.id)
 
     def _on_stop(self, sample: zenoh.Sample) -> None:  # on Zenoh's thread: hand on only
         body = sample.payload.to_bytes()
-        self.events.put(("stop", body if len(body) <= MAX_STOP_BYTES else len(body)))
+        self.events.put((WorkerEvent.STOP, body if len(body) <= MAX_STOP_BYTES else len(body)))
 
     def _connect(self) -> zenoh.Session | None:
         """Open the session, waiting for the coordinator's router if it is not up yet."""

@@ -1,7 +1,7 @@
 """A worker's game slots: one process each (`worker.slot`), and which job each plays.
 
 A slot's process reports on its own thread; its answers, and its death, reach the
-worker's one event queue as ("slot", SlotAnswer). Each answer names the process that
+worker's one event queue as (WorkerEvent.SLOT, SlotAnswer). Each answer names the process that
 gave it (a serial number unique in the worker), so that an answer from a process the
 slot has already replaced (a death reported twice: once by a failed write, once by the
 reader) is ignored, and a slot is restarted once per death, orphaning no process.
@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any
 
 from cornerfarm.common import messages
+from cornerfarm.worker.events import WorkerEvent
 from cornerfarm.worker.slot import PARENT_ENV
 
 STOP_WAIT_S = 10.0
@@ -58,7 +59,7 @@ class SlotAnswer:
 class SlotPool:
     """The slots of one worker."""
 
-    def __init__(self, events: queue.Queue[tuple[str, Any]]) -> None:
+    def __init__(self, events: queue.Queue[tuple[WorkerEvent, Any]]) -> None:
         self.events = events
         self.slots: list[GameSlot] = []
         self.started = 0
@@ -91,10 +92,10 @@ class SlotPool:
                 answer = json.loads(line)
             except json.JSONDecodeError:
                 answer = {"ok": False, "reason": "garbled slot answer"}
-            self.events.put(("slot", SlotAnswer(slot.index, slot.serial, answer)))
+            self.events.put((WorkerEvent.SLOT, SlotAnswer(slot.index, slot.serial, answer)))
         code = slot.process.wait()
         died = {"ok": False, "died": True, "reason": f"game process exited with code {code}"}
-        self.events.put(("slot", SlotAnswer(slot.index, slot.serial, died)))
+        self.events.put((WorkerEvent.SLOT, SlotAnswer(slot.index, slot.serial, died)))
 
     def running(self) -> int:
         return sum(1 for s in self.slots if s.job is not None)
@@ -117,7 +118,7 @@ class SlotPool:
             slot.process.stdin.flush()
         except (BrokenPipeError, OSError):
             gone = {"ok": False, "died": True, "reason": "game process was gone"}
-            self.events.put(("slot", SlotAnswer(slot.index, slot.serial, gone)))
+            self.events.put((WorkerEvent.SLOT, SlotAnswer(slot.index, slot.serial, gone)))
 
     def take(self, event: SlotAnswer) -> tuple[messages.Job | None, float] | None:
         """The job the answering slot played and when it started; the slot is free again,
