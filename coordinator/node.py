@@ -89,7 +89,9 @@ class CoordinatorNode(Outbound):
         self.options = options or CoordinatorOptions()
         self.keys = Keys(campaign.bus.prefix)
         self.engine = Engine(campaign, store)
-        self.events: queue.Queue[tuple[Event, Any]] = queue.Queue()
+        self.events: queue.SimpleQueue[tuple[Event, Any]] = queue.SimpleQueue()
+        """A SimpleQueue: `stop` puts on it from a signal handler, which a Queue's lock,
+        held by the thread the handler interrupts, would hang."""
         self.stop_event = threading.Event()
         self.alive = self.engine.alive
         """Workers whose liveliness token is up: the engine keeps their records."""

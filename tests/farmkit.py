@@ -229,12 +229,15 @@ def run_to_the_end(campaign: Path, tmp: Path, port: int, workers: int = 2) -> No
 
 
 class JobsAnswerer:
-    """Plays the coordinator's jobs queryable for a real worker: hands out `jobs` to the
-    first request, none after; collects every result a request carries, acking each with
+    """Plays the coordinator's jobs queryable for a real worker: hands out `jobs`, as
+    many as each request asks for (`extra` more to the first: a coordinator that does not
+    keep to the request); collects every result a request carries, acking each with
     `status`."""
 
-    def __init__(self, jobs: list[m.Job], status: m.AckStatus = m.AckStatus.FOLDED) -> None:
-        self.jobs, self.status = list(jobs), status
+    def __init__(
+        self, jobs: list[m.Job], status: m.AckStatus = m.AckStatus.FOLDED, extra: int = 0
+    ) -> None:
+        self.jobs, self.status, self.extra = list(jobs), status, extra
         self.results: queue.Queue[m.Result] = queue.Queue()
 
     def __call__(self, query: zenoh.Query) -> None:
@@ -244,6 +247,8 @@ class JobsAnswerer:
             result = m.result_from_dict(entry)
             self.results.put(result)
             acks.append(m.to_dict(m.ack_of(result.job_id, result.attempt, self.status)))
-        batch, self.jobs = [m.to_dict(j) for j in self.jobs], []
+        handed = request.slots + self.extra
+        self.extra = 0
+        batch, self.jobs = [m.to_dict(j) for j in self.jobs[:handed]], self.jobs[handed:]
         query.reply(query.key_expr, m.encode(m.JobBatch(jobs=batch, acks=acks)))
         query.drop()

@@ -30,14 +30,14 @@ def _job(job_id: str) -> messages.Job:
     )
 
 
-def _next(events: queue.Queue[tuple[WorkerEvent, Any]]) -> SlotAnswer:
+def _next(events: queue.SimpleQueue[tuple[WorkerEvent, Any]]) -> SlotAnswer:
     kind, payload = events.get(timeout=30)
     assert kind is WorkerEvent.SLOT and isinstance(payload, SlotAnswer)
     return payload
 
 
 def test_a_slot_plays_its_job_and_is_free_again(tmp_path: Path) -> None:
-    events: queue.Queue[tuple[WorkerEvent, Any]] = queue.Queue()
+    events: queue.SimpleQueue[tuple[WorkerEvent, Any]] = queue.SimpleQueue()
     pool = SlotPool(events)
     pool.start(2)
     try:
@@ -58,7 +58,7 @@ def test_a_slot_plays_its_job_and_is_free_again(tmp_path: Path) -> None:
 
 
 def test_a_slot_whose_process_dies_is_started_again(tmp_path: Path) -> None:
-    events: queue.Queue[tuple[WorkerEvent, Any]] = queue.Queue()
+    events: queue.SimpleQueue[tuple[WorkerEvent, Any]] = queue.SimpleQueue()
     pool = SlotPool(events)
     pool.start(1)
     try:
@@ -78,7 +78,7 @@ def test_a_death_reported_twice_restarts_the_slot_once(tmp_path: Path) -> None:
     """A job handed to a process that just died: the failed write and the reader both
     report the death. The first answer fails the job and starts one new process; the
     second names the dead process and is ignored, so no process is orphaned."""
-    events: queue.Queue[tuple[WorkerEvent, Any]] = queue.Queue()
+    events: queue.SimpleQueue[tuple[WorkerEvent, Any]] = queue.SimpleQueue()
     pool = SlotPool(events)
     pool.start(1)
     try:

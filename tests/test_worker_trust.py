@@ -48,7 +48,7 @@ def test_a_worker_with_its_campaign_plays_only_that_campaigns_games(tmp_path: Pa
     endpoint = f"tcp/127.0.0.1:{port}"
     with open_session(BusConfig(mode="router", listen=(endpoint,))) as router:
         router.declare_queryable(Keys().jobs, coordinator)
-        worker = start_worker(port, tmp_path, "w", "--slots", "2", "--campaign", str(path))
+        worker = start_worker(port, tmp_path, "w", "--slots", "3", "--campaign", str(path))
         try:
             results = {}
             while len(results) < 3:
@@ -66,3 +66,35 @@ def test_a_worker_with_its_campaign_plays_only_that_campaigns_games(tmp_path: Pa
     log = (tmp_path / "w.log").read_text()
     assert "slot 0 plays j0000002" not in log and "slot 1 plays j0000002" not in log
     assert "stopping: its --campaign file is not the coordinator's campaign" in log
+
+
+def test_a_worker_takes_only_the_jobs_it_asked_for_each_once_and_survives_odd_settings(
+    tmp_path: Path,
+) -> None:
+    """A replier that hands out more jobs than asked, a job twice, and a job whose
+    settings are msgpack bytes (no JSON for the game slot): the worker plays what it
+    asked for, once each, refuses the odd one as a failed game, and goes on."""
+    port = free_port()
+    campaign = load_campaign(write_campaign(tmp_path, port, duration_s=0.1))
+    jobs = [job_for(campaign, f"j000000{i}", 1, "A", "F1", "a1", i) for i in range(1, 5)]
+    odd = msgspec.structs.replace(jobs[2], params={**jobs[2].params, "blob": b"\x00\xff"})
+    handed = [jobs[0], jobs[0], jobs[1], odd, jobs[3]]
+    coordinator = JobsAnswerer(handed, extra=2)  # the first reply: 3 more than asked
+    endpoint = f"tcp/127.0.0.1:{port}"
+    with open_session(BusConfig(mode="router", listen=(endpoint,))) as router:
+        router.declare_queryable(Keys().jobs, coordinator)
+        worker = start_worker(port, tmp_path, "w", "--slots", "1")
+        try:
+            results = []
+            while not any(r.job_id == "j0000004" for r in results):
+                results.append(coordinator.results.get(timeout=30))
+            assert worker.poll() is None  # still running
+        finally:
+            assert stop(worker) == 0
+    played = [r.job_id for r in results if r.ok]
+    assert played.count("j0000001") == 1 and "j0000002" not in played, played
+    (refused,) = [r for r in results if r.job_id == "j0000003"]
+    assert not refused.ok and "its settings are not plain JSON" in refused.reason
+    log = (tmp_path / "w.log").read_text()
+    assert "j0000001 attempt 1 not taken: already in hand" in log
+    assert "j0000002 attempt 1 not taken: more jobs than the 1 asked for" in log

@@ -30,13 +30,13 @@ import zenoh
 
 from cornerfarm.common import messages
 from cornerfarm.common.bus import BusConfig, open_session, reply_payload
-from cornerfarm.common.campaign.jobs import mismatch
 from cornerfarm.common.campaign.model import Backend, Campaign
 from cornerfarm.common.errors import BusError, DecodeError, InvalidInputError
 from cornerfarm.common.keys import Keys
 from cornerfarm.common.messages import WorkerState
 from cornerfarm.worker.answers import result_of_answer
 from cornerfarm.worker.events import WorkerEvent
+from cornerfarm.worker.exchange import Exchange, fitting, refusal_of
 from cornerfarm.worker.heartbeat import Heartbeat
 from cornerfarm.worker.pace import Pace
 from cornerfarm.worker.slot_pool import SlotAnswer, SlotPool
@@ -46,7 +46,10 @@ from cornerfarm.worker.stops import MAX_STOP_BYTES, StopOrders
 log = logging.getLogger(__name__)
 T = TypeVar("T")
 
-MAX_RESULTS_PER_REQUEST = 64
+MAX_EVENTS_PER_WAIT = 256
+"""Events handled in a row before the loop feeds its slots and renews its leases again."""
+MAX_STOPS_WAITING = 8
+"""StopGames samples (up to 64 KiB each) queued at most; more are dropped until then."""
 REQUEST_TIMEOUT_S = 10.0
 """How long a job request or a result delivery waits for the coordinator's answer."""
 IDLE_RETRY_S = 1.0
@@ -73,20 +76,6 @@ class WorkerOptions:
     """`--campaign`: play only jobs that are games of this campaign as written here."""
 
 
-@dataclass
-class _Exchange:
-    """The one job request in flight."""
-
-    token: int
-    sent: float
-    results: list[messages.Result]
-    wanted: int
-    answered: bool = False
-    finished: bool = False
-    jobs: int = 0
-    acked: set[tuple[str, int]] = field(default_factory=set)
-
-
 class WorkerNode(Heartbeat):
     """One worker process with `slots` game slots."""
 
@@ -107,13 +96,15 @@ class WorkerNode(Heartbeat):
         self.spool_path = options.spool_path or root / f"cornerfarm-spool-{self.id}.db"
         self.spool = Spool(self.spool_path)
         self.workdir = options.workdir or root / f"cornerfarm-games-{self.id}"
-        self.events: queue.Queue[tuple[WorkerEvent, Any]] = queue.Queue()
-        """(kind, payload): see `worker/events.py`."""
+        self.events: queue.SimpleQueue[tuple[WorkerEvent, Any]] = queue.SimpleQueue()
+        """(kind, payload): see `worker/events.py`. A SimpleQueue, whose put is safe in a
+        signal handler (a Queue's lock may be held by the very thread the handler
+        interrupts, and the worker would hang)."""
         self.slots = SlotPool(self.events)
         self.stops = StopOrders()
         self.backlog: deque[messages.Job] = deque()
         """Jobs leased to this worker and not started yet (the prefetch)."""
-        self.exchange: _Exchange | None = None
+        self.exchange: Exchange | None = None
         self.exchanges = 0
         self.next_exchange_at = 0.0
         self.starved = False
@@ -121,6 +112,11 @@ class WorkerNode(Heartbeat):
         self.pace = Pace()
         self.draining = threading.Event()
         self.stopping = threading.Event()
+        self.signals = 0
+        """SIGTERMs and SIGINTs received; the loop acts on them (`_take_signals`)."""
+        self.signals_taken = 0
+        self.stops_waiting = threading.BoundedSemaphore(MAX_STOPS_WAITING)
+        """StopGames samples queued and not handled yet, at most MAX_STOPS_WAITING."""
         self.jobs_taken = 0
         self.misconfigured = False
         """A job was refused as not a game of this worker's --campaign: it drains."""
@@ -134,6 +130,18 @@ class WorkerNode(Heartbeat):
     # -- signals -----------------------------------------------------------------------
     def install_signal_handlers(self) -> None:
         def on_term(signum: int, frame: object) -> None:
+            # Only a count and a SimpleQueue put: a handler interrupts the main thread
+            # anywhere, perhaps holding the very lock an Event or a logger would take.
+            self.signals += 1
+            self.events.put((WorkerEvent.WAKE, None))
+
+        signal.signal(signal.SIGTERM, on_term)
+        signal.signal(signal.SIGINT, on_term)
+
+    def _take_signals(self) -> None:
+        """The first signal drains, the second stops at once (on the main thread)."""
+        while self.signals_taken < self.signals:
+            self.signals_taken += 1
             if self.draining.is_set():
                 log.warning("worker %s: second signal, stopping now", self.id)
                 self.stopping.set()
@@ -142,10 +150,6 @@ class WorkerNode(Heartbeat):
                     "worker %s: draining (finishing %d running games)", self.id, self.running()
                 )
                 self.draining.set()
-            self.events.put((WorkerEvent.WAKE, None))
-
-        signal.signal(signal.SIGTERM, on_term)
-        signal.signal(signal.SIGINT, on_term)
 
     def running(self) -> int:
         return self.slots.running()
@@ -177,7 +181,7 @@ class WorkerNode(Heartbeat):
         The answer comes back as events (see `_on_reply`): the loop keeps feeding the
         slots from the backlog meanwhile, so games and round trips overlap.
         """
-        due = due[:MAX_RESULTS_PER_REQUEST]
+        due = fitting(due)
         request = messages.JobRequest(
             self.id,
             want,
@@ -186,7 +190,7 @@ class WorkerNode(Heartbeat):
             hold=hold,
         )
         self.exchanges += 1
-        exchange = _Exchange(self.exchanges, time.monotonic(), due, want)
+        exchange = Exchange(self.exchanges, time.monotonic(), due, want)
         self.exchange = exchange
         events = self.events
 
@@ -213,7 +217,8 @@ class WorkerNode(Heartbeat):
             log.error("worker %s: bad job batch: %s", self.id, exc)
             return
         jobs = self._entries(batch.jobs, messages.job_from_dict)
-        carried = {(r.job_id, r.attempt) for r in exchange.results}
+        # One result per (job, attempt) in a request (`exchange.fitting`), so an ack names one.
+        carried = {(r.job_id, r.attempt): r for r in exchange.results}
         acks = []
         for ack in self._entries(batch.acks, messages.ack_from_dict):
             if (ack.job_id, ack.attempt) in carried:  # an ack for any other is not ours to take
@@ -223,10 +228,14 @@ class WorkerNode(Heartbeat):
                           "carry, ignored", self.id, ack.job_id, ack.attempt)  # fmt: skip
         exchange.answered = True
         exchange.finished = exchange.finished or batch.finished
-        exchange.jobs += len(jobs)
-        for job in jobs:
+        held = [*self.backlog, *self.slots.jobs()]
+        taken, not_taken = exchange.take(jobs, held)
+        for job, why in not_taken:  # its lease runs out and re-issues it
+            log.error("worker %s: %s attempt %d not taken: %s", self.id, job.job_id,
+                      job.attempt, why)  # fmt: skip
+        for job in taken:
             self.jobs_taken += 1
-            refusal = self._refusal(job)
+            refusal = refusal_of(job, self.options.backends, self.options.campaign)
             if refusal is None:
                 self.backlog.append(job)
                 continue
@@ -244,7 +253,7 @@ class WorkerNode(Heartbeat):
                 log.error("worker %s: stopping: its --campaign file is not the "
                           "coordinator's campaign; restart it with that file", self.id)  # fmt: skip
                 self.draining.set()
-        self.spool.ack_many([(a.job_id, a.attempt) for a in acks])
+        self.spool.ack_many([carried[(a.job_id, a.attempt)] for a in acks])
         for ack in acks:
             exchange.acked.add((ack.job_id, ack.attempt))
             if ack.status == messages.AckStatus.REJECTED:
@@ -264,17 +273,6 @@ class WorkerNode(Heartbeat):
                     ack.status,
                     ack.reason,
                 )
-
-    def _refusal(self, job: messages.Job) -> tuple[str, bool] | None:
-        """Why this worker will not play `job`, and whether it is not a game of its
-        `--campaign`; None: it will. Else its backend is not one this worker runs."""
-        if job.backend not in self.options.backends:
-            return f"backend {str(job.backend)!r} is not one this worker runs", False
-        if self.options.campaign is not None:
-            why = mismatch(self.options.campaign, job)
-            if why is not None:
-                return f"not a game of campaign {self.options.campaign.name!r}: {why}", True
-        return None
 
     def _entries(self, entries: list[Any], decode: Callable[[Any], T]) -> list[T]:
         """The entries of a batch that decode; a bad one is logged and skipped alone (its
@@ -367,7 +365,10 @@ class WorkerNode(Heartbeat):
     def _loop(self, session: zenoh.Session) -> None:
         """One thread, one queue of events: slot answers, replies, the end of a round
         trip, signals. At most one round trip is in flight at a time."""
-        while not self.stopping.is_set():
+        while True:
+            self._take_signals()
+            if self.stopping.is_set():
+                return
             self._report_state(session)
             self._feed_slots()
             now = time.monotonic()
@@ -412,12 +413,14 @@ class WorkerNode(Heartbeat):
         except queue.Empty:
             return
         answers: list[messages.Result] = []
-        while True:
+        for _ in range(MAX_EVENTS_PER_WAIT):  # then the loop's own work, whatever comes
             self._handle(*event, answers)
             try:
                 event = self.events.get_nowait()
             except queue.Empty:
                 break
+        else:
+            self._handle(*event, answers)
         if answers:
             self.spool.put_many(answers)
             self.starved = False  # a slot is free: ask again
@@ -432,9 +435,12 @@ class WorkerNode(Heartbeat):
         elif kind is WorkerEvent.DONE:
             self._on_exchange_done(payload)
         elif kind is WorkerEvent.STOP:
+            self.stops_waiting.release()
             answers += self.stops.apply(payload, self.backlog, self.slots, self.id)
 
     def _on_stop(self, sample: zenoh.Sample) -> None:  # on Zenoh's thread: hand on only
+        if not self.stops_waiting.acquire(blocking=False):
+            return  # a flood: the coordinator names its stops again every second
         body = sample.payload.to_bytes()
         self.events.put((WorkerEvent.STOP, body if len(body) <= MAX_STOP_BYTES else len(body)))
 
@@ -445,10 +451,13 @@ class WorkerNode(Heartbeat):
             try:
                 return open_session(self.bus)
             except BusError as exc:
+                self._take_signals()
                 if self.draining.is_set() or self.stopping.is_set():
                     return None
                 log.warning("worker %s: %s; retrying in %.0f s", self.id, exc, delay)
-                self.draining.wait(delay)
+                waited = time.monotonic() + delay
+                while self.signals == self.signals_taken and time.monotonic() < waited:
+                    time.sleep(0.1)
                 delay = min(delay * 2, CONNECT_RETRY_MAX_S)
 
     def _may_exit(self) -> bool:
@@ -460,10 +469,11 @@ class WorkerNode(Heartbeat):
             return True
         if time.monotonic() - self.drain_started > DRAIN_DELIVERY_S:
             log.warning(
-                "worker %s: %d results still unacknowledged; they stay in %s and are "
-                "sent at the next start",
+                "worker %s: %d results still unacknowledged; they stay in %s and go out "
+                "when a worker starts on it (--spool %s)",
                 self.id,
                 len(self.spool),
+                self.spool.path,
                 self.spool.path,
             )
             return True

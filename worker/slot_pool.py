@@ -59,7 +59,7 @@ class SlotAnswer:
 class SlotPool:
     """The slots of one worker."""
 
-    def __init__(self, events: queue.Queue[tuple[WorkerEvent, Any]]) -> None:
+    def __init__(self, events: queue.SimpleQueue[tuple[WorkerEvent, Any]]) -> None:
         self.events = events
         self.slots: list[GameSlot] = []
         self.started = 0
