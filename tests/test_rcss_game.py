@@ -30,6 +30,8 @@ def test_a_real_game_stages_and_judges_every_corner(tmp_path: Path) -> None:
     assert all(10 <= kick <= 40 for _, kick, _ in prov["corners"]), prov["corners"]
     assert set(prov["formation_sha256"]) == {"F1", "HighA"}
     assert prov["wall_s"] > 0 and prov["cpu_s"] > 0
+    # every cycle was judged on its own see_global, and the server refused nothing
+    assert prov["unseen_cycles"] == 0 and prov["server_errors"] == 0, prov
     # who spent the CPU: 22 players cost more than the server; the split, read before
     # the game ends, is at most what the reaped processes used in all
     split = prov["cpu_split_s"]

@@ -7,9 +7,11 @@ from pathlib import Path
 
 import pytest
 
+from cornerfarm.common.errors import GameFailedError
+from cornerfarm.worker.rcss import protocol as p
 from cornerfarm.worker.rcss.outcomes import RESTAGE, CornerWatch, Cycle, Rules, play_mode
 from cornerfarm.worker.rcss.protocol import Ball, Player
-from cornerfarm.worker.rcss.trainer import replay
+from cornerfarm.worker.rcss.trainer import MAX_ERRORS, Observer, replay, rules_from_server
 
 FIXTURES = Path(__file__).parent / "fixtures" / "rcss"
 RULES = Rules(attackers="A", side="l", capture_grace=10, kick_timeout=50, play_timeout=40)
@@ -186,3 +188,30 @@ def test_the_recorded_goal_is_a_goal_the_referee_called() -> None:
     assert all(
         v.kick_step is not None and 10 <= v.kick_step - v.staged_step <= 35 for v in verdicts
     )
+
+
+def test_a_cycle_is_judged_on_its_own_see_global_and_errors_are_kept_and_counted() -> None:
+    """A lost see_global must not replay the last one (its kicks and sightings would
+    count twice); what the server refused is counted, the first few kept."""
+    observer = Observer()
+    observer.add(p.parse_message("(see_global 1 ((b) 51.5 -33 0 0))"))
+    first = observer.add(p.Think())
+    again = observer.add(p.Think())
+    assert first is not None and first.ball is not None
+    assert again is not None and again.ball is None and again.players == ()
+    assert observer.unseen == 1 and observer.see is not None  # who is on the field: kept
+    for i in range(MAX_ERRORS + 10):
+        observer.add(p.parse_message(f"(error illegal_command_{i})"))
+    assert observer.error_count == MAX_ERRORS + 10 and len(observer.errors) == MAX_ERRORS
+
+
+@pytest.mark.parametrize(
+    ("name", "value"),
+    [("ball_decay", 1.0), ("ball_decay", 0.0), ("goal_width", float("nan")),
+     ("kickable_margin", float("inf")), ("player_size", -1.0)],
+)  # fmt: skip
+def test_server_geometry_out_of_range_fails_the_game_naming_it(name: str, value: float) -> None:
+    rules = Rules(side="l", attackers="A")
+    assert rules_from_server(rules, {"ball_decay": 0.94, "goal_width": 14.02}).ball_decay == 0.94
+    with pytest.raises(GameFailedError, match=f"announced {name} "):
+        rules_from_server(rules, {name: value})

@@ -85,6 +85,12 @@ def test_server_param_gives_the_corner_geometry() -> None:
         ("(see_global 3 ((b) 1 x 3 4))", "number"),
         ("()", "HEAD"),
         ("(ok)", "command"),
+        ("(see_global x)", "cannot read"),
+        ("(see_global 5 ((b) 1 2))", "cannot read"),
+        ("(hear referee x goal_l)", "cannot read"),
+        ('(see_global 5 ((p "A" x) 1 2 3 4 5 6))', "cannot read"),
+        ("(hear \u00b2 (p A 1) hi)", "cannot read"),
+        ("(error " + "(" * 5000 + ")" * 5000 + ")", "nested deeper"),
     ],
 )
 def test_broken_lines_raise_invalid_input(text: str, problem: str) -> None:

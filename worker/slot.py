@@ -108,20 +108,29 @@ def children_of(parent: int) -> list[int]:
 def main() -> int:
     # The worker drains by itself; a SIGTERM to this process means "stop now", and the
     # SystemExit lets each backend's finally-blocks clean up its game processes.
-    signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
+    signal.signal(signal.SIGTERM, _stop_now)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     parent = int(os.environ.get(PARENT_ENV, os.getppid()))  # the worker, even if gone now
     threading.Thread(target=watch_parent, args=(parent,), daemon=True, name="parent").start()
     backends: dict[str, GameBackend] = {}
     out = sys.stdout
     sys.stdout = sys.stderr  # a backend's stray prints must not corrupt the answer stream
-    for line in sys.stdin:
-        if not line.strip():
-            continue
-        answer = play_one(line, backends)
-        out.write(json.dumps(answer) + "\n")
-        out.flush()
+    try:
+        for line in sys.stdin:
+            if not line.strip():
+                continue
+            answer = play_one(line, backends)
+            out.write(json.dumps(answer) + "\n")
+            out.flush()
+    finally:  # whatever a backend's cleanup missed (a process started as the signal came)
+        kill_game_groups()
     return 0
+
+
+def _stop_now(signum: int, frame: object) -> None:
+    """Exit once: a second SIGTERM must not cut the first one's cleanup short."""
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    raise SystemExit(143)
 
 
 if __name__ == "__main__":

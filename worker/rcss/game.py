@@ -117,8 +117,14 @@ class Game:
                 transcript=transcript,
                 think_timeout_s=self.p.think_timeout_s,
             )
-            trainer.connect(INIT_TIMEOUT_S)
-            side = self._start_teams(trainer, dirs, env, ports)
+            trainer.deadline = self.deadline
+            trainer.past_deadline = self._over_time()
+            try:
+                trainer.connect(INIT_TIMEOUT_S)
+                side = self._start_teams(trainer, dirs, env, ports)
+            except GameFailedError:
+                self._check_processes()  # a program that died or stopped says it better
+                raise
             record = self._play(trainer, side, dirs)
             split = cpu_split(self.group.cpu_s(), self.server_label, time.thread_time() - trainer0)
             end_game(trainer, lambda: server.poll() is not None, SERVER_EXIT_S)
@@ -232,9 +238,10 @@ class Game:
 
     def _check_time(self) -> None:
         if time.monotonic() > self.deadline:
-            raise GameFailedError(
-                f"game exceeded its time limit of {self.p.time_limit(self.job.corner_kicks):.0f} s"
-            )
+            raise GameFailedError(self._over_time())
+
+    def _over_time(self) -> str:
+        return f"game exceeded its time limit of {self.p.time_limit(self.job.corner_kicks):.0f} s"
 
     def _check_processes(self) -> None:
         exited = self.group.exited()
@@ -341,6 +348,9 @@ class Game:
             "trainer_cpu_s": cpu_split["trainer"],
             "cpu_split_s": cpu_split,
             "restaged": len(record.restaged),
+            "server_errors": record.errors,
+            "server_error_kinds": list(record.error_kinds),
+            "unseen_cycles": record.unseen,
             "restage_reasons": sorted({v.reason for v in record.restaged}),
             "corners": [
                 [v.outcome, (v.kick_step or v.end_step) - v.staged_step, v.end_step - v.staged_step]

@@ -84,8 +84,12 @@ def lease_ports(
                 continue
             raise
         if all(udp_port_free(p) for p in (port, port + 1, port + 2)):
-            os.ftruncate(fd, 0)
-            os.write(fd, f"{os.getpid()}\n".encode())
+            try:  # the pid only says who holds it; a full disk must not keep the lock
+                os.ftruncate(fd, 0)
+                os.write(fd, f"{os.getpid()}\n".encode())
+            except OSError:
+                os.close(fd)
+                raise
             return PortLease(PortTriple(port, port + 1, port + 2), fd, path)
         os.close(fd)
     raise BackendError(

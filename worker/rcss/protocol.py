@@ -25,6 +25,10 @@ class Quoted(str):
     """An atom that came in double quotes (team names, say messages)."""
 
 
+MAX_DEPTH = 32
+"""rcssserver nests a few levels; deeper is not its message (and would exhaust recursion)."""
+
+
 def parse_sexp(text: str) -> Sexp:
     """The nested tuples of one s-expression; atoms stay strings, quoted ones `Quoted`."""
     stack: list[list[Sexp]] = [[]]
@@ -39,6 +43,8 @@ def parse_sexp(text: str) -> Sexp:
         pos = match.end()
         opened, closed, quoted, atom = match.groups()
         if opened:
+            if len(stack) > MAX_DEPTH:
+                raise InvalidInputError(f"nested deeper than {MAX_DEPTH} at {pos}")
             stack.append([])
         elif closed:
             if len(stack) == 1:
@@ -144,7 +150,18 @@ Message = SeeGlobal | Referee | Hear | Think | InitOk | Ok | Error | Params | Ot
 
 
 def parse_message(text: str) -> Message:
-    """The value of one server datagram (its text, NUL terminator allowed)."""
+    """The value of one server datagram (its text, NUL terminator allowed); whatever the
+    datagram holds, InvalidInputError is the only error (a value of the wrong kind or
+    too few of them included), so that the trainer skips it and says so."""
+    try:
+        return _message(text)
+    except InvalidInputError:
+        raise
+    except (ValueError, TypeError, IndexError) as exc:
+        raise InvalidInputError(f"cannot read {text[:60]!r}: {exc}") from None
+
+
+def _message(text: str) -> Message:
     stripped = text.rstrip("\x00 \n\r\t")
     if stripped == "(think)":
         return Think()

@@ -24,6 +24,7 @@ Point = tuple[float, float]
 THINK_TIMEOUT_S = 10.0
 """Seconds without a `(think)` after which the server counts as hung."""
 CKICK_MARGIN = 1.0
+MAX_ERRORS = 64
 
 
 @dataclass
@@ -32,8 +33,16 @@ class Observer:
 
     step: int = 0
     see: p.SeeGlobal | None = None
+    """The latest see_global (who is on the field)."""
+    seen: bool = False
+    """A see_global came in this cycle: a cycle is judged only on its own."""
+    unseen: int = 0
+    """Cycles closed without a see_global of their own (judged on the referee alone)."""
     modes: list[str] = field(default_factory=list)
     errors: list[str] = field(default_factory=list)
+    """The server's (error ...) replies and datagrams that did not parse: the first
+    MAX_ERRORS kept, all counted in `error_count`."""
+    error_count: int = 0
     server_params: dict[str, float | str] = field(default_factory=dict)
     team_names: dict[str, str] = field(default_factory=dict)
     """Side ('l'/'r') -> team name, from the reply to `(team_names)`."""
@@ -41,12 +50,13 @@ class Observer:
     def add(self, message: p.Message) -> Cycle | None:
         if isinstance(message, p.SeeGlobal):
             self.see = message
+            self.seen = True
         elif isinstance(message, p.Referee):
             mode = play_mode(message.mode)
             if mode is not None:
                 self.modes.append(mode)
         elif isinstance(message, p.Error):
-            self.errors.append(message.reason)
+            self.error(message.reason)
         elif isinstance(message, p.Ok) and message.command == "team_names":
             for item in message.args:
                 if isinstance(item, tuple) and len(item) == 3 and item[0] == "team":
@@ -55,7 +65,9 @@ class Observer:
             self.server_params.update(message.values)
         elif isinstance(message, p.Think):
             self.step += 1
-            see = self.see
+            see = self.see if self.seen else None
+            self.unseen += see is None
+            self.seen = False
             cycle = Cycle(
                 step=self.step,
                 ball=see.ball if see else None,
@@ -65,6 +77,11 @@ class Observer:
             self.modes.clear()
             return cycle
         return None
+
+    def error(self, text: str) -> None:
+        self.error_count += 1
+        if len(self.errors) < MAX_ERRORS:
+            self.errors.append(text[:80])
 
     def team_counts(self) -> dict[str, int]:
         counts: dict[str, int] = {}
@@ -92,6 +109,9 @@ class Trainer:
         self._sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._sock.bind((host, 0))
         self._addr: tuple[str, int] | None = None
+        self.deadline = math.inf
+        """No wait for a cycle goes past this (monotonic): the game's time limit."""
+        self.past_deadline = "the game's time limit is over"
 
     def close(self) -> None:
         self._sock.close()
@@ -111,6 +131,10 @@ class Trainer:
             self._record("<", text)
             if isinstance(p.parse_message(text), p.InitOk):
                 self._addr = addr
+                # From now on only the server's datagrams are read (a team's program on
+                # this host could otherwise send the trainer a goal), and a server that
+                # dies is seen at once: the kernel answers for it, "connection refused".
+                self._sock.connect(addr)
                 self.send("(eye on)")
                 self.send("(ear on)")
                 return
@@ -121,7 +145,10 @@ class Trainer:
 
     def send(self, command: str) -> None:
         assert self._addr is not None, "send before connect"
-        self._sock.sendto(command.encode() + b"\0", self._addr)
+        try:
+            self._sock.send(command.encode() + b"\0")
+        except OSError as exc:  # the game's check of its programs then says why
+            raise GameFailedError(f"rcssserver on port {self.port} went away: {exc}") from exc
         self._record(">", command)
 
     def next_cycle(self, timeout_s: float | None = None) -> Cycle:
@@ -129,7 +156,10 @@ class Trainer:
         wait = self.think_timeout_s if timeout_s is None else timeout_s
         deadline = time.monotonic() + wait
         while True:
-            left = deadline - time.monotonic()
+            now = time.monotonic()
+            if now >= self.deadline:
+                raise GameFailedError(self.past_deadline)
+            left = min(deadline, self.deadline) - now
             if left <= 0:
                 raise GameFailedError(
                     f"rcssserver on port {self.port} sent no (think) for "
@@ -140,14 +170,14 @@ class Trainer:
                 data = self._sock.recv(65536)
             except TimeoutError:
                 continue
-            except ConnectionRefusedError as exc:
-                raise GameFailedError(f"rcssserver on port {self.port} went away") from exc
+            except OSError as exc:  # connection refused: nobody listens there any more
+                raise GameFailedError(f"rcssserver on port {self.port} went away: {exc}") from exc
             text = data.decode("latin-1")
             self._record("<", text)
             try:
                 message = p.parse_message(text)
             except InvalidInputError:
-                self.observer.errors.append(f"unparsed: {text[:80]}")
+                self.observer.error(f"unparsed: {text}")
                 continue
             cycle = self.observer.add(message)
             if cycle is not None:
@@ -190,6 +220,10 @@ class GameRecord:
     verdicts: tuple[Verdict, ...]
     restaged: tuple[Verdict, ...]
     steps: int
+    errors: int = 0
+    """What the server refused and what did not parse (the result's provenance says so)."""
+    error_kinds: tuple[str, ...] = ()
+    unseen: int = 0
 
 
 def corner_ball(side: str, y_sign: int, margin: float = CKICK_MARGIN) -> Point:
@@ -233,18 +267,30 @@ def taker_spot(ball: Point) -> Point:
 
 
 def rules_from_server(rules: Rules, params: dict[str, float | str]) -> Rules:
-    """`rules` with the geometry this server announced in its server_param."""
+    """`rules` with the geometry this server announced in its server_param. A value out of
+    its range (a ball that never slows, a goal of no width, NaN) fails the game: no
+    corner could be judged on it."""
 
-    def num(name: str, default: float) -> float:
+    def num(name: str, default: float, low: float, high: float) -> float:
         value = params.get(name, default)
-        return float(value) if isinstance(value, int | float) else default
+        value = float(value) if isinstance(value, int | float) else default
+        if not low < value < high:  # NaN too
+            raise GameFailedError(
+                f"rcssserver announced {name} {value}, outside ({low:g}, {high:g}): "
+                "its corners cannot be judged"
+            )
+        return value
 
-    touch = 1.5 * (num("kickable_margin", 0.7) + num("player_size", 0.3) + num("ball_size", 0.085))
+    touch = 1.5 * (
+        num("kickable_margin", 0.7, 0.0, 10.0)
+        + num("player_size", 0.3, 0.0, 10.0)
+        + num("ball_size", 0.085, 0.0, 10.0)
+    )
     return replace(
         rules,
         touch_radius=touch,
-        goal_half_width=num("goal_width", 14.02) / 2.0,
-        ball_decay=num("ball_decay", 0.94),
+        goal_half_width=num("goal_width", 14.02, 0.0, 68.0) / 2.0,
+        ball_decay=num("ball_decay", 0.94, 0.0, 1.0),
     )
 
 
@@ -302,7 +348,12 @@ def play_corners(
         else:
             verdicts.append(verdict)
             if len(verdicts) == plan.corners:
-                return GameRecord(tuple(verdicts), tuple(restaged), cycle.step)
+                seen = trainer.observer
+                kinds = tuple(sorted(set(seen.errors))[:8])
+                return GameRecord(
+                    tuple(verdicts), tuple(restaged), cycle.step, seen.error_count, kinds,
+                    seen.unseen,
+                )  # fmt: skip
         watch = _stage(trainer, plan, len(verdicts), cycle.step)
 
 
@@ -318,6 +369,7 @@ def end_game(trainer: Trainer, server_exited: Callable[[], bool], timeout_s: flo
     """`(change_mode time_over)`, then answer cycles until the server has gone."""
     trainer.send(p.cmd_change_mode("time_over"))
     trainer.done()
+    trainer.deadline = math.inf  # the game is played: its end has a bound of its own
     deadline = time.monotonic() + timeout_s
     while not server_exited() and time.monotonic() < deadline:
         try:
