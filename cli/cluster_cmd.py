@@ -31,6 +31,7 @@ from cornerfarm.common.opponents.partition import Partition, default_partition
 from cornerfarm.common.opponents.positions import LARGE_SET, LARGE_SET_SUPPORT, SUPPORT_POINTS
 from cornerfarm.common.yamlsource import load_with_lines
 from cornerfarm.coordinator.live import LivePlacement, LivePlacer, watch
+from cornerfarm.coordinator.selector import FORMATION_PATH_KEYS
 from cornerfarm.coordinator.selector_db import read_db, select
 
 PRINT_CHOICES = ("text", "formation", "formation-dir", "json")
@@ -223,7 +224,26 @@ def run_live(args: argparse.Namespace) -> int:
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
         print(f"cornerfarm select: --live takes HOST:PORT, got {args.live!r}", file=sys.stderr)
         return exitcodes.USAGE
-    placer = LivePlacer(read_db(args.db), team=args.team, us=args.us)
+    if args.us is None and args.team is None:
+        print(
+            "cornerfarm select: --live needs --us OURS (or --team THEIRS): at the "
+            "opponent's corners our own team defends, and would be placed too",
+            file=sys.stderr,
+        )
+        return exitcodes.USAGE
+    data = read_db(args.db)
+    if args.output == "formation-dir":
+        lacking = [
+            name
+            for name, spec in data.formations.items()
+            if not any(isinstance(spec.get(key), str) for key in FORMATION_PATH_KEYS)
+        ]
+        if lacking:  # said now, not at the first corner of the match
+            raise SelectionError(
+                f"formation(s) {', '.join(map(repr, sorted(lacking)))} have no formation_dir "
+                "or formation_file in the campaign; use --print formation"
+            )
+    placer = LivePlacer(data, team=args.team, us=args.us)
     keys = Keys(args.prefix)
     with contextlib.ExitStack() as stack:
         session = stack.enter_context(open_session(client_bus(args))) if args.connect else None
@@ -234,6 +254,8 @@ def run_live(args: argparse.Namespace) -> int:
                 print(json.dumps(body), flush=True)
             elif args.output == "formation":
                 print(placement.selection.formation, flush=True)
+            elif args.output == "formation-dir":  # every formation has one (checked)
+                print(placement.selection.formation_path, flush=True)
             else:
                 print(placement.describe(), flush=True)
             if session is not None:

@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
-from cornerfarm.common.errors import BusError, SelectionError
+from cornerfarm.common.errors import BusError, CornerfarmError, SelectionError
 from cornerfarm.common.opponents.distributions import (
     DefendedCorner,
     defended_corners,
@@ -34,7 +35,9 @@ log = logging.getLogger(__name__)
 FIRST_REPLY_S = 10.0
 """How long `watch` keeps asking a server that does not answer."""
 QUIET_S = 30.0
-"""A server silent this long is gone (the match ended, or it was killed)."""
+"""A server silent this long is asked once more, for RECONNECT_S; then it is gone (the
+match ended, or it was killed)."""
+RECONNECT_S = 2.0
 GAME_OVER = "time_over"
 
 
@@ -89,15 +92,19 @@ class LivePlacer:
         placed (a team the Selector cannot place is logged, and watched on)."""
         if not self.watched(corner.defender) or not corner.positions:
             return None
+        if not all(math.isfinite(v) for xy in corner.positions for v in xy):
+            log.warning("live: %s's corner at cycle %d has a position that is not a number; "
+                        "skipped", corner.defender, corner.time)  # fmt: skip
+            return None
         corners = self.seen.setdefault(corner.defender, [])
         corners.append(corner)
         name = corner.defender
-        observed = None
-        if name not in self.known:
-            support = self.data.support or SUPPORT_POINTS
-            observed = team_from_corners(name, corners, self.data.partition, support)
         d = self.data
         try:
+            observed = None
+            if name not in self.known:
+                support = d.support or SUPPORT_POINTS
+                observed = team_from_corners(name, corners, d.partition, support)
             selection = place(
                 name,
                 observed,
@@ -108,8 +115,12 @@ class LivePlacer:
                 d.threshold,
                 d.estimates,
             )
-        except SelectionError as exc:
+        except SelectionError as exc:  # watched on: later corners may place it
             log.warning("live: %s after corner %d: %s", name, len(corners), exc)
+            return None
+        except CornerfarmError as exc:  # this corner cannot be used: forgotten
+            corners.pop()
+            log.warning("live: %s's corner at cycle %d skipped: %s", name, corner.time, exc)
             return None
         return LivePlacement(selection, corner, len(corners), kicked_at)
 
@@ -134,8 +145,8 @@ def watch(
         server = _connect(sock, host, port, first_reply_s, stop)
         log.info("live: watching the match on %s:%d as a monitor", host, port)
         try:
-            events = _events(sock, server, quiet_s, stop, arrivals)
-            for corner in defended_corners(events):
+            events = _events(sock, server, (host, port), quiet_s, stop, arrivals)
+            for corner in defended_corners(events, skip_unreadable=True):
                 placement = placer.corner(corner, arrivals[-1])
                 if placement is not None:
                     placed += 1
@@ -152,11 +163,16 @@ def _connect(
     """Send dispinit until the server answers; returns [its address] (it answers from a
     port of its own for this monitor), kept in a list so that it may change."""
     deadline = time.monotonic() + patience
+    try:
+        ip = socket.gethostbyname(host)
+    except OSError as exc:
+        raise BusError(f"no rcssserver at {host}:{port}: {exc}") from exc
     while not stop.is_set():
         try:
-            sock.sendto(DISPINIT, (host, port))
+            sock.sendto(DISPINIT, (ip, port))
             _, address = sock.recvfrom(65536)
-            return [address]
+            if address[0] == ip:  # another host's datagram is no answer
+                return [address]
         except TimeoutError:
             if time.monotonic() > deadline:
                 break
@@ -173,22 +189,38 @@ def _connect(
 def _events(
     sock: socket.socket,
     server: list[tuple[str, int]],
+    asked: tuple[str, int],
     quiet_s: float,
     stop: threading.Event,
     arrivals: list[float],
 ) -> Iterator[LogEvent]:
+    """The match's events, read only from the server's own address. A server silent for
+    `quiet_s` is asked once more (a restarted one registers this monitor again); one that
+    does not answer has ended the match."""
     parser = MonitorEvents(f"monitor {server[0][0]}:{server[0][1]}")
     last = time.monotonic()
+    strangers = 0
     while not stop.is_set():
         try:
             data, address = sock.recvfrom(65536)
         except TimeoutError:
             if time.monotonic() - last > quiet_s:
-                log.info("live: the server has been silent for %g s; the match is over", quiet_s)
-                return
+                try:
+                    server[0] = _connect(sock, *asked, RECONNECT_S, stop)[0]
+                except BusError:
+                    log.info("live: the server has been silent for %g s; the match is over",
+                             quiet_s)  # fmt: skip
+                    return
+                log.info("live: the server answered again; watching on")
+                last = time.monotonic()
+            continue
+        if address != server[0]:
+            strangers += 1
+            if strangers in (1, 100, 10_000):
+                log.warning("live: %d datagram(s) from %s:%d, not the server, ignored",
+                            strangers, *address)  # fmt: skip
             continue
         last = time.monotonic()
-        server[0] = address
         arrivals.append(last)
         del arrivals[:-1]
         for event in parser.feed(data):

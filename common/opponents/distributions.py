@@ -100,8 +100,13 @@ class Collection:
     logs_read: int
 
 
-def defended_corners(events: Iterable[LogEvent]) -> Iterator[DefendedCorner]:
-    """The corner kicks of one log, in order; see the module docstring for the rules."""
+def defended_corners(
+    events: Iterable[LogEvent], skip_unreadable: bool = False
+) -> Iterator[DefendedCorner]:
+    """The corner kicks of one log, in order; see the module docstring for the rules.
+    A frame that cannot be read ends a log with LogFormatError naming it; with
+    `skip_unreadable` (a live match, where the next corner matters) its corner is
+    skipped with a warning instead."""
     names: tuple[str | None, str | None] = (None, None)
     kicking: str | None = None
     last_frame: ShowFrame | None = None
@@ -111,7 +116,7 @@ def defended_corners(events: Iterable[LogEvent]) -> Iterator[DefendedCorner]:
                 last_frame = event
         elif isinstance(event, PlayModeChange):
             if kicking is not None and event.mode == KICK_TAKEN_MODE and last_frame is not None:
-                corner = _corner(last_frame, kicking, names)
+                corner = _corner(last_frame, kicking, names, skip_unreadable)
                 if corner is not None:
                     yield corner
             kicking = CORNER_MODES.get(event.mode)
@@ -121,7 +126,7 @@ def defended_corners(events: Iterable[LogEvent]) -> Iterator[DefendedCorner]:
 
 
 def _corner(
-    frame: ShowFrame, kicking: str, names: tuple[str | None, str | None]
+    frame: ShowFrame, kicking: str, names: tuple[str | None, str | None], skip: bool = False
 ) -> DefendedCorner | None:
     defending = "r" if kicking == "l" else "l"
     attacker, defender = (names[0], names[1]) if kicking == "l" else (names[1], names[0])
@@ -130,7 +135,15 @@ def _corner(
             "%s:%d: corner kick before both teams are named; skipped", frame.source, frame.line
         )
         return None
-    snapshot = frame.snapshot()
+    try:
+        snapshot = frame.snapshot()
+    except (LogFormatError, ValueError) as exc:
+        if not skip:
+            if isinstance(exc, LogFormatError):
+                raise
+            raise LogFormatError(f"{frame.source}:{frame.line}: {exc}") from None
+        log.warning("%s:%d: corner kick skipped: %s", frame.source, frame.line, exc)
+        return None
     sx = 1.0 if kicking == "l" else -1.0
     sy = sx if snapshot.ball[1] * sx <= 0 else -sx
     on_field = [p for p in snapshot.players if p.side == defending and p.on_field]

@@ -81,9 +81,13 @@ PLAY_MODES = (
 """Play mode names by id: rcssserver's PLAYMODE_STRINGS (src/types.h), in order."""
 DISPINIT = b"(dispinit version 4)\x00"
 DISPBYE = b"(dispbye)\x00"
-_SHOW = re.compile(r"\(show (\d+)")
-_PM = re.compile(r"\(pm (\d+)\)")
-_TM = re.compile(r"\(tm (\S+) (\S+) (-?\d+) (-?\d+)")
+_SHOW = re.compile(r"\(show (\d{1,9})(?!\d)")
+_PM = re.compile(r"\(pm (\d{1,4})\)")
+_TM = re.compile(r"\(tm (\S+) (\S+) (-?\d{1,6}) (-?\d{1,6})(?!\d)")
+"""Numbers of a length no match reaches (a 4,300-digit one would not even convert)."""
+REORDER_CYCLES = 100
+"""A show this many cycles or fewer older than the last came late and is dropped; one
+older still is a new match (a restarted server counts from 0 again)."""
 
 
 class MonitorEvents:
@@ -94,6 +98,9 @@ class MonitorEvents:
         self.messages = 0
         self.mode: str | None = None
         self.teams: tuple[str | None, str | None] = (None, None)
+        self.time = -1
+        self.late = 0
+        """Shows dropped because they came after a later one (datagrams reorder)."""
 
     def feed(self, message: bytes | str) -> list[LogEvent]:
         """The events one message adds (none for an init or board message)."""
@@ -104,6 +111,10 @@ class MonitorEvents:
         if show is None or not text.endswith(")"):
             return []
         time = int(show.group(1))
+        if 0 <= self.time - time <= REORDER_CYCLES and time != self.time:
+            self.late += 1
+            return []
+        self.time = time
         events: list[LogEvent] = []
         teams = _TM.search(text)
         if teams is not None:
