@@ -163,16 +163,16 @@ def _connect(
     """Send dispinit until the server answers; returns [its address] (it answers from a
     port of its own for this monitor), kept in a list so that it may change."""
     deadline = time.monotonic() + patience
-    try:
-        ip = socket.gethostbyname(host)
-    except OSError as exc:
-        raise BusError(f"no rcssserver at {host}:{port}: {exc}") from exc
     while not stop.is_set():
         try:
-            sock.sendto(DISPINIT, (ip, port))
-            _, address = sock.recvfrom(65536)
-            if address[0] == ip:  # another host's datagram is no answer
-                return [address]
+            sock.sendto(DISPINIT, (host, port))
+            data, address = sock.recvfrom(65536)
+            # Its source address is the kernel's choice (127.0.0.1 for a hostname that
+            # maps to 127.0.1.1, another interface of a server with several): not checked.
+            if data.startswith(b"(error"):  # e.g. no_more_monitor: it will not have us
+                reason = data.rstrip(b"\x00").decode("utf-8", "replace")[:80]
+                raise BusError(f"rcssserver at {host}:{port} refused this monitor: {reason}")
+            return [address]
         except TimeoutError:
             if time.monotonic() > deadline:
                 break

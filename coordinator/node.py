@@ -176,13 +176,19 @@ class CoordinatorNode(Outbound):
                 self.store.path,
             )
             self.ready.set()
+            ended = False
             try:
                 self._loop(session)
+                ended = True
             finally:
-                # Held job requests: their folds are committed, so their acks go now, with
-                # no jobs (a worker would otherwise send those results again).
-                for waiting in self.waiting:
-                    self._batch_reply(waiting.query, [], waiting.acks)()
+                # Held job requests: after the loop's last batch committed, their folds are
+                # in the store, so their acks go now, with no jobs (a worker would send
+                # those results again otherwise). After a failed batch, nothing is said.
+                for waiting in self.waiting if ended else []:
+                    try:
+                        self._batch_reply(waiting.query, [], waiting.acks)()
+                    except Exception:  # the rest of the shutdown goes on
+                        log.exception("coordinator: a held request could not be answered")
                 self.waiting = []
                 for entity in entities:
                     entity.undeclare()

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 
-from cornerfarm.common.errors import LogFormatError
+from cornerfarm.common.errors import BusError, LogFormatError
 from cornerfarm.common.opponents.distributions import defended_corners
 from cornerfarm.common.opponents.monitor import PLAY_MODES, MonitorEvents
 from cornerfarm.common.opponents.rcglog import PlayModeChange, ShowFrame, TeamChange, read_log
@@ -161,3 +161,18 @@ def test_watch_reads_only_its_server_and_follows_a_restarted_one(tmp_path: Path)
     thread.join(5)
     listen.close()
     assert placed == 2 and placements == [1, 2]
+
+
+def test_a_server_that_refuses_the_monitor_is_an_error_naming_why(tmp_path: Path) -> None:
+    listen = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    listen.bind(("127.0.0.1", 0))
+
+    def server() -> None:
+        _, monitor = listen.recvfrom(1024)
+        listen.sendto(b"(error no_more_monitor)\x00", monitor)
+
+    threading.Thread(target=server, daemon=True).start()
+    placer = LivePlacer(read_db(positions_db(tmp_path)), us="Attack")
+    with pytest.raises(BusError, match="refused this monitor: \\(error no_more_monitor\\)"):
+        watch("127.0.0.1", listen.getsockname()[1], placer, lambda p: None)
+    listen.close()

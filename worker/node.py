@@ -439,9 +439,9 @@ class WorkerNode(Heartbeat):
             answers += self.stops.apply(payload, self.backlog, self.slots, self.id)
 
     def _on_stop(self, sample: zenoh.Sample) -> None:  # on Zenoh's thread: hand on only
+        body = sample.payload.to_bytes()
         if not self.stops_waiting.acquire(blocking=False):
             return  # a flood: the coordinator names its stops again every second
-        body = sample.payload.to_bytes()
         self.events.put((WorkerEvent.STOP, body if len(body) <= MAX_STOP_BYTES else len(body)))
 
     def _connect(self) -> zenoh.Session | None:

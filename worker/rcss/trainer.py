@@ -374,9 +374,9 @@ def end_game(trainer: Trainer, server_exited: Callable[[], bool], timeout_s: flo
     while not server_exited() and time.monotonic() < deadline:
         try:
             trainer.next_cycle(timeout_s=0.1)
-        except GameFailedError:
-            continue  # the server stops its cycles while it shuts down
-        trainer.done()
+            trainer.done()
+        except GameFailedError:  # the server stops its cycles, and its socket, as it ends
+            time.sleep(0.01)
 
 
 # -- replay -------------------------------------------------------------------------
