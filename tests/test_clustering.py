@@ -266,6 +266,9 @@ def _clusters_text(tmp_path: Path) -> dict:
          "clusters[1].teams[4]", "listed twice"),
         (lambda d: d.update(method="ward"), "method", "expected one of"),
         (lambda d: d.update(colour=1), "colour", "unknown key"),
+        (lambda d: d.update({1: "a", "foo": "b"}), "foo", "unknown key"),  # keys of two kinds
+        (lambda d: d["clusters"][0]["teams"][0].update({2: "a", "bar": "b"}), "bar",
+         "unknown key"),
         (lambda d: d["clusters"][0].update(name=d["clusters"][1]["name"]),
          "clusters[1].name", "expected a new"),
         (lambda d: d["partition"]["blocks"][0].update(x=[50, 20]), "partition.blocks[0]",
@@ -356,3 +359,28 @@ def test_real_logs_separate_the_three_defences() -> None:
     assert None not in homes
     assert len(homes) == 3
     assert "Attack" in [u.name for u in result.unplaced]
+
+
+def test_a_log_with_positions_that_are_no_numbers_is_named_and_the_others_are_used(
+    tmp_path: Path,
+) -> None:
+    """NaN, infinity or a position far off any pitch: that log is skipped and named (its
+    transport costs could not be computed); a corner with no defender on the field is
+    skipped alone (it would pull the team's mean towards nobody)."""
+    good = [(40.0 + i, -20.0 + 2 * i) for i in range(10)]
+    write_log(tmp_path / "ok.rcg", [StagedCorner(good)], right="Good")
+    for name, value in (("nan", float("nan")), ("inf", float("inf")), ("far", 1e160)):
+        write_log(tmp_path / f"{name}.rcg", [StagedCorner([(value, 1.0), *good[1:]])], right="Bad")
+    write_log(
+        tmp_path / "empty.rcg",
+        [StagedCorner(good, disabled=tuple(range(1, 12))), StagedCorner(good)],
+        right="Half",
+    )
+    collection = collect([tmp_path], default_partition())
+    assert sorted(p.source.rsplit("/", 1)[1] for p in collection.problems) == [
+        "far.rcg", "inf.rcg", "nan.rcg",
+    ]  # fmt: skip
+    assert all("not a number on or near the pitch" in p.message for p in collection.problems)
+    teams = {t.name: t for t in collection.teams}
+    assert set(teams) == {"Good", "Half"}
+    assert teams["Half"].corners == 1 and sum(teams["Half"].distribution) == pytest.approx(11)

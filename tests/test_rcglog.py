@@ -188,6 +188,10 @@ def test_corrupt_gzip_data_is_reported(tmp_path: Path) -> None:
         (lambda lines: [*lines[:6], '{"playmode": {"time": 1\n', *lines[7:]], "7: malformed JSON"),
         (lambda lines: [*lines[:6], '{"playmode": {"time": 1}}\n', *lines[7:]], "7: a playmode"),
         (lambda lines: [*lines, "{}\n"], "data after the closing"),
+        (
+            lambda lines: [ln.replace('"score":0', '"score":"x"', 1) for ln in lines],
+            "score is not a whole number",
+        ),
     ],
 )
 def test_a_damaged_json_log_names_file_and_line(tmp_path: Path, damage, message: str) -> None:

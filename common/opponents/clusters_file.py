@@ -160,7 +160,7 @@ class _Reader(ProblemReader):
     def cluster_set(self, data: Any) -> ClusterSet:
         if not isinstance(data, dict):
             raise ConfigError(f"{self.source}: expected a mapping with 'clusters'")
-        for key in sorted(set(data) - CLUSTER_KEYS):
+        for key in sorted(set(data) - CLUSTER_KEYS, key=str):
             self.problem((key,), f"unknown key; expected one of {sorted(CLUSTER_KEYS)}")
         threshold = data.get("threshold", DEFAULT_THRESHOLD)
         if not _number(threshold) or threshold < 0:
@@ -242,7 +242,7 @@ class _Reader(ProblemReader):
         if not isinstance(raw, dict) or "name" not in raw:
             self.problem(key, "expected {name: TEXT, corners: N, distribution: [...]}")
             return None
-        for extra in sorted(set(raw) - TEAM_KEYS):
+        for extra in sorted(set(raw) - TEAM_KEYS, key=str):
             self.problem((*key, extra), f"unknown key; expected one of {sorted(TEAM_KEYS)}")
         name = raw["name"]
         if not isinstance(name, str) or not name:

@@ -17,6 +17,7 @@ the same. Its positions are the same corners' defenders pooled and compressed
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -100,6 +101,11 @@ class Collection:
     logs_read: int
 
 
+MAX_COORDINATE = 1000.0
+"""Metres from the centre beyond which a position is no player's (the pitch is 105 x 68):
+squared distances of such numbers would overflow the transport's costs."""
+
+
 def defended_corners(
     events: Iterable[LogEvent], skip_unreadable: bool = False
 ) -> Iterator[DefendedCorner]:
@@ -149,6 +155,16 @@ def _corner(
     on_field = [p for p in snapshot.players if p.side == defending and p.on_field]
     positions = tuple((p.x * sx, p.y * sy) for p in on_field)
     players = tuple(p.unum for p in on_field)
+    if not all(math.isfinite(v) and abs(v) <= MAX_COORDINATE for xy in positions for v in xy):
+        problem = f"a defender's position is not a number on or near the pitch: {positions}"
+        if not skip:
+            raise LogFormatError(f"{frame.source}:{frame.line}: {problem}"[:300])
+        log.warning("%s:%d: corner kick skipped: %s", frame.source, frame.line, problem[:200])
+        return None
+    if not positions:  # it would count as a defence of nobody (all-zero blocks)
+        log.warning("%s:%d: corner kick with no defender on the field; skipped",
+                    frame.source, frame.line)  # fmt: skip
+        return None
     return DefendedCorner(frame.source, frame.time, defender, attacker, positions, players)
 
 

@@ -313,11 +313,18 @@ def _json_events(
                 _json_int(body, "time", source, item_number),
                 names[0] if isinstance(names[0], str) else None,
                 names[1] if isinstance(names[1], str) else None,
-                int(scores[0]),
-                int(scores[1]),
+                *(_json_score(score, source, item_number) for score in scores),
             )
     if not closed:
         _ends_early(source, number, "the JSON log has no closing ']'")
+
+
+def _json_score(value: object, source: str, item: int) -> int:
+    if isinstance(value, float) and value.is_integer():
+        return int(value)
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise _bad(source, item, f"a team's score is not a whole number: {value!r}"[:200])
+    return value
 
 
 def _json_complete(text: str) -> bool:
@@ -370,7 +377,7 @@ def _json_snapshot(frame: ShowFrame) -> Snapshot:
             PlayerPos(str(p["side"]), int(p["unum"]), int(p["state"]), float(p["x"]), float(p["y"]))
             for p in entries  # type: ignore[attr-defined]
         )
-    except (KeyError, TypeError, ValueError) as exc:
+    except (KeyError, TypeError, ValueError, OverflowError) as exc:
         raise _bad(
             frame.source, frame.line, f"a show object lacks the ball or a player field ({exc!r})"
         ) from exc
