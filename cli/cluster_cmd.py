@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -146,18 +147,28 @@ def run_cluster(args: argparse.Namespace) -> int:
         workers,
         args.distance,
     )
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    dump_clusters(clustering.clusters, args.out)
-    write_distance_csv(matrix_path, clustering.names, clustering.matrix)
-    written = [args.out, matrix_path]
-    if args.plot is not None:
-        from cornerfarm.coordinator.plots import clusters as cluster_plots
+    # Both files are written whole beside their places, then moved in: a run that fails
+    # leaves the previous pair as it was, and no file cut short looks complete.
+    staged = {args.out: _part(args.out), matrix_path: _part(matrix_path)}
+    try:
+        for path in staged:
+            path.parent.mkdir(parents=True, exist_ok=True)
+        dump_clusters(clustering.clusters, staged[args.out])
+        write_distance_csv(staged[matrix_path], clustering.names, clustering.matrix)
+        written = [args.out, matrix_path]
+        if args.plot is not None:
+            from cornerfarm.coordinator.plots import clusters as cluster_plots
 
-        written += [
-            cluster_plots.plot_dendrogram(clustering, args.plot / "dendrogram.png"),
-            cluster_plots.plot_heatmap(clustering, args.plot / "distances.png"),
-            cluster_plots.plot_partition(partition, args.plot / "partition.png"),
-        ]
+            written += [
+                cluster_plots.plot_dendrogram(clustering, args.plot / "dendrogram.png"),
+                cluster_plots.plot_heatmap(clustering, args.plot / "distances.png"),
+                cluster_plots.plot_partition(partition, args.plot / "partition.png"),
+            ]
+        for path, part in staged.items():
+            os.replace(part, path)
+    finally:
+        for part in staged.values():
+            part.unlink(missing_ok=True)
     print(
         f"{collection.logs_read} log(s) read, {len(collection.problems)} skipped; "
         f"{len(collection.teams)} team(s) with defended corner kicks, "
@@ -168,11 +179,16 @@ def run_cluster(args: argparse.Namespace) -> int:
     return exitcodes.OK
 
 
+def _part(path: Path) -> Path:
+    """Where `path` is written before it is moved in (the same directory)."""
+    return path.with_name(f".{path.name}.part")
+
+
 def _clusters_file(path: Path) -> bool:
     """Whether `path` is a clusters file (one that `cornerfarm cluster` wrote)."""
     try:
         load_clusters(path)
-    except (ConfigError, OSError):
+    except (ConfigError, OSError, TypeError, ValueError):  # YAML no clusters file holds
         return False
     return True
 

@@ -384,3 +384,19 @@ def test_a_log_with_positions_that_are_no_numbers_is_named_and_the_others_are_us
     teams = {t.name: t for t in collection.teams}
     assert set(teams) == {"Good", "Half"}
     assert teams["Half"].corners == 1 and sum(teams["Half"].distribution) == pytest.approx(11)
+
+
+def test_a_failed_cluster_run_leaves_the_previous_outputs_as_they_were(tmp_path: Path) -> None:
+    write_log(tmp_path / "1.rcg", [StagedCorner(PACKED)] * 2, right="PackA")
+    write_log(tmp_path / "2.rcg", [StagedCorner(HIGH)] * 2, right="High")
+    assert run_cli("cluster", "1.rcg", "2.rcg", "--out", "c.yaml", cwd=tmp_path).returncode == 0
+    before = (tmp_path / "c.yaml").read_bytes()
+    (tmp_path / "blocker").write_text("a file where a directory would go")
+    result = run_cli(
+        "cluster", "1.rcg", "--out", "c.yaml", "--matrix", "blocker/d.csv", "--force",
+        cwd=tmp_path,
+    )  # fmt: skip
+    assert result.returncode != 0 and "blocker" in result.stderr, result.stderr
+    assert "Traceback" not in result.stderr
+    assert (tmp_path / "c.yaml").read_bytes() == before  # not the one-team file
+    assert not list(tmp_path.glob(".*.part"))
