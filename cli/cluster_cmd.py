@@ -32,7 +32,7 @@ from cornerfarm.common.opponents.partition import Partition, default_partition
 from cornerfarm.common.opponents.positions import LARGE_SET, LARGE_SET_SUPPORT, SUPPORT_POINTS
 from cornerfarm.common.yamlsource import load_with_lines
 from cornerfarm.coordinator.live import LivePlacement, LivePlacer, watch
-from cornerfarm.coordinator.selector import FORMATION_PATH_KEYS
+from cornerfarm.coordinator.selector import formation_path
 from cornerfarm.coordinator.selector_db import read_db, select
 
 PRINT_CHOICES = ("text", "formation", "formation-dir", "json")
@@ -249,11 +249,7 @@ def run_live(args: argparse.Namespace) -> int:
         return exitcodes.USAGE
     data = read_db(args.db)
     if args.output == "formation-dir":
-        lacking = [
-            name
-            for name, spec in data.formations.items()
-            if not any(isinstance(spec.get(key), str) for key in FORMATION_PATH_KEYS)
-        ]
+        lacking = [name for name, spec in data.formations.items() if not formation_path(spec)]
         if lacking:  # said now, not at the first corner of the match
             raise SelectionError(
                 f"formation(s) {', '.join(map(repr, sorted(lacking)))} have no formation_dir "

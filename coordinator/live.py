@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import contextlib
 import logging
-import math
 import socket
 import threading
 import time
@@ -22,6 +21,7 @@ from cornerfarm.common.errors import BusError, CornerfarmError, SelectionError
 from cornerfarm.common.opponents.distributions import (
     DefendedCorner,
     defended_corners,
+    on_the_pitch,
     team_from_corners,
 )
 from cornerfarm.common.opponents.monitor import DISPBYE, DISPINIT, MonitorEvents
@@ -92,7 +92,7 @@ class LivePlacer:
         placed (a team the Selector cannot place is logged, and watched on)."""
         if not self.watched(corner.defender) or not corner.positions:
             return None
-        if not all(math.isfinite(v) for xy in corner.positions for v in xy):
+        if not on_the_pitch(corner.positions):
             log.warning("live: %s's corner at cycle %d has a position that is not a number; "
                         "skipped", corner.defender, corner.time)  # fmt: skip
             return None

@@ -28,6 +28,16 @@ from cornerfarm.common.opponents.distributions import TeamDistribution
 from cornerfarm.common.stats.pooling import TeamEstimate
 
 FORMATION_PATH_KEYS = ("formation_dir", "formation_file")
+
+
+def formation_path(spec: Mapping[str, Any]) -> str | None:
+    """A formation entry's directory or file as the campaign gives it, if it has one."""
+    for key in FORMATION_PATH_KEYS:
+        if isinstance(spec.get(key), str):
+            return str(spec[key])
+    return None
+
+
 """Keys of a formation's spec that `--print formation-dir` prints (the first present)."""
 
 
@@ -126,11 +136,7 @@ class Selection:
     @property
     def formation_path(self) -> str | None:
         """The formation's directory or file as the campaign gives it, if it has one."""
-        spec = self.formation_spec
-        for key in FORMATION_PATH_KEYS:
-            if isinstance(spec.get(key), str):
-                return str(spec[key])
-        return None
+        return formation_path(self.formation_spec)
 
     def to_dict(self) -> dict[str, Any]:
         return {

@@ -160,8 +160,7 @@ class _Reader(ProblemReader):
     def cluster_set(self, data: Any) -> ClusterSet:
         if not isinstance(data, dict):
             raise ConfigError(f"{self.source}: expected a mapping with 'clusters'")
-        for key in sorted(set(data) - CLUSTER_KEYS, key=str):
-            self.problem((key,), f"unknown key; expected one of {sorted(CLUSTER_KEYS)}")
+        self.unknown_keys(data, CLUSTER_KEYS, ())
         threshold = data.get("threshold", DEFAULT_THRESHOLD)
         if not _number(threshold) or threshold < 0:
             self.problem(("threshold",), f"expected a number >= 0, got {threshold!r}")
@@ -242,8 +241,7 @@ class _Reader(ProblemReader):
         if not isinstance(raw, dict) or "name" not in raw:
             self.problem(key, "expected {name: TEXT, corners: N, distribution: [...]}")
             return None
-        for extra in sorted(set(raw) - TEAM_KEYS, key=str):
-            self.problem((*key, extra), f"unknown key; expected one of {sorted(TEAM_KEYS)}")
+        self.unknown_keys(raw, TEAM_KEYS, key)
         name = raw["name"]
         if not isinstance(name, str) or not name:
             self.problem((*key, "name"), f"expected a non-empty text, got {name!r}")

@@ -143,29 +143,38 @@ def _corner(
         return None
     try:
         snapshot = frame.snapshot()
-    except (LogFormatError, ValueError) as exc:
+    except LogFormatError as exc:
         if not skip:
-            if isinstance(exc, LogFormatError):
-                raise
-            raise LogFormatError(f"{frame.source}:{frame.line}: {exc}") from None
-        log.warning("%s:%d: corner kick skipped: %s", frame.source, frame.line, exc)
-        return None
+            raise  # it names the file and the line already
+        return _unusable(frame, str(exc), skip)
+    except ValueError as exc:
+        return _unusable(frame, str(exc), skip)
     sx = 1.0 if kicking == "l" else -1.0
     sy = sx if snapshot.ball[1] * sx <= 0 else -sx
     on_field = [p for p in snapshot.players if p.side == defending and p.on_field]
     positions = tuple((p.x * sx, p.y * sy) for p in on_field)
     players = tuple(p.unum for p in on_field)
-    if not all(math.isfinite(v) and abs(v) <= MAX_COORDINATE for xy in positions for v in xy):
+    if not on_the_pitch(positions):
         problem = f"a defender's position is not a number on or near the pitch: {positions}"
-        if not skip:
-            raise LogFormatError(f"{frame.source}:{frame.line}: {problem}"[:300])
-        log.warning("%s:%d: corner kick skipped: %s", frame.source, frame.line, problem[:200])
-        return None
+        return _unusable(frame, problem, skip)
     if not positions:  # it would count as a defence of nobody (all-zero blocks)
         log.warning("%s:%d: corner kick with no defender on the field; skipped",
                     frame.source, frame.line)  # fmt: skip
         return None
     return DefendedCorner(frame.source, frame.time, defender, attacker, positions, players)
+
+
+def on_the_pitch(positions: Sequence[tuple[float, float]]) -> bool:
+    """Every position a number within MAX_COORDINATE of the centre."""
+    return all(math.isfinite(v) and abs(v) <= MAX_COORDINATE for xy in positions for v in xy)
+
+
+def _unusable(frame: ShowFrame, problem: str, skip: bool) -> None:
+    """A corner that cannot be used: the log's error naming the frame, or, with `skip`,
+    a warning and no corner."""
+    if not skip:
+        raise LogFormatError(f"{frame.source}:{frame.line}: {problem}"[:300])
+    log.warning("%s:%d: corner kick skipped: %s", frame.source, frame.line, problem[:200])
 
 
 def corner_counts(corner: DefendedCorner, partition: Partition) -> np.ndarray:
