@@ -132,7 +132,7 @@ def protocol_client(port: int, name: str, batch: int, seconds: float, counts: An
             ]
             request = m.JobRequest(name, batch, ["synthetic"], results=results, hold=False)
             held = []
-            for reply in session.get(keys.jobs, payload=m.encode(request), timeout=10):
+            for reply in session.get(keys.jobs(name), payload=m.encode(request), timeout=10):
                 if reply.ok is not None:
                     answer = m.decode(reply.ok.payload.to_bytes(), m.JobBatch)
                     held = [m.job_from_dict(j) for j in answer.jobs]
@@ -248,7 +248,7 @@ def probe_latency(port: int, samples: int = 30) -> float:
         request = m.encode(m.JobRequest("probe", 0, ["synthetic"]))
         for _ in range(samples):
             t0 = time.perf_counter()
-            for _ in session.get(keys.jobs, payload=request, timeout=10):
+            for _ in session.get(keys.jobs("probe"), payload=request, timeout=10):
                 pass
             times.append(1000 * (time.perf_counter() - t0))
     return statistics.median(times)

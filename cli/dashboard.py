@@ -55,6 +55,9 @@ def render(
                 f"  |  rejected {summary.get('rejected')}, re-issued {summary.get('reissued')}",
             )
         )
+        odd = summary.get("odd_workers") or []
+        if odd:
+            parts.append(Text(f"odd workers: {', '.join(odd)} (see the workers table)", "red"))
     for name in sorted(clusters):
         parts.append(
             _cluster_line(clusters[name]) if fold_clusters else _cluster_table(clusters[name])
@@ -63,7 +66,7 @@ def render(
         parts.append(_workers_line(workers))
     elif workers:
         table = Table(title="workers", title_justify="left", expand=False)
-        for column in ("worker", "alive", "state", "slots", "running", "done", "seen"):
+        for column in ("worker", "alive", "state", "slots", "running", "done", "seen", "check"):
             table.add_column(column)
         for name in sorted(workers):
             w = workers[name]
@@ -81,10 +84,28 @@ def render(
                         if w.get("last_seen_s") is not None
                         else "-",
                     ),
-                )
+                ),
+                _check(w),
             )
         parts.append(table)
     return Group(*parts)
+
+
+def _check(worker: dict[str, Any]) -> Text:
+    """What the coordinator's checks say of a worker: refused, odd on a pairing, or ok."""
+    if worker.get("refused"):
+        return Text(f"refused: {worker['refused']}", style="red")
+    odd = worker.get("odd") or []
+    if odd:
+        return Text(
+            "; ".join(
+                f"odd on {o['cluster']}/{o['formation']}/{o['opponent']}: {o['rate']:.3f} vs "
+                f"{o['others_rate']:.3f} over {o['games']} games"
+                for o in odd
+            ),
+            style="red",
+        )
+    return Text("ok", style="dim")
 
 
 def _workers_line(workers: dict[str, dict[str, Any]]) -> Text:
@@ -95,9 +116,11 @@ def _workers_line(workers: dict[str, dict[str, Any]]) -> Text:
     slots = sum(int(w.get("slots") or 0) for w in workers.values() if w.get("alive"))
     running = sum(len(w.get("running", [])) for w in workers.values())
     detail = ", ".join(f"{n} {state}" for state, n in sorted(states.items()))
+    odd = sum(1 for w in workers.values() if w.get("odd") or w.get("refused"))
+    flagged = f", {odd} odd or refused" if odd else ""
     return Text(
-        f"workers: {len(workers)} ({detail}), {slots} slots, {running} games running",
-        style="dim",
+        f"workers: {len(workers)} ({detail}), {slots} slots, {running} games running{flagged}",
+        style="red" if odd else "dim",
     )
 
 

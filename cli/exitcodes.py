@@ -14,5 +14,8 @@ NOT_FOUND = 5
 STORE = 6
 """The campaign database cannot be used with this campaign: another campaign's, or its
 campaign changed (each change named), or written by a newer cornerfarm, or no database."""
+REFUSED = 7
+"""A worker the coordinator takes no more games from: its programs, formation files or
+server differ from what the campaign pins, or it was excluded (`exclude-worker`)."""
 INTERRUPTED = 130
 """Stopped by Ctrl-C."""

@@ -161,4 +161,5 @@ def cmd_worker(args: argparse.Namespace) -> int:
         options.worker_id = args.id
     node = WorkerNode(client_bus(args), args.prefix, options)
     node.install_signal_handlers()
-    return node.run()
+    code = node.run()
+    return exitcodes.REFUSED if node.shut_out is not None else code

@@ -27,6 +27,9 @@ SUBCOMMAND_MODULES = (
     "cornerfarm.cli.watch_cmd",
     "cornerfarm.cli.demo_cmd",
     "cornerfarm.cli.cluster_cmd",
+    "cornerfarm.cli.exclude_cmd",
+    "cornerfarm.cli.pins_cmd",
+    "cornerfarm.cli.acl_cmd",
 )
 """Each module has `register(subparsers)`; it adds its subcommands with a `func` default."""
 MODULE_OF = {
@@ -35,6 +38,9 @@ MODULE_OF = {
     **dict.fromkeys(("monitor", "table", "plot"), "cornerfarm.cli.watch_cmd"),
     "demo": "cornerfarm.cli.demo_cmd",
     **dict.fromkeys(("cluster", "select"), "cornerfarm.cli.cluster_cmd"),
+    "exclude-worker": "cornerfarm.cli.exclude_cmd",
+    "pins": "cornerfarm.cli.pins_cmd",
+    "acl": "cornerfarm.cli.acl_cmd",
 }
 """Which module a subcommand lives in: a worker starting up imports only its own (no scipy)."""
 

@@ -91,6 +91,7 @@ SUMMARY = _shaped(
         "campaign": _name,
         "finished": lambda v: isinstance(v, bool),
         "at": _optional(_number),
+        "odd_workers": _list_of(_name, MAX_WORKERS),
         **{
             name: _optional(_count)
             for name in (
@@ -136,9 +137,22 @@ CLUSTER = _required(
     },
     "formations",
 )
+ODD = _required(
+    {
+        **{name: _name for name in ("worker", "cluster", "formation", "opponent", "direction")},
+        "games": _count,
+        "rate": _share,
+        "others_rate": _share,
+        "log_evidence": _number,
+        "threshold": _count,
+    }
+)
+"""One pairing a worker is flagged odd on (`common/stats/odd_workers.OddWorker.to_json`)."""
 WORKER = _shaped(
     {
         "worker": _name,
+        "odd": _list_of(ODD, MAX_LISTED),
+        "refused": _text,
         "alive": lambda v: isinstance(v, bool),
         "state": _optional(_name),
         "slots": _optional(_count),

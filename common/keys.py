@@ -12,20 +12,20 @@ from dataclasses import dataclass
 class Keys:
     prefix: str = "cornerfarm"
 
-    @property
-    def jobs(self) -> str:
-        """Queryable (coordinator): a worker's JobRequest is answered with a JobBatch."""
-        return f"{self.prefix}/jobs"
+    def jobs(self, worker: str) -> str:
+        """Queryable (coordinator, on `jobs/*`): worker WORKER's JobRequest, answered with a
+        JobBatch. The key names the worker, so that the bus's access control can let each
+        worker host ask only under its own ids (`common/roster.py`)."""
+        return f"{self.prefix}/jobs/{worker}"
 
-    @property
-    def results(self) -> str:
-        """Queryable (coordinator): a Result is answered with an Ack once durably folded."""
-        return f"{self.prefix}/results"
+    def results(self, worker: str) -> str:
+        """Queryable (coordinator, on `results/*`): a Result delivered by WORKER, answered
+        with an Ack once durably folded."""
+        return f"{self.prefix}/results/{worker}"
 
-    @property
-    def renew(self) -> str:
-        """Subscriber (coordinator): LeaseRenewal messages from workers."""
-        return f"{self.prefix}/renew"
+    def renew(self, worker: str) -> str:
+        """Subscriber (coordinator, on `renew/*`): WORKER's LeaseRenewal messages."""
+        return f"{self.prefix}/renew/{worker}"
 
     @property
     def stop(self) -> str:

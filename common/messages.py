@@ -54,6 +54,14 @@ Count = Annotated[int, Meta(ge=0, le=MAX_CORNER_KICKS)]
 Slots = Annotated[int, Meta(ge=0, le=MAX_SLOTS)]
 Seed = Annotated[int, Meta(ge=-(2**63), le=2**63 - 1)]
 Settings = Annotated[dict[str, Any], Meta(max_length=MAX_SPEC_KEYS)]
+LEASE_TOKEN_HEX = 32
+"""A lease token is 128 random bits, written as 32 lowercase hex digits."""
+LeaseToken = Annotated[str, Meta(pattern=r"^[0-9a-f]{32}$")]
+"""The secret of one leased attempt: only the worker it was handed to receives it, and a
+result is folded only with the token of the attempt in force."""
+NO_TOKEN = "0" * LEASE_TOKEN_HEX
+"""The token of a job that was never leased (a worker's start-up probes, comparisons, a
+game slot's copy of its job): no lease has it, so no result carrying it is folded."""
 Entries = Annotated[list[dict[str, Any]], Meta(max_length=MAX_CARRIED_RESULTS)]
 """Result or Ack maps inside another message: each is decoded on its own, so that one
 bad entry is refused alone."""
@@ -93,6 +101,10 @@ class AckStatus(StrEnum):
     CANCELLED = "cancelled"
     """The game was stopped because nobody needs it any more (its formation retired or
     its cluster decided while it ran): the job is cancelled, not re-issued."""
+    WRONG_PROGRAMS = "wrong-programs"
+    """Final: the game was played with programs, formation files or a server other than
+    those the campaign pins (the reason names the item and both values). The job goes to
+    another worker; this one takes no more games of the campaign."""
 
 
 class JobRequest(_Message, tag="job-request"):
@@ -138,6 +150,9 @@ class Job(_OfAGame, tag="job"):
     """How the opponent team is launched (from the campaign)."""
     params: Settings = {}
     """Backend settings from the campaign (e.g. the synthetic backend's true rate)."""
+    lease_token: LeaseToken = NO_TOKEN
+    """This attempt's secret, sent to the worker it is leased to and to nobody else: its
+    Result carries it back. Never logged, published or shown."""
 
 
 class JobBatch(_Message, tag="job-batch"):
@@ -147,6 +162,9 @@ class JobBatch(_Message, tag="job-batch"):
     finished: bool = False
     acks: Entries = []
     """One Ack map per result the request carried, sent once their folds are durable."""
+    refusal: Text = ""
+    """Why the coordinator hands this worker no more games of its campaign (its programs
+    differ from what the campaign pins, or it was excluded): the worker stops."""
 
 
 class Result(_OfAGame, tag="result"):
@@ -162,6 +180,9 @@ class Result(_OfAGame, tag="result"):
     provenance: Settings = {}
     stopped: bool = False
     """The worker stopped this game because a StopGames message named it (ok is False)."""
+    lease_token: LeaseToken = NO_TOKEN
+    """The token its Job carried: the proof that it comes from the lease holder. Missing,
+    it is NO_TOKEN, which no lease has: the result is refused."""
 
 
 class Ack(_Message, tag="ack"):
@@ -375,6 +396,7 @@ def result_of(
     return Result(
         job_id=job.job_id,
         attempt=job.attempt,
+        lease_token=job.lease_token,
         campaign=job.campaign,
         cluster=job.cluster,
         formation=job.formation,

@@ -7,15 +7,20 @@ before any reply leaves (group commit). Time comes in as an argument.
 
 from __future__ import annotations
 
+import hmac
 import logging
 import math
+import secrets
 from collections import deque
+from collections.abc import Callable
 
 import numpy as np
 
 from cornerfarm.common.campaign.model import Campaign, SeedPolicy
 from cornerfarm.common.campaign.outcomes import outcome_names
 from cornerfarm.common.messages import (
+    LEASE_TOKEN_HEX,
+    NO_TOKEN,
     Ack,
     AckStatus,
     Result,
@@ -29,7 +34,9 @@ from cornerfarm.common.stats.planner import ArmCounts, ClusterPlan, PairVerdict,
 from cornerfarm.common.stats.policy import Goal, Rule
 from cornerfarm.coordinator.admission import Refusal, checked_provenance, final_refusal
 from cornerfarm.coordinator.events import Event
+from cornerfarm.coordinator.gate import Gate
 from cornerfarm.coordinator.leases import Leases
+from cornerfarm.coordinator.oddwatch import OddWatch
 from cornerfarm.coordinator.rejections import RejectionLog
 from cornerfarm.coordinator.store import JobRow, JobState, Store
 from cornerfarm.coordinator.workers import WorkerBook
@@ -50,9 +57,16 @@ MIN_RATE_SPAN_S = 1.0
 class Engine(Leases):
     """The farm's state machine for one campaign, over its store."""
 
-    def __init__(self, campaign: Campaign, store: Store) -> None:
+    def __init__(
+        self,
+        campaign: Campaign,
+        store: Store,
+        new_token: Callable[[], str] = lambda: secrets.token_hex(LEASE_TOKEN_HEX // 2),
+    ) -> None:
         self.campaign = campaign
         self.store = store
+        self.new_token = new_token
+        """Each leased attempt's secret: 128 bits from the operating system's CSPRNG."""
         self.plans: dict[str, ClusterPlan] = {}
         self.workers = WorkerBook()
         self.alive: set[str] = set()
@@ -67,6 +81,13 @@ class Engine(Leases):
         self.associations: dict[str, Association] = {r.cluster: r for r in store.association()}
         """Decided clusters: sticky, whatever later games do to the posteriors."""
         self.validation_pending: dict[str, int] = {}
+        self.gate = Gate(campaign, store)
+        """Who may still play, and with what (pins, shut-out and excluded workers)."""
+        self.odd = OddWatch(
+            campaign.odd_workers,
+            len(campaign.formations) * len(campaign.opponents),
+            dirty=set(campaign.clusters),
+        )
         self.dirty: set[str] = set()
         self.last_replan: dict[str, float] = {}
         """Clusters with new folds, replanned once per batch (replan_dirty)."""
@@ -302,6 +323,8 @@ class Engine(Leases):
             return refuse("unknown job")
         if job.state == JobState.DONE:
             return refuse("already folded", status=AckStatus.DUPLICATE)
+        if result.worker in self.gate.excluded:
+            return refuse(f"worker {result.worker} is excluded from this campaign")
         if result.attempt != job.attempt:
             return refuse(f"stale attempt (current attempt is {job.attempt})")
         if job.state == JobState.CANCELLED:  # e.g. a stopped result sent again
@@ -310,6 +333,8 @@ class Engine(Leases):
             return refuse(f"job is {job.state}, not leased")
         if result.worker != job.worker:
             return refuse(f"job was leased to {job.worker}, not {result.worker}")
+        if not _same_token(result.lease_token, job.token):  # the lease holder's alone
+            return refuse("wrong lease token: not the result of the attempt handed out")
         pairing = (job.cluster, job.formation, job.opponent)
         if (result.cluster, result.formation, result.opponent) != pairing:
             return refuse("cluster, formation or opponent do not match the job")
@@ -328,7 +353,15 @@ class Engine(Leases):
             # settled after retry_limit attempts instead of re-played forever.
             counted(checked.reason)
             return self._failed(job, f"result refused: {checked.reason}", now)
+        try:
+            played_otherwise = self.gate.programs(job, result, now)
+        except ValueError as exc:  # pins that cannot be read: as impossible counts
+            counted(str(exc))
+            return self._failed(job, f"result refused: {exc}", now)
+        if played_otherwise is not None:
+            return self._wrong_programs(job, result.worker, played_otherwise, now)
         self.store.fold(job, result.n, result.k, result.outcomes, result.worker, checked, now)
+        self.odd.note_fold(job.cluster)
         self.fold_times.append(now)
         record = self.workers.note(result.worker, now, self._unforgettable)
         if record is not None:  # the lease holder's: kept, unless the book was cleared
@@ -339,22 +372,42 @@ class Engine(Leases):
 
     def undecodable_result(self, entry: object, reason: str, now: float) -> Ack | None:
         """A result entry that did not decode: counted as a failed attempt when it names
-        the attempt in force of a job leased to the worker it names (so that a worker
-        whose results never decode cannot keep a pairing alive), and answered with a
-        final ack either way when it names a job and attempt an ack can carry."""
+        the attempt in force of a job leased to the worker it names, with that attempt's
+        token (so that a worker whose results never decode cannot keep a pairing alive,
+        and nobody else can fail its game), and answered with a final ack either way
+        when it names a job and attempt an ack can carry."""
         final = final_refusal(entry, reason)
         if final is None:
             return None
         job = self.store.job(final.job_id)
         worker = entry.get("worker") if isinstance(entry, dict) else None
+        token = entry.get("lease_token") if isinstance(entry, dict) else None
         if (
             job is not None
             and job.state == JobState.LEASED
             and job.attempt == final.attempt
             and job.worker == worker
+            and _same_token(token, job.token)
         ):
             return self._failed(job, f"result refused: {reason}", now)
         return final
+
+    def _wrong_programs(self, job: JobRow, worker: str, reason: str, now: float) -> Ack:
+        """A game played with other programs than the campaign pins: not folded and not a
+        failure of its pairing; the job goes to another worker, and this one gets no more."""
+        self.reject(Event.RESULTS, f"job {job.job_id} attempt {job.attempt}: {reason}", now)
+        self._release(job, f"played by {worker} with other programs than pinned", now)
+        self.gate.shut(worker, reason)
+        self.dirty.add(job.cluster)
+        log.warning(
+            "coordinator: worker %s played job %s with other programs than the campaign "
+            "pins (%s); the job is handed out again and %s gets no more games",
+            worker,
+            job.job_id,
+            reason,
+            worker,
+        )
+        return ack_of(job.job_id, job.attempt, AckStatus.WRONG_PROGRAMS, reason)
 
     def _failed(self, job: JobRow, reason: str, now: float) -> Ack:
         """A game that did not count: cancelled if nobody needs it any more (stopped, or
@@ -407,3 +460,11 @@ class Engine(Leases):
         if record is not None:
             record.state = status.state
             record.reported = status.slots
+
+
+def _same_token(given: object, leased: str | None) -> bool:
+    """Whether `given` is the leased attempt's token (compared in constant time); NO_TOKEN,
+    what a result without one carries, is nobody's."""
+    if not isinstance(given, str) or leased in (None, NO_TOKEN) or len(given) != len(leased):
+        return False
+    return hmac.compare_digest(given.encode(), leased.encode())

@@ -108,15 +108,17 @@ class JobTable:
         )
         return [_job_row(r) for r in rows]
 
-    def lease(self, job: JobRow | str, worker: str, expires: float, now: float) -> JobRow:
-        """Hand a queued job to `worker` as a new attempt."""
+    def lease(
+        self, job: JobRow | str, worker: str, expires: float, now: float, token: str
+    ) -> JobRow:
+        """Hand a queued job to `worker` as a new attempt, whose secret is `token`."""
         row = job if isinstance(job, JobRow) else self.job(job)
         if row is None:
             raise StoreError(f"no job {job!r} to lease")
         cur = self.conn.execute(
             "UPDATE jobs SET state = 'leased', attempt = attempt + 1, worker = ?,"
-            " lease_expires = ?, updated = ? WHERE job_id = ? AND state = 'queued'",
-            (worker, expires, now, row.job_id),
+            " lease_expires = ?, updated = ?, token = ? WHERE job_id = ? AND state = 'queued'",
+            (worker, expires, now, token, row.job_id),
         )
         if cur.rowcount != 1:
             raise StoreError(f"job {row.job_id} is not queued and cannot be leased")
@@ -138,6 +140,7 @@ class JobTable:
             worker,
             expires,
             row.failures,
+            token,
         )
 
     def queued_count(self) -> int:
@@ -172,7 +175,7 @@ class JobTable:
     def requeue(self, job_id: str, now: float, error: str | None = None) -> None:
         """Put a leased job back in the queue (lease lost, worker gone)."""
         cur = self.conn.execute(
-            "UPDATE jobs SET state = 'queued', worker = NULL, lease_expires = NULL,"
+            "UPDATE jobs SET state = 'queued', worker = NULL, lease_expires = NULL, token = NULL,"
             " last_error = COALESCE(?, last_error), updated = ?"
             " WHERE job_id = ? AND state = 'leased'",
             (error, now, job_id),
@@ -184,7 +187,7 @@ class JobTable:
     def retry(self, job: JobRow, error: str, now: float) -> None:
         """A game that failed: the job goes back in the queue, its failure counted."""
         cur = self.conn.execute(
-            "UPDATE jobs SET state = 'queued', worker = NULL, lease_expires = NULL,"
+            "UPDATE jobs SET state = 'queued', worker = NULL, lease_expires = NULL, token = NULL,"
             " failures = failures + 1, last_error = ?, updated = ?"
             " WHERE job_id = ? AND state = 'leased'",
             (error, now, job.job_id),
@@ -198,7 +201,7 @@ class JobTable:
         """A job that failed too often: mark it failed and flag its pairing."""
         cur = self.conn.execute(
             "UPDATE jobs SET state = 'failed', failures = failures + 1, last_error = ?,"
-            " worker = NULL, lease_expires = NULL, updated = ? WHERE job_id = ?",
+            " worker = NULL, lease_expires = NULL, token = NULL, updated = ? WHERE job_id = ?",
             (reason, now, job.job_id),
         )
         if cur.rowcount == 1:
@@ -248,7 +251,8 @@ class JobTable:
         reason = f"{NOT_NEEDED} ({why})"
         cur = self.conn.execute(
             "UPDATE jobs SET state = 'cancelled', worker = NULL, lease_expires = NULL,"
-            " last_error = ?, updated = ? WHERE job_id = ? AND attempt = ? AND state = 'leased'",
+            " token = NULL, last_error = ?, updated = ?"
+            " WHERE job_id = ? AND attempt = ? AND state = 'leased'",
             (reason, now, job.job_id, job.attempt),
         )
         if cur.rowcount == 1:
@@ -286,4 +290,6 @@ _STATE_OF = {state.value: state for state in JobState}
 
 
 def _job_row(r: tuple[Any, ...]) -> JobRow:
-    return JobRow(r[0], r[1], r[2], r[3], r[4], r[5], r[6], _STATE_OF[r[7]], r[8], r[9], r[10])
+    return JobRow(
+        r[0], r[1], r[2], r[3], r[4], r[5], r[6], _STATE_OF[r[7]], r[8], r[9], r[10], r[11]
+    )

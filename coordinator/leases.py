@@ -12,10 +12,11 @@ from collections.abc import Callable
 
 from cornerfarm.common.campaign.jobs import job_for
 from cornerfarm.common.campaign.model import Campaign
-from cornerfarm.common.messages import MAX_RENEWAL_JOBS, Job
+from cornerfarm.common.messages import MAX_RENEWAL_JOBS, NO_TOKEN, Job
 from cornerfarm.common.stats.association import Association, FormationState
 from cornerfarm.common.stats.planner import ClusterPlan
 from cornerfarm.coordinator.events import Event
+from cornerfarm.coordinator.gate import Gate
 from cornerfarm.coordinator.store import JobRow, JobState, Store
 from cornerfarm.coordinator.workers import WorkerBook
 
@@ -35,6 +36,8 @@ class Leases:
     held_over: set[tuple[str, int]]
     """(job_id, attempt) of the leases a previous run left: the startup grace's concern."""
     reject: Callable[[str, str, float], None]
+    new_token: Callable[[], str]
+    gate: Gate
     _unforgettable: Callable[[], set[str]]
 
     # -- handing out jobs ------------------------------------------------------------
@@ -50,7 +53,7 @@ class Leases:
         lease_s = self.campaign.bus.job_lease_s
         jobs: list[Job] = []
         for row in self.store.queued(slots):
-            leased = self.store.lease(row, worker, now + lease_s, now)
+            leased = self.store.lease(row, worker, now + lease_s, now, self.new_token())
             jobs.append(self.job_message(leased))
         if len(jobs) < slots:  # the queue ran short: the planner may want more games queued
             self.dirty.update(c for c in self.campaign.clusters if c not in self.associations)
@@ -65,6 +68,7 @@ class Leases:
             row.formation,
             row.opponent,
             row.seed,
+            row.token or NO_TOKEN,
         )
 
     def renew(self, worker: str, jobs: list[tuple[str, int]], now: float) -> int:
@@ -83,7 +87,11 @@ class Leases:
 
     def resume_leases(self, now: float) -> int:
         """Give the leases a previous run left a full term from `now` (its clock is not
-        this run's: see `coordinator/clock.py`), and remember them (`held_over`)."""
+        this run's: see `coordinator/clock.py`), and remember them (`held_over`); those of
+        a worker excluded since go back at once."""
+        for job in self.store.jobs(JobState.LEASED):
+            if job.worker in self.gate.excluded:
+                self._release(job, f"worker {job.worker} was excluded", now)
         self.held_over = {(j.job_id, j.attempt) for j in self.store.jobs(JobState.LEASED)}
         return self.store.extend_leases(now + self.campaign.bus.job_lease_s)
 

@@ -7,7 +7,9 @@ commits (durable), and only then replies: an Ack always follows a durable fold.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
+import json
 import logging
 import queue
 import threading
@@ -25,8 +27,10 @@ from cornerfarm.common.keys import Keys, worker_of_token
 from cornerfarm.coordinator import progress
 from cornerfarm.coordinator.admission import final_refusal
 from cornerfarm.coordinator.clock import SteadyClock
+from cornerfarm.coordinator.dblock import sole_writer
 from cornerfarm.coordinator.engine import Engine
 from cornerfarm.coordinator.events import Event
+from cornerfarm.coordinator.oddwatch import META as ODD_META
 from cornerfarm.coordinator.outbound import Outbound
 from cornerfarm.coordinator.replies import payload_of, reply, reply_error
 from cornerfarm.coordinator.selector_desk import Selector, SelectorDesk
@@ -114,7 +118,7 @@ class CoordinatorNode(Outbound):
         self.events.put((Event.RESULTS, query))
 
     def _on_renew(self, sample: zenoh.Sample) -> None:
-        self.events.put((Event.RENEW, sample.payload.to_bytes()))
+        self.events.put((Event.RENEW, (str(sample.key_expr), sample.payload.to_bytes())))
 
     def _on_token(self, sample: zenoh.Sample) -> None:
         kind = Event.WORKER_UP if sample.kind == zenoh.SampleKind.PUT else Event.WORKER_DOWN
@@ -140,17 +144,23 @@ class CoordinatorNode(Outbound):
     # -- main loop ---------------------------------------------------------------------
     def run(self) -> int:
         """Serve until finished (then exit 0), or until stop() is called."""
+        with sole_writer(self.store.path, "starting another coordinator on it"):
+            return self._run()
+
+    def _run(self) -> int:
         now = self.options.clock()
         with self.store.transaction():
             # Leases held over from a previous run start a fresh term on this run's clock;
             # the startup grace re-issues those whose worker does not come back.
+            self.engine.gate.pin_campaign(now)
+            self.store.set_meta(ODD_META, json.dumps(dataclasses.asdict(self.campaign.odd_workers)))
             self.engine.resume_leases(now)
             self.engine.replan_all(now)
         with open_session(self.bus) as session:
             entities = [
-                session.declare_queryable(self.keys.jobs, self._on_jobs),
-                session.declare_queryable(self.keys.results, self._on_result),
-                session.declare_subscriber(self.keys.renew, self._on_renew),
+                session.declare_queryable(self.keys.jobs("*"), self._on_jobs),
+                session.declare_queryable(self.keys.results("*"), self._on_result),
+                session.declare_subscriber(self.keys.renew("*"), self._on_renew),
                 session.declare_subscriber(self.keys.worker_state("*"), self._on_worker_state),
                 session.declare_queryable(self.keys.table, self._on_table),
                 session.declare_queryable(self.keys.progress_all, self._on_progress_query),
@@ -232,6 +242,7 @@ class CoordinatorNode(Outbound):
                 answer()
             if now - last_progress >= PROGRESS_EVERY_S:
                 last_progress = now
+                self.engine.odd.refresh(self.store)
                 self._publish_progress(session, now)
                 self._publish_stops(session)
             if not self.announced and self._finished_and_drained(now):
@@ -304,17 +315,19 @@ class CoordinatorNode(Outbound):
         if kind == Event.RESULTS:
             return self._result(payload, now)
         if kind == Event.RENEW:
-            if len(payload) > MAX_RENEWAL_BYTES:  # refused before decoding: it costs nothing
+            key, body = payload
+            if len(body) > MAX_RENEWAL_BYTES:  # refused before decoding: it costs nothing
                 self.engine.reject(
-                    Event.RENEW,
-                    f"renewal of {len(payload)} bytes (at most {MAX_RENEWAL_BYTES})",
-                    now,
+                    Event.RENEW, f"renewal of {len(body)} bytes (at most {MAX_RENEWAL_BYTES})", now
                 )
                 return []
             try:
-                renewal = messages.decode(payload, messages.LeaseRenewal)
+                renewal = messages.decode(body, messages.LeaseRenewal)
             except DecodeError as exc:
                 self.engine.reject(Event.RENEW, str(exc), now)
+                return []
+            if renewal.worker != worker_of_token(key):
+                self.engine.reject(Event.RENEW, f"{renewal.worker!r} renewed on {key}", now)
                 return []
             self.engine.renew(renewal.worker, renewal.jobs, now)
             return []
@@ -354,6 +367,11 @@ class CoordinatorNode(Outbound):
             request = messages.decode(payload_of(query), messages.JobRequest)
         except DecodeError as exc:
             return self._refuse(query, Event.JOBS, exc, now)
+        asked_on = str(query.key_expr)
+        if request.worker != worker_of_token(asked_on):  # a worker asks under its own key
+            return self._refuse(
+                query, Event.JOBS, DecodeError(f"{request.worker!r} asked on {asked_on}"), now
+            )
         acks = []
         for entry in request.results:
             try:
@@ -380,6 +398,11 @@ class CoordinatorNode(Outbound):
                 if r.worker in self.alive:  # bounded like `alive`
                     self.told_finished.add(r.worker)
                 replies.append(self._batch_reply(waiting.query, [], waiting.acks, finished=True))
+                continue
+            refusal = self.engine.gate.refusal(r.worker)
+            if refusal:  # it is told, and stops; its acks still go
+                self.engine.reject(Event.JOBS, f"job request of {r.worker}: {refusal}", now)
+                replies.append(self._batch_reply(waiting.query, [], waiting.acks, refusal=refusal))
                 continue
             # A request that found the queue empty is tried again only once it is not.
             jobs = []
@@ -408,18 +431,21 @@ class CoordinatorNode(Outbound):
         jobs: list[messages.Job],
         acks: list[messages.Ack],
         finished: bool = False,
+        refusal: str = "",
     ) -> Callable[[], None]:
         body = messages.encode(
             messages.JobBatch(
                 jobs=[messages.job_to_dict(j) for j in jobs],
                 finished=finished,
                 acks=[messages.to_dict(a) for a in acks],
+                refusal=messages.cut(refusal),
             )
         )
-        return lambda: reply(query, self.keys.jobs, body, MSGPACK)
+        key = str(query.key_expr)
+        return lambda: reply(query, key, body, MSGPACK)
 
     def _result(self, query: zenoh.Query, now: float) -> list[Callable[[], None]]:
-        data = payload_of(query)
+        data, key = payload_of(query), str(query.key_expr)
         try:
             result = messages.decode(data, messages.Result)
         except DecodeError as exc:
@@ -429,10 +455,10 @@ class CoordinatorNode(Outbound):
             if final is None:
                 return [lambda: reply_error(query, reason)]
             body = messages.encode(final)
-            return [lambda: reply(query, self.keys.results, body, MSGPACK)]
+            return [lambda: reply(query, key, body, MSGPACK)]
         ack = self._accept(result, now)
         body = messages.encode(ack)
-        return [lambda: reply(query, self.keys.results, body, MSGPACK)]
+        return [lambda: reply(query, key, body, MSGPACK)]
 
     def _accept(self, result: messages.Result, now: float) -> messages.Ack:
         """Fold one result in its own savepoint; one that cannot be folded is refused with

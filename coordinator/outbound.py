@@ -43,7 +43,7 @@ class Outbound:
     def table_payload(self) -> dict[str, Any]:
         from cornerfarm.coordinator.table import association_table
 
-        return association_table(self.store, self.campaign.decision.mass)
+        return association_table(self.store, self.campaign.decision.mass, self.engine.odd.flags)
 
     def progress_items(self, now: float) -> list[tuple[str, dict[str, Any]]]:
         return progress.items(self.engine, self.keys, now)

@@ -38,6 +38,7 @@ def summary(engine: Engine, now: float, workers: int) -> dict[str, object]:
         "eta_budget_s": round(3600.0 * max(budget_left, pending) / rate, 1) if rate > 0 else None,
         "clusters_finished": sum(1 for c in engine.campaign.clusters if engine.cluster_finished(c)),
         "clusters": len(engine.campaign.clusters),
+        "odd_workers": sorted({flag.worker for flag in engine.odd.flags}),
         "finished": engine.finished,
         "at": now,
     }
@@ -99,6 +100,8 @@ def worker_progress(engine: Engine, worker: str, alive: bool, now: float) -> dic
         "done": 0 if record is None else record.done,
         "corners": 0 if record is None else record.corners,
         "last_seen_s": None if record is None else round(now - record.seen, 1),
+        "odd": [flag.to_json() for flag in engine.odd.of_worker(worker)],
+        "refused": engine.gate.refusal(worker),
     }
 
 

@@ -15,7 +15,7 @@ from typing import Any
 from cornerfarm.common.campaign.fingerprint import fingerprint_body
 from cornerfarm.common.campaign.model import Campaign
 
-SCHEMA_VERSION = 4
+SCHEMA_VERSION = 5
 """1: a job dropped when its cluster finished was state 'failed' with last_error
 'cluster finished', and the fingerprint covered names and corner kicks only; 2: such a
 job is 'cancelled', and meta 'fingerprint_body' holds every decisive setting
@@ -23,9 +23,11 @@ job is 'cancelled', and meta 'fingerprint_body' holds every decisive setting
 stands for many refusals, `coordinator/rejections.py`), and a job its `turn` (its place
 among its cluster's jobs: queued jobs are leased by turn, so clusters take turns); 4: an
 opponent has its compressed `positions` (JSON {"points", "error"}) and meta 'distance'
-says which distance placed teams (absent: 'blocks'). An
-older database is upgraded in place when a coordinator resumes it with the campaign
-that made it (`upgrade`, `Store._upgrade`)."""
+says which distance placed teams (absent: 'blocks'); 5: a leased job holds its attempt's
+secret `token`, a ledger row whether it is `excluded` (its worker's results taken out of
+the posteriors), and the tables `pins` (what results must have been played with) and
+`excluded_workers`. An older database is upgraded in place when a coordinator resumes it
+with the campaign that made it (`upgrade`, `Store._upgrade`)."""
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT);
@@ -37,14 +39,14 @@ CREATE TABLE IF NOT EXISTS jobs (
     job_id TEXT PRIMARY KEY, seq INTEGER UNIQUE, cluster TEXT, formation TEXT,
     opponent TEXT, seed INTEGER, attempt INTEGER, state TEXT, worker TEXT,
     lease_expires REAL, failures INTEGER DEFAULT 0, last_error TEXT,
-    created REAL, updated REAL, turn INTEGER);
+    created REAL, updated REAL, turn INTEGER, token TEXT);
 CREATE INDEX IF NOT EXISTS jobs_state ON jobs (state, seq);
 CREATE INDEX IF NOT EXISTS jobs_worker ON jobs (worker, state);
 CREATE INDEX IF NOT EXISTS jobs_pairing ON jobs (cluster, formation, opponent);
 CREATE TABLE IF NOT EXISTS ledger (
     job_id TEXT PRIMARY KEY, attempt INTEGER, cluster TEXT, formation TEXT,
     opponent TEXT, n INTEGER, k INTEGER, outcomes TEXT, worker TEXT, provenance TEXT,
-    folded_at REAL);
+    folded_at REAL, excluded INTEGER NOT NULL DEFAULT 0);
 CREATE TABLE IF NOT EXISTS posteriors (
     cluster TEXT, formation TEXT, games INTEGER, n INTEGER, k INTEGER,
     PRIMARY KEY (cluster, formation));
@@ -59,6 +61,10 @@ CREATE TABLE IF NOT EXISTS flagged (
     PRIMARY KEY (cluster, formation, opponent));
 CREATE TABLE IF NOT EXISTS rejections (
     at REAL, key TEXT, reason TEXT, count INTEGER NOT NULL DEFAULT 1);
+CREATE TABLE IF NOT EXISTS pins (
+    item TEXT PRIMARY KEY, value TEXT NOT NULL, worker TEXT, job_id TEXT, at REAL);
+CREATE TABLE IF NOT EXISTS excluded_workers (
+    worker TEXT PRIMARY KEY, games INTEGER, reason TEXT, at REAL);
 """
 
 INDEXES = "CREATE INDEX IF NOT EXISTS jobs_turn ON jobs (state, turn, seq);"
@@ -79,7 +85,7 @@ class JobState(StrEnum):
 JOB_STATES = tuple(JobState)
 SELECT_JOBS = (
     "SELECT job_id, seq, cluster, formation, opponent, seed, attempt, state, worker,"
-    " lease_expires, failures FROM jobs"
+    " lease_expires, failures, token FROM jobs"
 )
 """The columns of a JobRow, in its order."""
 LIVE_STATES = (JobState.QUEUED, JobState.LEASED)
@@ -99,6 +105,8 @@ class JobRow:
     worker: str | None
     lease_expires: float | None
     failures: int
+    token: str | None = field(default=None, repr=False, compare=False)
+    """The leased attempt's secret (None unless leased): never printed, never published."""
 
 
 @dataclass(frozen=True)
@@ -113,6 +121,7 @@ class LedgerEntry:
     outcomes: dict[str, int]
     worker: str
     provenance: dict[str, Any]
+    excluded: bool = False
 
 
 @dataclass
@@ -192,7 +201,29 @@ def upgrade(conn: sqlite3.Connection, found: int) -> list[str]:
     if found < 4 and "positions" not in columns:
         conn.execute("ALTER TABLE opponents ADD COLUMN positions TEXT")
         done.append("schema 3 -> 4: opponents can hold their defenders' positions")
+    if found < 5:
+        done += _upgrade_to_5(conn)
     set_meta(conn, "schema", str(SCHEMA_VERSION))
+    return done
+
+
+def _upgrade_to_5(conn: sqlite3.Connection) -> list[str]:
+    """Lease tokens and excluded results. A game leased by an older coordinator has no
+    token its result could carry: it is handed out again."""
+    done = []
+    if "token" not in {row[1] for row in conn.execute("PRAGMA table_info(jobs)")}:
+        conn.execute("ALTER TABLE jobs ADD COLUMN token TEXT")
+    if "excluded" not in {row[1] for row in conn.execute("PRAGMA table_info(ledger)")}:
+        conn.execute("ALTER TABLE ledger ADD COLUMN excluded INTEGER NOT NULL DEFAULT 0")
+    cur = conn.execute(
+        "UPDATE jobs SET state = 'queued', worker = NULL, lease_expires = NULL,"
+        " last_error = 'leased before lease tokens: handed out again'"
+        " WHERE state = 'leased' AND token IS NULL"
+    )
+    done.append(
+        f"schema 4 -> 5: leases carry a secret token; {cur.rowcount} games leased without one "
+        "are handed out again"
+    )
     return done
 
 

@@ -24,6 +24,7 @@ from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.common.errors import StoreError
 from cornerfarm.common.stats.association import Association, AssociationReason
 from cornerfarm.coordinator.jobtable import NOT_NEEDED, JobTable
+from cornerfarm.coordinator.pintable import PinTable
 from cornerfarm.coordinator.schema import (  # noqa: F401 (the store's API)
     INDEXES,
     JOB_STATES,
@@ -56,6 +57,8 @@ class Store(JobTable):
     def __init__(self, conn: sqlite3.Connection, path: Path) -> None:
         self.conn = conn
         self.path = path
+        self.pins = PinTable(conn)
+        """What results must have been played with (`coordinator/pintable.py`)."""
         self.counts = JobCounts()
         self.recount()
 
@@ -116,6 +119,28 @@ class Store(JobTable):
             conn.execute("SELECT value FROM meta WHERE key = 'fingerprint'").fetchone()
         except sqlite3.DatabaseError as exc:
             raise StoreError(f"{path}: not a campaign database: {exc}") from exc
+        return cls(conn, Path(path))
+
+    @classmethod
+    def for_maintenance(cls, path: Path) -> Store:
+        """Open an existing database to change it without its campaign file (a command
+        such as `exclude-worker`); its schema must be this cornerfarm's."""
+        if not Path(path).is_file():
+            raise StoreError(f"{path}: no such campaign database")
+        try:
+            conn = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
+            conn.execute("PRAGMA synchronous=FULL")
+            conn.execute("PRAGMA busy_timeout=5000")
+            found = conn.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone()
+        except sqlite3.DatabaseError as exc:
+            raise StoreError(f"{path}: not a campaign database: {exc}") from exc
+        if found is None or found[0] != str(SCHEMA_VERSION):
+            conn.close()
+            raise StoreError(
+                f"{path} has database schema {None if found is None else found[0]!r}, this "
+                f"cornerfarm writes {SCHEMA_VERSION}: resume it once with `cornerfarm "
+                "coordinator` (which upgrades it), or use the cornerfarm that wrote it"
+            )
         return cls(conn, Path(path))
 
     def _upgrade(self, campaign: Campaign) -> None:
@@ -191,7 +216,7 @@ class Store(JobTable):
         """Record one job's result in the ledger and its posterior, exactly once.
         `provenance` may come already as its JSON text."""
         self.conn.execute(
-            "INSERT INTO ledger VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+            "INSERT INTO ledger VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, 0)",
             (
                 job.job_id,
                 job.attempt,
@@ -212,7 +237,8 @@ class Store(JobTable):
             (n, k, job.cluster, job.formation),
         )
         self.conn.execute(
-            "UPDATE jobs SET state = 'done', lease_expires = NULL, updated = ? WHERE job_id = ?",
+            "UPDATE jobs SET state = 'done', lease_expires = NULL, token = NULL, updated = ?"
+            " WHERE job_id = ?",
             (now, job.job_id),
         )
         self.counts.move(job, JobState.DONE)
@@ -232,20 +258,20 @@ class Store(JobTable):
 
     def series(self, cluster: str) -> dict[str, tuple[tuple[int, int], ...]]:
         """formation -> the (n, k) of its games in issue order, up to the first one not
-        yet folded; games that failed for good or were cancelled are left out (what the
-        odds rule pairs: `odds.odds_threshold`)."""
+        yet folded; games that failed for good, were cancelled or excluded are left out
+        (what the odds rule pairs: `odds.odds_threshold`)."""
         rows = self.conn.execute(
-            "SELECT j.formation, j.state, l.n, l.k FROM jobs j"
+            "SELECT j.formation, j.state, l.n, l.k, l.excluded FROM jobs j"
             " LEFT JOIN ledger l ON l.job_id = j.job_id WHERE j.cluster = ? ORDER BY j.seq",
             (cluster,),
         )
         games: dict[str, list[tuple[int, int]]] = {}
         open_: set[str] = set()
-        for formation, state, n, k in rows:
+        for formation, state, n, k, excluded in rows:
             got = games.setdefault(formation, [])
             if formation in open_:
                 continue
-            if state == JobState.DONE and n is not None:
+            if state == JobState.DONE and n is not None and not excluded:
                 got.append((int(n), int(k)))
             elif state in (JobState.QUEUED, JobState.LEASED):
                 open_.add(formation)
@@ -254,27 +280,32 @@ class Store(JobTable):
     def ledger_sums(self) -> dict[tuple[str, str], tuple[int, int, int]]:
         rows = self.conn.execute(
             "SELECT cluster, formation, COUNT(*), SUM(n), SUM(k) FROM ledger"
-            " GROUP BY cluster, formation"
+            " WHERE excluded = 0 GROUP BY cluster, formation"
         )
         return {(c, f): (g, n, k) for c, f, g, n, k in rows}
 
     def ledger(self) -> list[LedgerEntry]:
         rows = self.conn.execute(
             "SELECT job_id, attempt, cluster, formation, opponent, n, k, outcomes, worker,"
-            " provenance FROM ledger ORDER BY job_id"
+            " provenance, excluded FROM ledger ORDER BY job_id"
         )
         return [
             LedgerEntry(
-                r[0], r[1], r[2], r[3], r[4], r[5], r[6], json.loads(r[7]), r[8], json.loads(r[9])
+                *r[:7],
+                json.loads(r[7]),
+                r[8],
+                json.loads(r[9]),
+                bool(r[10]),  # type: ignore[misc]
             )
             for r in rows
         ]
 
     def per_team_sums(self) -> dict[tuple[str, str, str], tuple[int, int, int]]:
-        """(cluster, opponent, formation) -> (games, n, k), straight from the ledger."""
+        """(cluster, opponent, formation) -> (games, n, k), straight from the ledger (its
+        excluded results left out)."""
         rows = self.conn.execute(
             "SELECT cluster, opponent, formation, COUNT(*), SUM(n), SUM(k) FROM ledger"
-            " GROUP BY cluster, opponent, formation"
+            " WHERE excluded = 0 GROUP BY cluster, opponent, formation"
         )
         return {(c, o, f): (g, n, k) for c, o, f, g, n, k in rows}
 
@@ -338,6 +369,66 @@ class Store(JobTable):
             )
         )
 
+    def pairing_games(self, cluster: str) -> list[tuple[str, str, str | None, int, int]]:
+        """The cluster's games in issue order, as the odd-worker check reads them:
+        (formation, opponent, worker, n, k) for a folded one, worker None for one still
+        queued or leased; games that failed, were cancelled or excluded are left out."""
+        rows = self.conn.execute(
+            "SELECT j.formation, j.opponent, j.state, l.worker, l.n, l.k, l.excluded FROM jobs j"
+            " LEFT JOIN ledger l ON l.job_id = j.job_id WHERE j.cluster = ? ORDER BY j.seq",
+            (cluster,),
+        )
+        out: list[tuple[str, str, str | None, int, int]] = []
+        for formation, opponent, state, worker, n, k, excluded in rows:
+            if state == JobState.DONE and n is not None and not excluded:
+                out.append((formation, opponent, worker, int(n), int(k)))
+            elif state in LIVE_STATES:
+                out.append((formation, opponent, None, 0, 0))
+        return out
+
+    # -- excluded workers ------------------------------------------------------------
+    def workers_with_results(self) -> list[str]:
+        rows = self.conn.execute("SELECT DISTINCT worker FROM ledger ORDER BY worker")
+        return [worker for (worker,) in rows]
+
+    def excluded_workers(self) -> dict[str, str]:
+        """worker -> why its results are out of the posteriors (and it gets no games)."""
+        rows = self.conn.execute("SELECT worker, reason FROM excluded_workers ORDER BY worker")
+        return dict(rows)
+
+    def exclude_worker(self, worker: str, reason: str, now: float) -> tuple[int, list[str], int]:
+        """Take `worker`'s folded results out of the posteriors (they stay in the ledger,
+        marked excluded), forget the decisions and associations of the clusters they
+        were in (the planner decides them again from what is left) and the pins they
+        set. (results excluded, clusters to decide again, pins forgotten)."""
+        clusters = [
+            c
+            for (c,) in self.conn.execute(
+                "SELECT DISTINCT cluster FROM ledger WHERE worker = ? AND excluded = 0"
+                " ORDER BY cluster",
+                (worker,),
+            )
+        ]
+        games = self.conn.execute(
+            "UPDATE ledger SET excluded = 1 WHERE worker = ? AND excluded = 0", (worker,)
+        ).rowcount
+        self.conn.execute("UPDATE posteriors SET games = 0, n = 0, k = 0")
+        for (cluster, formation), (g, n, k) in self.ledger_sums().items():
+            self.conn.execute(
+                "UPDATE posteriors SET games = ?, n = ?, k = ? WHERE cluster = ? AND formation = ?",
+                (g, n, k, cluster, formation),
+            )
+        for cluster in clusters:
+            self.conn.execute("DELETE FROM decided WHERE cluster = ?", (cluster,))
+            self.conn.execute("DELETE FROM association WHERE cluster = ?", (cluster,))
+        forgotten = self.pins.forget_learnt_from(worker)
+        self.conn.execute(  # excluded again (results folded since): its first reason stays
+            "INSERT INTO excluded_workers VALUES (?, ?, ?, ?) ON CONFLICT (worker)"
+            " DO UPDATE SET games = games + excluded.games",
+            (worker, games, reason, now),
+        )
+        return games, clusters, forgotten
+
     # -- rejections ------------------------------------------------------------------
     def add_rejections(self, rows: Iterable[tuple[float, str, str, int]]) -> None:
         """(at, key, reason, count) rows: a refusal kept whole, or a summary of many."""
@@ -365,6 +456,11 @@ class Store(JobTable):
         )
 
     # -- the campaign as stored ------------------------------------------------------
+    def formations(self) -> list[str]:
+        return [
+            name for (name,) in self.conn.execute("SELECT name FROM formations ORDER BY position")
+        ]
+
     def opponents(self) -> list[tuple[str, str]]:
         return list(
             self.conn.execute(

@@ -16,6 +16,7 @@ from cornerfarm.coordinator.store import Store
 
 if TYPE_CHECKING:
     from cornerfarm.common.stats.beta import PosteriorSummary
+    from cornerfarm.common.stats.odd_workers import OddWorker
 
 FORMATS = ("text", "csv", "json", "markdown")
 COLUMNS = ("cluster", "formation", "mean", "hdi_lo", "hdi_hi", "ratio", "games", "status", "reason")
@@ -43,8 +44,13 @@ def _prior(store: Store) -> tuple[float, float]:
     return tuple(json.loads(raw)) if raw else (2.0, 2.0)  # type: ignore[return-value]
 
 
-def association_table(store: Store, mass: float = 0.95) -> dict[str, Any]:
-    """Rows for every cluster: its association when finished, its leader while running."""
+def association_table(
+    store: Store, mass: float = 0.95, odd: Sequence[OddWorker] | None = None
+) -> dict[str, Any]:
+    """Rows for every cluster: its association when finished, its leader while running;
+    and beside them the pins results are held to, the workers whose results were
+    excluded, and the workers the odd-worker check flags (`odd`: the coordinator's
+    flags; None: checked on the database now)."""
     finished = {row.cluster: row for row in store.association()}
     prior = _prior(store)
     posteriors = store.posteriors()
@@ -110,6 +116,9 @@ def association_table(store: Store, mass: float = 0.95) -> dict[str, Any]:
             {"cluster": c, "formation": f, "opponent": o, "reason": r}
             for c, f, o, r in store.flagged()
         ],
+        "odd_workers": [flag.to_json() for flag in (_odd(store) if odd is None else odd)],
+        "excluded_workers": store.excluded_workers(),
+        "pins": {item: {"value": v, "from": src} for item, (v, src) in store.pins.get().items()},
     }
 
 
@@ -170,6 +179,12 @@ def per_team_table(store: Store, mass: float = 0.95) -> dict[str, Any]:
             }
         )
     return {"campaign": store.meta("campaign"), "kappa": kappa, "rows": rows}
+
+
+def _odd(store: Store) -> list[OddWorker]:
+    from cornerfarm.coordinator.oddwatch import check  # scipy: see _summary
+
+    return check(store)
 
 
 def _summary(

@@ -107,3 +107,26 @@ class WorkerBook:
 
     def __len__(self) -> int:
         return len(self.records)
+
+
+class ShutOut:
+    """Workers that get no more games, and why (at most `cap`: the oldest goes first).
+
+    A worker is shut out when a result of its was played with other programs than the
+    campaign pins; it is told so on its next request and stops (`worker/node.py`)."""
+
+    def __init__(self, cap: int = MAX_WORKERS) -> None:
+        self.cap = cap
+        self.reasons: dict[str, str] = {}
+
+    def add(self, worker: str, reason: str) -> None:
+        self.reasons.pop(worker, None)
+        self.reasons[worker] = reason
+        while len(self.reasons) > self.cap:
+            del self.reasons[next(iter(self.reasons))]
+
+    def get(self, worker: str) -> str | None:
+        return self.reasons.get(worker)
+
+    def __contains__(self, worker: object) -> bool:
+        return worker in self.reasons

@@ -68,19 +68,24 @@ def write_campaign(
     return path
 
 
-def cornerfarm(*args: str, log: Path | None = None) -> subprocess.Popen[bytes]:
-    """Start `cornerfarm ARGS` as a real process (its output to `log`)."""
+def cornerfarm(
+    *args: str, log: Path | None = None, env: dict[str, str] | None = None
+) -> subprocess.Popen[bytes]:
+    """Start `cornerfarm ARGS` as a real process (its output to `log`; `env` on top of
+    this process's environment)."""
     out = open(log, "ab") if log else subprocess.DEVNULL  # noqa: SIM115
     return subprocess.Popen(
         [sys.executable, "-m", "cornerfarm.cli.main", "-v", *args],
         stdout=out,
         stderr=subprocess.STDOUT,
         start_new_session=True,
-        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+        env={**os.environ, "PYTHONUNBUFFERED": "1", **(env or {})},
     )
 
 
-def start_worker(port: int, tmp: Path, name: str, *extra: str) -> subprocess.Popen[bytes]:
+def start_worker(
+    port: int, tmp: Path, name: str, *extra: str, env: dict[str, str] | None = None
+) -> subprocess.Popen[bytes]:
     return cornerfarm(
         "worker",
         "--connect",
@@ -93,6 +98,7 @@ def start_worker(port: int, tmp: Path, name: str, *extra: str) -> subprocess.Pop
         str(tmp / f"games-{name}"),
         *extra,
         log=tmp / f"{name}.log",
+        env=env,
     )
 
 

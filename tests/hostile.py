@@ -21,6 +21,7 @@ from __future__ import annotations
 import argparse
 import json
 import random
+import re
 import threading
 import time
 from collections import Counter
@@ -243,6 +244,15 @@ class Flood:
             self.slots.acquire()
 
 
+def _sender(payload: bytes) -> str:
+    """The worker a message names, as the key it goes on names it (else 'intruder')."""
+    body = m.peek(payload)
+    worker = body.get("worker") if isinstance(body, dict) else None
+    if isinstance(worker, str) and re.fullmatch(r"[A-Za-z0-9_.-]{1,128}", worker):
+        return worker
+    return "intruder"
+
+
 def _err_text(reply: zenoh.Reply) -> str:
     try:
         return reply.err.payload.to_string()
@@ -274,12 +284,14 @@ def flood(bus: BusConfig, prefix: str, count: int, seed: int) -> dict[str, Any]:
                 kind = rng.choice(sorted(makers))
                 payload = makers[kind](rng)
             label = f"{where}:{kind}"
+            sender = _sender(payload)
             if where == "renew":
-                f.put(keys.renew, label, payload)
+                f.put(keys.renew(sender), label, payload)
             elif where == "state":
                 f.put(keys.worker_state("intruder"), label, payload)
             else:
-                f.query(keys.jobs if where == "jobs" else keys.results, label, payload)
+                key = keys.jobs(sender) if where == "jobs" else keys.results(sender)
+                f.query(key, label, payload)
         f.wait()
     return {
         "total": sum(f.sent.values()),

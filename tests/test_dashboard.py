@@ -65,3 +65,28 @@ def test_names_from_the_bus_are_shown_as_text_not_markup() -> None:
     console.print(render(SUMMARY, clusters, workers, None))
     text = console.export_text()
     assert "cluster [/x]" in text and "w[x]" in text and "[bold]j" in text
+
+
+ODD = {
+    "worker": "lab-pc03", "cluster": "2", "formation": "F1", "opponent": "ManA", "games": 33,
+    "rate": 0.335, "others_rate": 0.236, "log_evidence": 11.2, "threshold": 10.3,
+    "direction": "higher",
+}  # fmt: skip
+
+
+def test_an_odd_or_refused_worker_is_shown_with_its_evidence() -> None:
+    workers = {
+        **WORKERS,
+        "lab-pc03": {**WORKERS["lab-pc03"], "odd": [ODD]},
+        "lab-pc04": {**WORKERS["lab-pc04"], "refused": "programs/F1: the campaign pins 'ab'"},
+    }
+    summary = {**SUMMARY, "odd_workers": ["lab-pc03"]}
+    console = Console(width=200, record=True, file=open("/dev/null", "w"))  # noqa: SIM115
+    console.print(render(summary, CLUSTERS, workers, None))
+    text = console.export_text()
+    assert "odd workers: lab-pc03" in text
+    assert "odd on 2/F1/ManA: 0.335 vs 0.236 over 33 games" in text
+    assert "refused: programs/F1: the campaign pins 'ab'" in text
+    folded = Console(width=80, record=True, file=open("/dev/null", "w"))  # noqa: SIM115
+    folded.print(render(summary, CLUSTERS, workers, (80, 24)))
+    assert "2 odd or refused" in folded.export_text()

@@ -149,16 +149,60 @@ def parse_env(text: str) -> dict[str, str]:
     return {key: value for key, value in pairs}
 
 
+HOSTS = {"lab-pc01": "pc01-secret", "lab-pc02": "pc02-secret"}
+
+
+def host_settings(per_host: bool) -> dict[str, Any]:
+    """The example settings, seen from worker host lab-pc01, with two worker hosts."""
+    values = {**example_settings(), "worker_host_users": per_host, "worker_password": "pc01-secret"}
+    values["ansible_facts"] = {"hostname": "lab-pc01"}
+    values["groups"] = {"workers": list(HOSTS)}
+    values["hostvars"] = {
+        h: {"ansible_facts": {"hostname": h}, "worker_password": pw} for h, pw in HOSTS.items()
+    }
+    return values
+
+
+@pytest.mark.parametrize("per_host", [False, True])
 @pytest.mark.parametrize("tls", [True, False])
-@pytest.mark.parametrize("template", ["worker.json5", "coordinator.json5"])
-def test_rendered_zenoh_settings_are_valid_zenoh_configs(template: str, tls: bool) -> None:
-    settings = {**example_settings(), "cornerfarm_tls": tls}
-    conf = zenoh.Config.from_json5(render(template, settings))
+def test_rendered_worker_settings_are_a_valid_zenoh_config(tls: bool, per_host: bool) -> None:
+    settings = {**host_settings(per_host), "cornerfarm_tls": tls}
+    conf = zenoh.Config.from_json5(render("worker.json5", settings))
     usrpwd = json.loads(conf.get_json("transport/auth/usrpwd"))
-    assert usrpwd["user"] == settings[template.split(".")[0] + "_user"]
+    assert usrpwd["user"] == ("lab-pc01" if per_host else "worker")
+    assert usrpwd["password"] == ("pc01-secret" if per_host else "change-me")
     tls_keys = json.loads(conf.get_json("transport/link/tls"))
-    key = "root_ca_certificate" if template.startswith("worker") else "listen_certificate"
-    assert (tls_keys.get(key) is not None) == tls
+    assert (tls_keys.get("root_ca_certificate") is not None) == tls
+
+
+@pytest.mark.parametrize("per_host", [False, True])
+def test_the_roster_lists_every_user_and_acl_makes_the_coordinators_settings(
+    tmp_path: Path, per_host: bool
+) -> None:
+    """What the playbook runs on the coordinator: the rendered roster through `cornerfarm
+    acl`, whose output Zenoh reads, with every user in the users file."""
+    from cornerfarm.common.roster import load_roster
+
+    roster = tmp_path / "roster.yaml"
+    roster.write_text(render("roster.yaml", host_settings(per_host)))
+    users = {m.user: m for m in load_roster(roster).members}
+    expected = {"worker", "laptop", "team", *(HOSTS if per_host else ())}
+    assert set(users) == expected
+    if per_host:
+        assert users["lab-pc02"].host == "lab-pc02" and users["lab-pc02"].password == "pc02-secret"
+    done = subprocess.run(
+        [cornerfarm_binary(), "acl", str(roster), "--config", str(tmp_path / "c.json5"),
+         "--users", str(tmp_path / "users.txt"), "--lease-ms", "3000",
+         "--tls-key", "/etc/cornerfarm/coordinator.key",
+         "--tls-cert", "/etc/cornerfarm/coordinator.pem"],
+        capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    conf = zenoh.Config.from_file(str(tmp_path / "c.json5"))
+    assert json.loads(conf.get_json("access_control/enabled")) is True
+    assert json.loads(conf.get_json("transport/link/tls/listen_certificate")).endswith(".pem")
+    lines = (tmp_path / "users.txt").read_text().split()
+    assert {line.split(":")[0] for line in lines} == expected
 
 
 def test_rendered_worker_settings_name_the_coordinator_and_the_game_paths() -> None:
@@ -172,8 +216,3 @@ def test_rendered_worker_settings_name_the_coordinator_and_the_game_paths() -> N
     assert unchecked["CORNERFARM_WORKER_ARGS"] == ""
     extra = {**example_settings(), "worker_env": {"CORNERFARM_DEFENCES": "/data/d"}}
     assert parse_env(render("worker.env", extra))["CORNERFARM_DEFENCES"] == "/data/d"
-
-
-def test_users_file_lists_every_client() -> None:
-    lines = render("users.txt", example_settings()).split()
-    assert [line.split(":")[0] for line in lines] == ["coordinator", "worker", "laptop"]

@@ -125,14 +125,14 @@ def test_malformed_and_duplicate_messages_are_rejected_never_folded(tmp_path: Pa
     try:
         with open_session(bus) as session:
             token = session.liveliness().declare_token(keys.worker_token("tester"))
-            assert ask(session, keys.jobs, b"\xc1 not msgpack") == [None]
+            assert ask(session, keys.jobs("tester"), b"\xc1 not msgpack") == [None]
             request = m.encode(m.JobRequest("tester", 1, ["synthetic"]))
-            (body,) = ask(session, keys.jobs, request)
+            (body,) = ask(session, keys.jobs("tester"), request)
             job = m.job_from_dict(m.decode(body, m.JobBatch).jobs[0])
             good = result_for(job, "tester")
 
             def ack(result: m.Result) -> m.Ack:
-                (reply,) = ask(session, keys.results, m.encode(result))
+                (reply,) = ask(session, keys.results("tester"), m.encode(result))
                 return m.decode(reply, m.Ack)
 
             bad = {
@@ -140,13 +140,15 @@ def test_malformed_and_duplicate_messages_are_rejected_never_folded(tmp_path: Pa
                 "stale attempt": msgspec.structs.replace(good, attempt=job.attempt + 1),
                 "not tester2": msgspec.structs.replace(good, worker="tester2"),
                 "campaign": msgspec.structs.replace(good, campaign="other"),
+                "wrong lease token": msgspec.structs.replace(good, lease_token="f" * 32),
+                "wrong (no) lease token": msgspec.structs.replace(good, lease_token=m.NO_TOKEN),
             }
             for reason, result in bad.items():
                 answer = ack(result)
                 assert answer.status == "rejected" and reason.split()[0] in answer.reason
-            assert ask(session, keys.results, b"garbage") == [None]
+            assert ask(session, keys.results("tester"), b"garbage") == [None]
             wrong_schema = m.encode(good).replace(b"\xa6schema\x01", b"\xa6schema\x02")
-            assert ask(session, keys.results, wrong_schema) == [None]
+            assert ask(session, keys.results("tester"), wrong_schema) == [None]
             assert db_value(db, "SELECT COUNT(*) FROM ledger") == 0
             assert ack(good).status == "folded"
             assert ack(good).status == "duplicate"
@@ -154,7 +156,7 @@ def test_malformed_and_duplicate_messages_are_rejected_never_folded(tmp_path: Pa
             assert db_value(db, "SELECT k FROM ledger") == 9
             replies = list(session.get(keys.progress_summary, timeout=10))
             summary = json.loads(reply_payload(replies[0]))
-            assert summary["rejected"] == 8  # impossible counts: tests/test_hostile_values.py
+            assert summary["rejected"] == 10  # impossible counts: tests/test_hostile_values.py
             assert summary["games_done"] == 1
             token.undeclare()
         assert ledger_matches_posteriors(db)
@@ -174,7 +176,9 @@ def test_a_stopping_coordinator_answers_a_held_request_with_its_acks(tmp_path: P
     try:
         with open_session(bus) as session:
             token = session.liveliness().declare_token(keys.worker_token("tester"))
-            (body,) = ask(session, keys.jobs, m.encode(m.JobRequest("tester", 64, ["synthetic"])))
+            (body,) = ask(
+                session, keys.jobs("tester"), m.encode(m.JobRequest("tester", 64, ["synthetic"]))
+            )
             jobs = [m.job_from_dict(j) for j in m.decode(body, m.JobBatch).jobs]
             assert db_value(db, "SELECT COUNT(*) FROM jobs WHERE state = 'queued'") == 0
             # One result back; the round waits for the others, so no job is queued and
@@ -182,7 +186,7 @@ def test_a_stopping_coordinator_answers_a_held_request_with_its_acks(tmp_path: P
             carrying = m.JobRequest(
                 "tester", 1, ["synthetic"], [m.to_dict(result_for(jobs[0], "tester"))], hold=True
             )
-            pending = session.get(keys.jobs, payload=m.encode(carrying), timeout=10)
+            pending = session.get(keys.jobs("tester"), payload=m.encode(carrying), timeout=10)
             wait_for(lambda: db_value(db, "SELECT COUNT(*) FROM ledger") == 1, 5, "the fold")
             os.killpg(coordinator.pid, signal.SIGTERM)
             replies = [reply_payload(r) for r in pending]

@@ -36,13 +36,13 @@ from .farmkit import (
 
 
 def _lease_one(session: zenoh.Session, keys: Keys, worker: str) -> m.Job:
-    (body,) = ask(session, keys.jobs, m.encode(m.JobRequest(worker, 1, ["synthetic"])))
+    (body,) = ask(session, keys.jobs(worker), m.encode(m.JobRequest(worker, 1, ["synthetic"])))
     assert body is not None
     return m.job_from_dict(m.decode(body, m.JobBatch).jobs[0])
 
 
 def _ack(session: zenoh.Session, keys: Keys, result: m.Result) -> m.Ack:
-    (reply,) = ask(session, keys.results, m.encode(result))
+    (reply,) = ask(session, keys.results(result.worker), m.encode(result))
     assert reply is not None
     return m.decode(reply, m.Ack)
 
@@ -60,9 +60,9 @@ def test_out_of_range_values_are_refused_and_the_coordinator_goes_on(tmp_path: P
             token = session.liveliness().declare_token(keys.worker_token("tester"))
             for slots in (2**62, 2**63 + 5, -1, 4097):
                 request = m.encode(m.JobRequest("tester", slots, ["synthetic"]))
-                assert ask(session, keys.jobs, request) == [None], slots
+                assert ask(session, keys.jobs("tester"), request) == [None], slots
             many = m.encode(m.JobRequest("tester", 1, ["synthetic"] * 17))
-            assert ask(session, keys.jobs, many) == [None]
+            assert ask(session, keys.jobs("tester"), many) == [None]
             absurd = {
                 "n far beyond the job": dict(n=2**63 - 1),
                 "n one beyond the job": dict(n=38, k=9),
@@ -83,7 +83,7 @@ def test_out_of_range_values_are_refused_and_the_coordinator_goes_on(tmp_path: P
                     bad = msgspec.structs.replace(result_for(job, "tester"), **change)
                     if carried:
                         inside = m.JobRequest("tester", 0, ["synthetic"], results=[m.to_dict(bad)])
-                        (body,) = ask(session, keys.jobs, m.encode(inside))
+                        (body,) = ask(session, keys.jobs("tester"), m.encode(inside))
                         (entry,) = m.decode(body, m.JobBatch).acks
                         answer = m.ack_from_dict(entry)
                     else:

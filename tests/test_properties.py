@@ -170,15 +170,15 @@ def _send(session: zenoh.Session, batch: list[tuple[str, str, dict[str, Any]]]) 
     errors = []
     queries = 0
     for where, tag, body in batch:
+        worker = body.get("worker") if isinstance(body.get("worker"), str) else "x"
+        chunk = worker if worker and not set(worker) & set("/*$#? ") else "stranger"
         if where == "state":
-            worker = body["worker"] if isinstance(body["worker"], str) else "x"
-            chunk = worker if worker and not set(worker) & set("/*$#? ") else "stranger"
             session.put(KEYS.worker_state(chunk), json.dumps(body, default=str), encoding=JSON)
         elif where == "renew":
-            session.put(KEYS.renew, _pack(tag, body))
+            session.put(KEYS.renew(chunk), _pack(tag, body))
         else:
             queries += 1
-            key = KEYS.jobs if where == "jobs" else KEYS.results
+            key = KEYS.jobs(chunk) if where == "jobs" else KEYS.results(chunk)
             session.get(
                 key,
                 payload=_pack(tag, body),
@@ -328,7 +328,7 @@ def test_a_lease_holders_result_is_folded_exactly_when_its_counts_are_possible(
 
             def lease_one() -> m.Job:
                 request = m.encode(m.JobRequest("prober", 1, ["synthetic"], hold=True))
-                (body,) = ask(session, KEYS.jobs, request)
+                (body,) = ask(session, KEYS.jobs("prober"), request)
                 assert body is not None
                 jobs = m.decode(body, m.JobBatch).jobs
                 assert jobs, "the campaign ran out of jobs"
@@ -375,12 +375,12 @@ def _deliver(session: zenoh.Session, body: dict[str, Any], where: str) -> m.Ack 
     """The ack of one result, sent alone or inside a job request; None for an error reply
     (a message the coordinator could not even name a job for)."""
     if where == "results":
-        (reply,) = ask(session, KEYS.results, _pack("result", body))
+        (reply,) = ask(session, KEYS.results("prober"), _pack("result", body))
         return None if reply is None else m.decode(reply, m.Ack)
     request = _pack(
         "job-request", {"worker": "prober", "slots": 0, "backends": [], "results": [body]}
     )
-    (reply,) = ask(session, KEYS.jobs, request)
+    (reply,) = ask(session, KEYS.jobs("prober"), request)
     assert reply is not None
     acks = m.decode(reply, m.JobBatch).acks
     return m.ack_from_dict(acks[0]) if acks else None

@@ -55,14 +55,14 @@ def test_a_flood_of_table_and_progress_queries_does_not_hold_up_a_worker(
     try:
         with open_session(BusConfig(mode="client", connect=(endpoint,))) as session:
             token = session.liveliness().declare_token(KEYS.worker_token("w"))
-            (first,) = ask(session, KEYS.jobs, _request("w"))
+            (first,) = ask(session, KEYS.jobs("w"), _request("w"))
             assert first is not None and m.decode(first, m.JobBatch).jobs
             pending = [
                 session.get(KEYS.table if i % 2 else KEYS.progress_all, timeout=60)
                 for i in range(FLOOD)
             ]
             started = time.monotonic()
-            (answer,) = session.get(KEYS.jobs, payload=_request("w"), timeout=120)
+            (answer,) = session.get(KEYS.jobs("w"), payload=_request("w"), timeout=120)
             body = reply_payload(answer)
             waited = time.monotonic() - started
             assert body is not None and m.decode(body, m.JobBatch).jobs

@@ -28,7 +28,12 @@ def test_a_real_game_stages_and_judges_every_corner(tmp_path: Path) -> None:
     assert len(prov["corners"]) == 3
     # players start at home: the kick comes within 15-35 cycles of staging
     assert all(10 <= kick <= 40 for _, kick, _ in prov["corners"]), prov["corners"]
-    assert set(prov["formation_sha256"]) == {"F1", "HighA"}
+    pins = prov["pins"]  # what the game was played with, by content
+    assert set(pins) == {
+        "rcssserver", "programs/F1", "programs/HighA", "formation/F1", "formation/HighA"
+    }  # fmt: skip
+    assert pins["rcssserver"] == prov["rcssserver"]
+    assert pins == RcssBackend().pins(job)  # what `cornerfarm pins` computes, the same
     assert prov["wall_s"] > 0 and prov["cpu_s"] > 0
     # every cycle was judged on its own see_global, and the server refused nothing
     assert prov["unseen_cycles"] == 0 and prov["server_errors"] == 0, prov

@@ -256,13 +256,13 @@ def test_secured_farm_runs_a_campaign_over_tls_with_passwords(tmp_path: Path, pk
 
 # -- results that must not count --------------------------------------------------------
 def deliver(session: zenoh.Session, result: m.Result) -> m.Ack:
-    (reply,) = list(session.get(KEYS.results, payload=m.encode(result), timeout=10))
+    (reply,) = list(session.get(KEYS.results(result.worker), payload=m.encode(result), timeout=10))
     return m.decode(reply_payload(reply), m.Ack)
 
 
 def take_job(session: zenoh.Session, worker: str) -> m.Job:
     request = m.encode(m.JobRequest(worker, 1, ["synthetic"]))
-    (reply,) = list(session.get(KEYS.jobs, payload=request, timeout=10))
+    (reply,) = list(session.get(KEYS.jobs(worker), payload=request, timeout=10))
     return m.job_from_dict(m.decode(reply_payload(reply), m.JobBatch).jobs[0])
 
 
@@ -357,11 +357,15 @@ def test_oversized_and_malformed_messages_neither_crash_nor_stall_the_coordinato
             started = time.monotonic()
             for _ in range(repeats):
                 if key == "renew":
-                    s.put(KEYS.renew, payload, congestion_control=zenoh.CongestionControl.BLOCK)
+                    s.put(
+                        KEYS.renew("intruder"),
+                        payload,
+                        congestion_control=zenoh.CongestionControl.BLOCK,
+                    )
                 else:
                     assert [
                         reply_payload(r)
-                        for r in s.get(f"cornerfarm/{key}", payload=payload, timeout=10)
+                        for r in s.get(f"cornerfarm/{key}/intruder", payload=payload, timeout=10)
                     ] == [None]
             # A maximal renewal may be applied (it names nobody's jobs) or refused whole.
             counts = {0, repeats} if payload is MAX_RENEWAL else {repeats}

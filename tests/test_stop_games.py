@@ -39,7 +39,7 @@ def _lease(session: zenoh.Session, count: int) -> list[m.Job]:
     deadline = time.monotonic() + 20
     while time.monotonic() < deadline:
         request = m.encode(m.JobRequest("tester", count, ["synthetic"], hold=False))
-        for body in ask(session, KEYS.jobs, request):
+        for body in ask(session, KEYS.jobs("tester"), request):
             assert body is not None
             jobs += [m.job_from_dict(j) for j in m.decode(body, m.JobBatch).jobs]
         if len(jobs) >= count and {j.formation for j in jobs} == {"F1", "F2"}:
@@ -49,7 +49,7 @@ def _lease(session: zenoh.Session, count: int) -> list[m.Job]:
 
 
 def _ack(session: zenoh.Session, result: m.Result) -> m.Ack:
-    (reply,) = ask(session, KEYS.results, m.encode(result))
+    (reply,) = ask(session, KEYS.results(result.worker), m.encode(result))
     assert reply is not None
     return m.decode(reply, m.Ack)
 
@@ -123,7 +123,7 @@ def test_a_worker_stops_the_game_it_is_told_nobody_needs(tmp_path: Path) -> None
     results = coordinator.results
     endpoint = f"tcp/127.0.0.1:{port}"
     with open_session(BusConfig(mode="router", listen=(endpoint,))) as router:
-        router.declare_queryable(KEYS.jobs, coordinator)
+        router.declare_queryable(KEYS.jobs("*"), coordinator)
         worker = start_worker(port, tmp_path, "w", "--slots", "1")
         try:
             wait_for(lambda: "slot 0 plays j0000001" in (tmp_path / "w.log").read_text(), 30,

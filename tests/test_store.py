@@ -18,6 +18,9 @@ from cornerfarm.coordinator.store import JobCounts, Store
 
 from .farmkit import write_campaign
 
+TOKEN = "5" * 32
+"""A lease's token, as the engine would make one."""
+
 
 @pytest.fixture
 def campaign(tmp_path: Path):
@@ -28,7 +31,7 @@ def test_fold_is_exactly_once(tmp_path: Path, campaign) -> None:
     store = Store.create_or_resume(tmp_path / "s.db", campaign)
     with store.transaction():
         job = store.add_job("A", "F1", "a1", 7, False, 0.0)
-        job = store.lease(job.job_id, "w1", 60.0, 0.0)
+        job = store.lease(job.job_id, "w1", 60.0, 0.0, TOKEN)
         store.fold(job, 37, 5, {"goal": 5}, "w1", {}, 1.0)
     with pytest.raises(sqlite3.IntegrityError), store.transaction():
         store.fold(job, 37, 5, {"goal": 5}, "w1", {}, 2.0)
@@ -39,7 +42,9 @@ def test_fold_is_exactly_once(tmp_path: Path, campaign) -> None:
 def test_rolled_back_fold_leaves_nothing(tmp_path: Path, campaign) -> None:
     store = Store.create_or_resume(tmp_path / "s.db", campaign)
     with store.transaction():
-        job = store.lease(store.add_job("A", "F1", "a1", 7, False, 0.0).job_id, "w1", 60.0, 0.0)
+        job = store.lease(
+            store.add_job("A", "F1", "a1", 7, False, 0.0).job_id, "w1", 60.0, 0.0, TOKEN
+        )
     with pytest.raises(RuntimeError), store.transaction():
         store.fold(job, 37, 5, {}, "w1", {}, 1.0)
         raise RuntimeError("crash before commit")
@@ -124,7 +129,7 @@ def test_in_memory_job_counts_follow_every_write(tmp_path: Path, campaign) -> No
                 if op < 0.35 or not (queued or leased):
                     store.add_job(*rng.choice(pairings), 7, False, float(step))
                 elif op < 0.6 and queued:
-                    store.lease(rng.choice(queued), "w1", step + 60.0, float(step))
+                    store.lease(rng.choice(queued), "w1", step + 60.0, float(step), TOKEN)
                 elif op < 0.8 and leased:
                     store.fold(rng.choice(leased), 37, 4, {}, "w1", {}, float(step))
                 elif op < 0.85 and leased:
@@ -173,7 +178,7 @@ def test_a_schema_1_database_is_upgraded_on_resume(tmp_path: Path, campaign, cap
     path = tmp_path / "s.db"
     store = Store.create_or_resume(path, campaign)
     with store.transaction():
-        broken = store.lease(store.add_job("A", "F1", "a1", 7, False, 0.0), "w1", 60.0, 0.0)
+        broken = store.lease(store.add_job("A", "F1", "a1", 7, False, 0.0), "w1", 60.0, 0.0, TOKEN)
         store.give_up(broken, "player crashed", 1.0)
         store.add_job("A", "F2", "a1", 7, False, 1.0)
         store.add_job("A", "F2", "a2", 7, False, 1.0)
@@ -235,7 +240,7 @@ def test_a_schema_3_database_gains_the_opponents_positions(
     conn.close()
     with caplog.at_level("WARNING"):
         store = Store.create_or_resume(path, campaign)
-    assert "schema 3 -> 4" in caplog.text and store.meta("schema") == "4"
+    assert "schema 3 -> 4" in caplog.text and store.meta("schema") == str(SCHEMA_VERSION)
     columns = {row[1] for row in store.conn.execute("PRAGMA table_info(opponents)")}
     assert "positions" in columns
     store.close()
@@ -248,7 +253,7 @@ def test_a_database_of_a_newer_schema_is_refused(tmp_path: Path, campaign) -> No
     with conn:
         conn.execute("UPDATE meta SET value = '99' WHERE key = 'schema'")
     conn.close()
-    with pytest.raises(StoreError, match=r"schema '99'.*schemas 1 to 4"):
+    with pytest.raises(StoreError, match=rf"schema '99'.*schemas 1 to {SCHEMA_VERSION}"):
         Store.create_or_resume(path, campaign)
 
 
@@ -314,9 +319,9 @@ def test_reissued_games_are_counted_again_after_a_restart(tmp_path: Path, campai
     path = tmp_path / "s.db"
     store = Store.create_or_resume(path, campaign)
     with store.transaction():
-        first = store.lease(store.add_job("A", "F1", "a1", 7, False, 0.0), "w1", 60.0, 0.0)
+        first = store.lease(store.add_job("A", "F1", "a1", 7, False, 0.0), "w1", 60.0, 0.0, TOKEN)
         store.retry(first, "player crashed", 1.0)  # re-queued: one re-issue
-        again = store.lease(store.job(first.job_id), "w2", 60.0, 2.0)  # type: ignore[arg-type]
+        again = store.lease(store.job(first.job_id), "w2", 60.0, 2.0, TOKEN)  # type: ignore[arg-type]
         store.retry(again, "player crashed", 3.0)  # and a second one
         store.add_job("A", "F2", "a1", 7, False, 0.0)  # never issued
     assert store.reissue_count() == 2

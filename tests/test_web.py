@@ -134,3 +134,66 @@ def test_the_page_shows_the_campaign_and_updates_when_a_game_is_folded(tmp_path:
         stop(coordinator)
         page.terminate()
         page.wait(timeout=20)
+
+
+def test_the_page_shows_odd_and_refused_workers_with_their_evidence(tmp_path: Path) -> None:
+    """The progress a coordinator publishes when a worker is flagged (and one refused),
+    published here by the router the page's monitor joins; markup in a field stays text."""
+    import threading
+
+    from cornerfarm.common.bus import BusConfig, open_session
+
+    port, web_port = free_port(), free_port()
+    odd = {
+        "worker": "w3", "cluster": "A", "formation": "F1", "opponent": "<b>a1</b>",
+        "games": 33, "rate": 0.335, "others_rate": 0.236, "log_evidence": 11.2,
+        "threshold": 10.3, "direction": "higher",
+    }  # fmt: skip
+    samples = {
+        "cornerfarm/progress/summary": {"campaign": "farmtest", "finished": False,
+                                        "games_done": 40, "odd_workers": ["w3"]},
+        "cornerfarm/progress/worker/w3": {"worker": "w3", "alive": True, "done": 10, "odd": [odd]},
+        "cornerfarm/progress/worker/w4": {"worker": "w4", "alive": True, "done": 1,
+                                          "refused": "programs/F1: the campaign pins 'ab'"},
+    }  # fmt: skip
+    stop_event = threading.Event()
+    router = open_session(BusConfig(mode="router", listen=(f"tcp/127.0.0.1:{port}",)))
+
+    def publish() -> None:
+        while not stop_event.is_set():
+            for key, body in samples.items():
+                router.put(key, json.dumps(body))
+            stop_event.wait(0.3)
+
+    publisher = threading.Thread(target=publish, daemon=True)
+    publisher.start()
+    page = subprocess.Popen(
+        [sys.executable, "-m", "cornerfarm.cli.main", "monitor", "--web", "--port",
+         str(web_port), "--connect", f"tcp/127.0.0.1:{port}"],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
+    )  # fmt: skip
+    driver = None
+    try:
+        assert "dashboard at" in (page.stdout.readline() if page.stdout else "")
+        driver = browser(tmp_path)
+        driver.get(f"http://127.0.0.1:{web_port}/")
+
+        def table() -> str:
+            return driver.execute_script(
+                "return document.getElementById('worker-table').textContent"
+            )
+
+        wait_for(lambda: "odd on" in table(), 30, "the odd worker on the page")
+        assert "odd on A/F1/<b>a1</b>: 0.335 vs 0.236 over 33 games" in table()
+        assert "refused: programs/F1: the campaign pins 'ab'" in table()
+        assert driver.execute_script("return document.querySelectorAll('main b').length") == 0
+        shown = driver.execute_script("return document.getElementById('odd-workers').textContent")
+        assert shown == "odd workers: w3"
+    finally:
+        stop_event.set()
+        publisher.join()
+        if driver is not None:
+            driver.quit()
+        page.terminate()
+        page.wait(timeout=20)
+        router.close()

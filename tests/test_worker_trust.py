@@ -47,7 +47,7 @@ def test_a_worker_with_its_campaign_plays_only_that_campaigns_games(tmp_path: Pa
     coordinator = JobsAnswerer([good, rogue, alien])
     endpoint = f"tcp/127.0.0.1:{port}"
     with open_session(BusConfig(mode="router", listen=(endpoint,))) as router:
-        router.declare_queryable(Keys().jobs, coordinator)
+        router.declare_queryable(Keys().jobs("*"), coordinator)
         worker = start_worker(port, tmp_path, "w", "--slots", "3", "--campaign", str(path))
         try:
             results = {}
@@ -82,7 +82,7 @@ def test_a_worker_takes_only_the_jobs_it_asked_for_each_once_and_survives_odd_se
     coordinator = JobsAnswerer(handed, extra=2)  # the first reply: 3 more than asked
     endpoint = f"tcp/127.0.0.1:{port}"
     with open_session(BusConfig(mode="router", listen=(endpoint,))) as router:
-        router.declare_queryable(Keys().jobs, coordinator)
+        router.declare_queryable(Keys().jobs("*"), coordinator)
         worker = start_worker(port, tmp_path, "w", "--slots", "1")
         try:
             results = []

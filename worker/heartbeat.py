@@ -86,7 +86,7 @@ class Heartbeat:
         if held:
             jobs = [[job.job_id, job.attempt] for job in held]
             session.put(
-                self.keys.renew,
+                self.keys.renew(self.id),
                 messages.encode(messages.LeaseRenewal(self.id, jobs)),
                 encoding=MSGPACK,
             )

@@ -120,6 +120,10 @@ class WorkerNode(Heartbeat):
         self.jobs_taken = 0
         self.misconfigured = False
         """A job was refused as not a game of this worker's --campaign: it drains."""
+        self.shut_out: str | None = None
+        """Why the coordinator takes no more games from this worker (its programs are not
+        those the campaign pins, or it was excluded): it stops (`cornerfarm worker`
+        exits with 7)."""
         self.state = WorkerState.STARTING
         self.last_renewal = 0.0
         self.last_state: tuple[str, int, int] | None = None
@@ -201,7 +205,7 @@ class WorkerNode(Heartbeat):
             events.put((WorkerEvent.DONE, exchange.token))
 
         session.get(
-            self.keys.jobs,
+            self.keys.jobs(self.id),
             payload=messages.encode(request),
             timeout=REQUEST_TIMEOUT_S,
             handler=zenoh.handlers.Callback(on_reply, on_done, indirect=False),
@@ -256,7 +260,14 @@ class WorkerNode(Heartbeat):
         self.spool.ack_many([carried[(a.job_id, a.attempt)] for a in acks])
         for ack in acks:
             exchange.acked.add((ack.job_id, ack.attempt))
-            if ack.status == messages.AckStatus.REJECTED:
+            if ack.status == messages.AckStatus.WRONG_PROGRAMS:
+                log.warning("worker %s: %s attempt %d refused: %s", self.id, ack.job_id,
+                            ack.attempt, ack.reason)  # fmt: skip
+                self._shut_out(
+                    f"its games are played with other programs than campaign "
+                    f"{carried[(ack.job_id, ack.attempt)].campaign!r} pins ({ack.reason})"
+                )
+            elif ack.status == messages.AckStatus.REJECTED:
                 log.error(
                     "worker %s: %s attempt %d refused for good, dropped from the spool: %s",
                     self.id,
@@ -273,6 +284,17 @@ class WorkerNode(Heartbeat):
                     ack.status,
                     ack.reason,
                 )
+        if batch.refusal:
+            self._shut_out(f"the coordinator hands it no more games: {batch.refusal}")
+
+    def _shut_out(self, why: str) -> None:
+        """Stop at once: the games still running could not count either. Their leases
+        go back when this worker's liveliness token does."""
+        if self.shut_out is None:
+            self.shut_out = why
+            log.warning("worker %s: stopping: %s; fix this machine, then start it again",
+                        self.id, why)  # fmt: skip
+        self.stopping.set()
 
     def _entries(self, entries: list[Any], decode: Callable[[Any], T]) -> list[T]:
         """The entries of a batch that decode; a bad one is logged and skipped alone (its

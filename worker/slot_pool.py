@@ -22,6 +22,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import msgspec
+
 from cornerfarm.common import messages
 from cornerfarm.worker.events import WorkerEvent
 from cornerfarm.worker.slot import PARENT_ENV
@@ -111,7 +113,9 @@ class SlotPool:
         """Hand `job` to a free slot; a slot whose process is gone answers that at once."""
         slot.job = job
         slot.started = time.monotonic()
-        line = json.dumps({"job": messages.job_to_dict(job), "workdir": str(workdir)})
+        # The game needs no lease token: it stays with the worker, which sends the result.
+        played = msgspec.structs.replace(job, lease_token=messages.NO_TOKEN)
+        line = json.dumps({"job": messages.job_to_dict(played), "workdir": str(workdir)})
         assert slot.process.stdin is not None
         try:
             slot.process.stdin.write(line + "\n")

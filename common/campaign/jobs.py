@@ -7,7 +7,7 @@ and opponent before it takes any job, so both sides read a job one way.
 from __future__ import annotations
 
 from cornerfarm.common.campaign.model import Backend, Campaign
-from cornerfarm.common.messages import Job
+from cornerfarm.common.messages import NO_TOKEN, Job
 
 
 def job_for(
@@ -18,8 +18,10 @@ def job_for(
     formation: str,
     opponent: str,
     seed: int,
+    lease_token: str = NO_TOKEN,
 ) -> Job:
-    """The wire Job for one game: the campaign's launch specs and backend settings."""
+    """The wire Job for one game: the campaign's launch specs and backend settings, and
+    the secret of the attempt it is leased as (none for a probe or a comparison)."""
     ours = campaign.formation(formation)
     theirs = campaign.opponent(opponent)
     params = dict(campaign.backend_params)
@@ -28,6 +30,7 @@ def job_for(
     return Job(
         job_id=job_id,
         attempt=attempt,
+        lease_token=lease_token,
         campaign=campaign.name,
         cluster=cluster,
         formation=formation,

@@ -14,15 +14,18 @@ from typing import Any
 import msgspec
 
 from cornerfarm.common import messages as wire
-from cornerfarm.common.campaign import rcss_spec, synthetic_spec
+from cornerfarm.common.campaign import pins, rcss_spec, synthetic_spec
 from cornerfarm.common.campaign.fingerprint import digest, fingerprint_body
 from cornerfarm.common.campaign.jobs import probe_jobs
 from cornerfarm.common.campaign.model import (
+    DEFAULT_ODD_ALPHA,
+    DEFAULT_ODD_WORKERS,
     DEFAULT_PER_TEAM_MIN_GAMES,
     TOP_KEYS,
     Backend,
     Campaign,
     Formation,
+    OddWorkerSettings,
     Opponent,
 )
 from cornerfarm.common.campaign.outcomes import outcome_names
@@ -88,6 +91,8 @@ class _Reader(SectionReader):
             if known is not None and outcome not in known:
                 self.problem(("games", "success", i), f"{outcome!r} is not an outcome of "
                              f"backend {backend}: one of {', '.join(sorted(known))}")  # fmt: skip
+        pinned = self.pins(top.get("pins"), backend, formations, opponents)
+        odd = self.odd_workers(top.get("odd_workers"))
         if self.problems:
             raise ConfigError(self.problems)
         assert decision is not None and backend is not None
@@ -110,6 +115,8 @@ class _Reader(SectionReader):
             distance=None if clusters is None else str(clusters.distance),
             support=0 if clusters is None else clusters.support,
             source=self.source,
+            pins=pinned,
+            odd_workers=odd,
         )
         self.jobs_travel(campaign)
         if self.problems:
@@ -175,6 +182,44 @@ class _Reader(SectionReader):
             spec = {k: v for k, v in entry.items() if k != "true_rates"}
             out.append(Opponent(name=oname, cluster=str(cluster), spec=spec, true_rates=rates))
         return out
+
+    def pins(
+        self,
+        data: Any,
+        backend: Backend | None,
+        formations: list[Formation],
+        opponents: list[Opponent],
+    ) -> dict[str, str]:
+        """`pins:` item -> value: what every result must have been played with."""
+        key: KeyPath = ("pins",)
+        if data is None or backend is None:
+            return {}
+        entry = self.mapping(data, key)
+        known = pins.known_items(backend, [f.name for f in formations], [o.name for o in opponents])
+        out = {}
+        for name, value in entry.items():
+            if str(name) not in known:
+                self.problem((*key, name), f"not an item backend {backend} reports; items: "
+                             f"{', '.join(sorted(known))}")  # fmt: skip
+                continue
+            problem = pins.value_problem(str(name), value)
+            if problem is not None:
+                self.problem((*key, name), problem)
+                continue
+            out[str(name)] = value
+        return out
+
+    def odd_workers(self, data: Any) -> OddWorkerSettings:
+        key: KeyPath = ("odd_workers",)
+        entry = self.mapping(data, key)
+        self.unknown_keys(entry, {"alpha", "workers"}, key)
+        alpha = self.typed(entry, "alpha", (int, float), DEFAULT_ODD_ALPHA, key)
+        if not 0.0 < alpha < 1.0:
+            self.problem((*key, "alpha"), f"must be strictly between 0 and 1, got {alpha!r}")
+        workers = self.typed(entry, "workers", int, DEFAULT_ODD_WORKERS, key)
+        if not 1 <= workers <= wire.MAX_SLOTS:
+            self.problem((*key, "workers"), f"must be 1 to {wire.MAX_SLOTS}, got {workers!r}")
+        return OddWorkerSettings(alpha=alpha, workers=workers)
 
     def per_team(self, data: Any) -> tuple[bool, int]:
         key: KeyPath = ("per_team",)

@@ -20,6 +20,10 @@ DEFAULT_RETRY_LIMIT = 3
 DEFAULT_JOB_LEASE_S = 120.0
 """A leased job not renewed for this long is handed to another worker."""
 DEFAULT_PER_TEAM_MIN_GAMES = 10
+DEFAULT_ODD_ALPHA = 0.01
+"""The chance that any honest worker is ever flagged odd, while at most
+DEFAULT_ODD_WORKERS workers play (`common/stats/odd_workers.py`)."""
+DEFAULT_ODD_WORKERS = 16
 DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 DEFAULT_PREFIX = "cornerfarm"
 
@@ -68,6 +72,8 @@ TOP_KEYS = {
     "per_team",
     "clusters_from",
     "description",
+    "pins",
+    "odd_workers",
 }
 DECISION_KEYS = {
     "check_order",
@@ -143,6 +149,16 @@ class BusSettings:
 
 
 @dataclass(frozen=True)
+class OddWorkerSettings:
+    """The odd-worker check: a worker whose success rate on a pairing differs from the
+    other workers' there is flagged (`common/stats/odd_workers.py`)."""
+
+    alpha: float = DEFAULT_ODD_ALPHA
+    workers: int = DEFAULT_ODD_WORKERS
+    """The error bound holds while at most this many workers have played."""
+
+
+@dataclass(frozen=True)
 class Campaign:
     name: str
     seed: int
@@ -168,6 +184,11 @@ class Campaign:
     source: Path | None = None
     fingerprint: str = ""
     """Hash of what decides the campaign's results; a database of another is refused."""
+    pins: dict[str, str] = field(default_factory=dict)
+    """What every result must have been played with, item -> value
+    (`common/campaign/pins.py`); items not named here are pinned by the first result
+    folded that reports them. Not part of the fingerprint: pins may be added later."""
+    odd_workers: OddWorkerSettings = field(default_factory=OddWorkerSettings)
 
     @property
     def clusters(self) -> tuple[str, ...]:

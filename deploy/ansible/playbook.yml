@@ -115,23 +115,47 @@
       when: cornerfarm_tls | bool
       notify: Restart the coordinator
 
-    - name: The user/password dictionary lists every client
+    - name: The bus roster lists every user and its role
       ansible.builtin.template:
-        src: templates/users.txt.j2
-        dest: /etc/cornerfarm/users.txt
+        src: templates/roster.yaml.j2
+        dest: /etc/cornerfarm/roster.yaml
+        owner: root
+        group: root
+        mode: "0600"
+      register: roster
+
+    - name: Was the access control written already
+      ansible.builtin.stat:
+        path: /etc/cornerfarm/coordinator.json5
+      register: access
+
+    # The same command as by hand (docs/deployment.md): the access control and the
+    # users file come from the roster, never from a copy of its rules.
+    - name: cornerfarm acl writes the coordinator's Zenoh settings and users file
+      ansible.builtin.command: >-
+        /opt/cornerfarm/venv/bin/cornerfarm acl /etc/cornerfarm/roster.yaml
+        --config /etc/cornerfarm/coordinator.json5 --users /etc/cornerfarm/users.txt
+        --lease-ms {{ lease_ms }}
+        {% if cornerfarm_tls | bool %}--tls-key /etc/cornerfarm/coordinator.key
+        --tls-cert /etc/cornerfarm/coordinator.pem{% endif %}
+      when: roster.changed or not access.stat.exists or installed.changed | default(false)
+      notify: Restart the coordinator
+
+    - name: The coordinator (user cornerfarm) can read them
+      ansible.builtin.file:
+        path: "/etc/cornerfarm/{{ item }}"
         owner: root
         group: cornerfarm
         mode: "0640"
-      notify: Restart the coordinator
+      loop: [coordinator.json5, users.txt]
 
     - name: The coordinator's settings are written
       ansible.builtin.template:
-        src: "templates/{{ item }}.j2"
-        dest: "/etc/cornerfarm/{{ item }}"
+        src: templates/coordinator.env.j2
+        dest: /etc/cornerfarm/coordinator.env
         owner: root
         group: cornerfarm
         mode: "0640"
-      loop: [coordinator.env, coordinator.json5]
       notify: Restart the coordinator
 
     - name: The coordinator's unit is installed

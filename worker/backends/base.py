@@ -24,7 +24,7 @@ class GameOutcome:
     outcomes: dict[str, int]
     """Count per outcome name (goal, shot_on_target, captured, out, foul, offside, timeout)."""
     provenance: dict[str, Any] = field(default_factory=dict)
-    """Backend version, hashes of launch commands and formation files, cycles, times."""
+    """Backend version, what the game was played with (`pins`), cycles, times."""
 
 
 class GameBackend(Protocol):
@@ -38,6 +38,11 @@ class GameBackend(Protocol):
 
     def missing(self, params: dict[str, Any]) -> list[str]:
         """What this machine lacks to run games with these settings; empty when ready."""
+        ...
+
+    def pins(self, job: Job) -> dict[str, str]:
+        """What a game of `job` played here is played with, item -> value
+        (`common/campaign/pins.py`): what its result's provenance reports as `pins`."""
         ...
 
     def play(self, job: Job, workdir: Path) -> GameOutcome:

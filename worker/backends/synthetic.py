@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from cornerfarm.common import __version__
+from cornerfarm.common.campaign import pins
 from cornerfarm.common.campaign.model import Backend
 from cornerfarm.common.campaign.outcomes import SYNTHETIC_FAILURES
 from cornerfarm.common.errors import BackendError, GameFailedError
@@ -30,6 +31,10 @@ class SyntheticBackend:
 
     def missing(self, params: dict[str, Any]) -> list[str]:
         return []
+
+    def pins(self, job: Job) -> dict[str, str]:
+        """What its games are played with: this game model."""
+        return {pins.SYNTHETIC: self.version()}
 
     def play(self, job: Job, workdir: Path) -> GameOutcome:
         rate = job.params.get("true_rate")
@@ -53,5 +58,9 @@ class SyntheticBackend:
             n=n,
             k=k,
             outcomes={success: k, failure: n - k},
-            provenance={"true_rate": rate, "duration_s": duration},
+            provenance={
+                "true_rate": rate,
+                "duration_s": duration,
+                "pins": self.pins(job),
+            },
         )

@@ -26,6 +26,7 @@ from cornerfarm.worker.rcss import settings as cfg
 from cornerfarm.worker.rcss.formations import read_formation
 from cornerfarm.worker.rcss.game import Game
 from cornerfarm.worker.rcss.outcomes import OUTCOMES
+from cornerfarm.worker.rcss.pins import game_pins
 from cornerfarm.worker.rcss.server import server_version
 from cornerfarm.worker.rcss.settings import Params, TeamSpec, check_spec  # noqa: F401 (API)
 from cornerfarm.worker.rcss.teams import PLACEHOLDERS, expand, program_problem
@@ -117,6 +118,17 @@ class RcssBackend:
         workdir.mkdir(parents=True, exist_ok=True)
         with _sigterm_as_exit():
             return Game(self, job, p, ours, theirs, workdir).run()
+
+    def pins(self, job: Job) -> dict[str, str]:
+        """What a game of `job` played here would be played with (`common/campaign/pins.py`):
+        the values its result reports, computed the same way (`worker/rcss/pins.py`)."""
+        p = cfg.resolve_params(job.params)
+        teams = {
+            job.formation: cfg.resolve_team("formation", job.formation_spec, p),
+            job.opponent: cfg.resolve_team("opponent", job.opponent_spec, p),
+        }
+        server = self.server_version(p.rcssserver, {**os.environ, **p.env})
+        return game_pins(server, p, teams, {**os.environ, **p.env}, self.file_hash)
 
     def file_hash(self, path: Path) -> str:
         st = path.stat()

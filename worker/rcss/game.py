@@ -8,7 +8,6 @@ coordinator retries it.
 
 from __future__ import annotations
 
-import hashlib
 import os
 import shutil
 import signal
@@ -24,10 +23,11 @@ from cornerfarm.worker.rcss import settings as cfg
 from cornerfarm.worker.rcss.cpu import children_cpu, cpu_split
 from cornerfarm.worker.rcss.formations import Formation, read_formation
 from cornerfarm.worker.rcss.outcomes import OUTCOMES
+from cornerfarm.worker.rcss.pins import game_pins
 from cornerfarm.worker.rcss.ports import lease_ports
 from cornerfarm.worker.rcss.server import ServerSettings, server_command, server_env
 from cornerfarm.worker.rcss.settings import Params, TeamSpec
-from cornerfarm.worker.rcss.teams import PLACEHOLDERS, ProcessGroup, expand
+from cornerfarm.worker.rcss.teams import ProcessGroup, expand
 from cornerfarm.worker.rcss.trainer import (
     CornerPlan,
     GameRecord,
@@ -143,7 +143,7 @@ class Game:
             if transcript is not None:
                 transcript.close()
             lease.release()
-        return self._outcome(record, side, ports.port, started, cpu0, dirs, split)
+        return self._outcome(record, side, ports.port, started, cpu0, split)
 
     # -- teams ----------------------------------------------------------------------
 
@@ -328,7 +328,6 @@ class Game:
         port: int,
         started: float,
         cpu0: float,
-        dirs: dict[str, Path],
         cpu_split: dict[str, float],
     ) -> GameOutcome:
         counts = {name: 0 for name in OUTCOMES}
@@ -336,8 +335,9 @@ class Game:
             counts[verdict.outcome] += 1
         n = len(record.verdicts)
         k = sum(counts[name] for name in set(self.job.success))
+        server = self.backend.server_version(self.p.rcssserver, None)
         provenance = {
-            "rcssserver": self.backend.server_version(self.p.rcssserver, None),
+            "rcssserver": server,
             "host": socket.gethostname(),
             "port": port,
             "seed": self.job.seed,
@@ -358,34 +358,12 @@ class Game:
             ],
             "move_players_home": self.p.move_players_home,
             "taker_at_ball": self.p.taker_at_ball,
-            "launch_sha256": self._launch_hashes(),
-            "formation_sha256": {
-                self.ours.label: self._dir_hash(dirs["l"]),
-                self.theirs.label: self._dir_hash(dirs["r"]),
-            },
+            "pins": game_pins(
+                server,
+                self.p,
+                {self.ours.label: self.ours, self.theirs.label: self.theirs},
+                {**os.environ, **self.p.env},
+                self.backend.file_hash,
+            ),
         }
         return GameOutcome(n=n, k=k, outcomes=counts, provenance=provenance)
-
-    def _launch_hashes(self) -> dict[str, str]:
-        hashes = {}
-        for team in (self.ours, self.theirs):
-            values = {**{k: "{" + k + "}" for k in PLACEHOLDERS}, **self.p.vars, **team.vars}
-            digest = hashlib.sha256()
-            for template in (team.player, team.coach):
-                if not template:
-                    continue
-                argv = expand(template, values)
-                digest.update("\0".join(argv).encode())
-                program = shutil.which(argv[0]) or argv[0]
-                if Path(program).is_file():
-                    digest.update(self.backend.file_hash(Path(program)).encode())
-            hashes[team.label] = digest.hexdigest()
-        return hashes
-
-    def _dir_hash(self, root: Path) -> str:
-        digest = hashlib.sha256()
-        for name in cfg.HELIOS_FORMATION_FILES:
-            path = root / name
-            if path.is_file():
-                digest.update(name.encode() + b"\0" + self.backend.file_hash(path).encode())
-        return digest.hexdigest()

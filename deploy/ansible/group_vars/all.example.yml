@@ -18,13 +18,22 @@ coordinator_tls_cert: files/coordinator.pem
 coordinator_endpoint: "{{ 'tls' if cornerfarm_tls | bool else 'tcp' }}/{{ coordinator_address }}:{{ coordinator_port }}"
 lease_ms: 3000                               # a cut link is noticed after this long
 
-# User/password of the bus (Zenoh usrpwd). Keep them in an ansible-vault file.
-coordinator_user: coordinator
-coordinator_password: change-me
-worker_user: worker
-worker_password: change-me
-monitor_user: laptop
-monitor_password: change-me
+# Who may use the bus (Zenoh user/password), each with its role: worker, monitor
+# (progress, table, dashboards: read only), selector (Selector queries only), or
+# coordinator (only for a coordinator that joins another router). `cornerfarm acl` turns
+# it into the coordinator's access control and users file. Keep the passwords in an
+# ansible-vault file.
+bus_prefix: cornerfarm                       # the campaign's bus.prefix
+bus_users:
+  worker: {role: worker, password: change-me}     # the workers' shared user
+  laptop: {role: monitor, password: change-me}
+  team: {role: selector, password: change-me}
+worker_user: worker                          # which of bus_users the workers log in as
+# true: each worker host logs in as a user of its own, named after the host (its
+# workers' ids are HOST-N), so that one host can be shut out alone and none can speak
+# for another; give each host its worker_password (host_vars, ansible-vault).
+worker_host_users: false
+worker_password: change-me                   # with worker_host_users: this host's own
 
 # The campaign the coordinator runs (on the control machine), and the files it names
 # beside it (clusters_from, bus.zenoh_config, ...); all are copied to /etc/cornerfarm/
