@@ -29,17 +29,25 @@ sample per formation), which is how a farm with many games in flight behaves.
 6. the proven odds rule (balanced) as delta falls, 0.05, 0.01 and 0.001, on every case:
    its ratio to the bound at that delta and its error, with enough runs per cell
    (at least 4 / delta) that the upper end of the error's interval can fall below delta.
+7. clusters as a farm plays them (`bench_clusters.py`): several opponents per cluster met
+   in turn, and overdispersed games, for each rule (the odds rule counting kicks and
+   counting games), its error, decided ties and games.
 
-    python benchmarks/bench_decision.py [--runs 200] [--seed 1] [--games-only] [--plot OUT.png]
+    python benchmarks/bench_decision.py [--runs 200] [--seed 1] [--games-only]
+        [--plot OUT.png] [--clusters OUT.md]
 """
 
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import bench_clusters
 from scipy import optimize
 
 from cornerfarm.common.stats.compare import bernoulli_kl, paper_codes
@@ -421,6 +429,9 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=1)
     parser.add_argument("--games-only", action="store_true", help="parts 3 to 6 only")
     parser.add_argument("--plot", type=Path, metavar="OUT.png", help="the frontier as a figure")
+    parser.add_argument(
+        "--clusters", type=Path, metavar="OUT.md", help="part 7's tables as markdown, for docs"
+    )
     args = parser.parse_args()
     rng = np.random.default_rng(args.seed)
     if not args.games_only:
@@ -433,6 +444,12 @@ def main() -> None:
     if args.plot:
         plot_frontier(points, args.plot)
     delta_table(args.runs, rng)
+    print("7. Clusters of several opponents and overdispersed games")
+    cells = bench_clusters.run(max(args.runs, 1000), rng)
+    text = bench_clusters.markdown(cells)
+    print(text)
+    if args.clusters:
+        args.clusters.write_text(text)
 
 
 if __name__ == "__main__":

@@ -29,6 +29,7 @@ import time
 
 import numpy as np
 
+from cornerfarm.common.stats.draws import game_successes
 from cornerfarm.common.stats.odd_workers import Pairing, flagged
 
 KICKS = 37
@@ -45,17 +46,6 @@ PAIRINGS = [
     for (cluster, opponent), rates in RATES.items()
     for i, rate in enumerate(rates)
 ]
-
-
-def draw(rng: np.random.Generator, rate: float, dispersion: float) -> int:
-    """One game's successes: Binomial(37, rate), or beta-binomial with variance
-    `dispersion` times the binomial's (intra-game correlation (d - 1) / (n - 1))."""
-    rate = min(max(rate, 1e-6), 1 - 1e-6)
-    if dispersion <= 1.0:
-        return int(rng.binomial(KICKS, rate))
-    rho = (dispersion - 1.0) / (KICKS - 1)
-    strength = (1.0 - rho) / rho  # a + b of the game's Beta
-    return int(rng.binomial(KICKS, rng.beta(rate * strength, (1 - rate) * strength)))
 
 
 ONE_PAIRING = PAIRINGS[3][0]
@@ -79,7 +69,7 @@ def campaign(
         worker = f"w{(g // len(PAIRINGS)) % WORKERS}"
         bad = shift != 0.0 and worker == "w0" and only in (None, pairing)
         played[pairing].append(
-            (worker, KICKS, draw(rng, rate + (shift if bad else 0.0), dispersion))
+            (worker, KICKS, game_successes(rng, KICKS, rate + (shift if bad else 0.0), dispersion))
         )
         if (g + 1) % WORKERS:
             continue

@@ -21,6 +21,7 @@ from cornerfarm.common.stats.policy import (
     RULES,
     THRESHOLDS,
     TIE_BREAKS,
+    UNITS,
     DecisionPolicy,
 )
 from cornerfarm.common.stats.validation import ValidationSettings, format_table, run_validation
@@ -89,6 +90,37 @@ def register(subparsers: Any) -> None:
         default="variance",
         help="at 'equal': the smaller posterior variance (the paper's) or the higher mean",
     )
+    parser.add_argument(
+        "--unit",
+        choices=UNITS,
+        default="kick",
+        help="odds rule: its evidence per corner kick, or per game (with --games)",
+    )
+    parser.add_argument(
+        "--games",
+        type=int,
+        default=0,
+        metavar="KICKS",
+        help="play games of KICKS corner kicks (e.g. 37): n is then games per step",
+    )
+    parser.add_argument(
+        "--opponents",
+        type=argtypes.positive_int,
+        default=1,
+        help="clusters of this many opponents, met in turn (with --games)",
+    )
+    parser.add_argument(
+        "--spread",
+        type=float,
+        default=defaults.spread,
+        help="with --opponents: each opponent's offset to the rates, uniform in +-spread (0.2)",
+    )
+    parser.add_argument(
+        "--dispersion",
+        type=float,
+        default=1.0,
+        help="games whose successes vary this many times the binomial variance (with --games)",
+    )
     parser.add_argument("--seed", type=int, default=defaults.seed, help="random seed (0)")
     parser.add_argument("--json", type=Path, metavar="OUT", help="write the results as JSON")
     parser.add_argument("--plot", type=Path, metavar="OUT.png", help="write the figure")
@@ -140,6 +172,7 @@ def run(args: argparse.Namespace) -> int:
             delta=args.delta,
             threshold=args.threshold,
             tie_break=args.tie_break,
+            **({"rule": args.rule, "unit": args.unit} if args.unit != "kick" else {}),
         )
         settings = ValidationSettings(
             n=args.n,
@@ -149,6 +182,10 @@ def run(args: argparse.Namespace) -> int:
             rule=args.rule,
             allocation=args.allocation,
             seed=args.seed,
+            games=args.games,
+            opponents=args.opponents,
+            spread=args.spread,
+            dispersion=args.dispersion,
             policy=policy,
         )
     except InvalidInputError as exc:

@@ -27,10 +27,17 @@ from cornerfarm.common.messages import (
     WorkerStatus,
     ack_of,
 )
+from cornerfarm.common.stats.allocation import opponent_turn
 from cornerfarm.common.stats.association import Association, FormationState
 from cornerfarm.common.stats.beta import PosteriorSummary
 from cornerfarm.common.stats.compare import Verdict
-from cornerfarm.common.stats.planner import ArmCounts, ClusterPlan, PairVerdict, plan_cluster
+from cornerfarm.common.stats.planner import (
+    ArmCounts,
+    ClusterPlan,
+    PairVerdict,
+    plan_cluster,
+    round_counts,
+)
 from cornerfarm.common.stats.policy import Goal, Rule
 from cornerfarm.coordinator.admission import Refusal, checked_provenance, final_refusal
 from cornerfarm.coordinator.events import Event
@@ -132,8 +139,12 @@ class Engine(Leases):
         self.last_replan[cluster] = now
         formations = [f.name for f in self.campaign.formations]
         counts = self.store.posteriors(cluster)
-        series = self.store.series(cluster) if self.campaign.decision.rule == Rule.ODDS else {}
-        arms = {f: ArmCounts(*counts[(cluster, f)], series.get(f, ())) for f in formations}
+        rule = self.campaign.decision.rule
+        series = self.store.series(cluster) if rule in (Rule.ODDS, Rule.GLR) else {}
+        arms = {
+            f: ArmCounts(*counts[(cluster, f)], series.get(f, ()), self._rounds(cluster, f, series))
+            for f in formations
+        }
         in_flight = self.store.in_flight(cluster)
         decided = [
             PairVerdict(better, worse, Verdict(verdict), detail)
@@ -194,6 +205,15 @@ class Engine(Leases):
             self.validation_pending[cluster] = self._validation_games(cluster, now)
         self.plans[cluster] = plan
         return plan
+
+    def _rounds(
+        self, cluster: str, formation: str, series: dict[str, tuple[tuple[int, int], ...]]
+    ) -> tuple[int, int] | None:
+        """GLR's counts of one formation: its complete rounds of the opponents it meets."""
+        rotation = len(self._playable(cluster, formation))
+        if self.campaign.decision.rule != Rule.GLR or rotation == 0:
+            return None
+        return round_counts(series.get(formation, ()), rotation)
 
     def _refresh_association(self, row: Association, arms: dict[str, ArmCounts]) -> None:
         """Games folded after the decision (late or validation games) sharpen its numbers;
@@ -271,7 +291,7 @@ class Engine(Leases):
             if not opponents:  # blocked: the planner schedules it no more once it knows
                 continue
             turn = self.store.next_opponent_index(cluster, formation)
-            opponent = opponents[turn % len(opponents)]
+            opponent = opponents[int(opponent_turn(turn, len(opponents)))]
             self.store.add_job(cluster, formation, opponent, self.campaign.seed, fixed, now)
 
     @property

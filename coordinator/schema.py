@@ -227,6 +227,26 @@ def _upgrade_to_5(conn: sqlite3.Connection) -> list[str]:
     return done
 
 
+def read_as_current(conn: sqlite3.Connection) -> None:
+    """Let a read-only connection to an older database read as this schema: what it lacks
+    is shadowed by temporary views and empty tables (SQLite looks up a name in `temp`
+    first), so `table --db` and the Selector read a database no coordinator upgraded."""
+
+    def columns(table: str) -> list[str]:
+        return [row[1] for row in conn.execute(f"PRAGMA main.table_info({table})")]
+
+    if "excluded" not in columns("ledger"):
+        conn.execute("CREATE TEMP VIEW ledger AS SELECT *, 0 AS excluded FROM main.ledger")
+    jobs = columns("jobs")
+    if "token" not in jobs:
+        lacking = ", NULL AS turn" if "turn" not in jobs else ""
+        conn.execute(f"CREATE TEMP VIEW jobs AS SELECT *{lacking}, NULL AS token FROM main.jobs")
+    for table in ("pins", "excluded_workers"):
+        if not columns(table):
+            body = SCHEMA.split(f"CREATE TABLE IF NOT EXISTS {table} (", 1)[1].split(");", 1)[0]
+            conn.execute(f"CREATE TEMP TABLE {table} ({body})")
+
+
 def set_meta(conn: sqlite3.Connection, key: str, value: str) -> None:
     conn.execute("INSERT OR REPLACE INTO meta VALUES (?, ?)", (key, value))
 

@@ -36,6 +36,7 @@ from cornerfarm.coordinator.schema import (  # noqa: F401 (the store's API)
     JobRow,
     JobState,
     LedgerEntry,
+    read_as_current,
     set_meta,
     upgrade,
     write_campaign,
@@ -117,6 +118,7 @@ class Store(JobTable):
             conn = sqlite3.connect(f"file:{path}?mode=ro", uri=True, check_same_thread=False)
             conn.execute("PRAGMA busy_timeout=5000")
             conn.execute("SELECT value FROM meta WHERE key = 'fingerprint'").fetchone()
+            read_as_current(conn)
         except sqlite3.DatabaseError as exc:
             raise StoreError(f"{path}: not a campaign database: {exc}") from exc
         return cls(conn, Path(path))

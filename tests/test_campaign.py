@@ -4,11 +4,14 @@ from __future__ import annotations
 
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from cornerfarm.common.campaign.loader import example_path, load_campaign
 from cornerfarm.common.errors import ConfigError
 from cornerfarm.common.yamlsource import load_with_lines
+
+from .farmkit import write_campaign
 
 
 def test_paper_example_is_the_papers_setup() -> None:
@@ -264,3 +267,32 @@ def test_every_outcome_the_trainer_decides_is_declared_for_the_campaign() -> Non
     from cornerfarm.worker.rcss.outcomes import OUTCOMES
 
     assert rcss_spec.OUTCOMES == OUTCOMES
+
+
+def test_the_odds_rule_counts_games_where_kicks_are_not_independent(tmp_path: Path) -> None:
+    from cornerfarm.common.stats.policy import Unit
+
+    def unit(**extra: object) -> Unit:
+        return load_campaign(write_campaign(tmp_path, 7447, **extra)).decision.unit
+
+    assert unit(decision={"rule": "odds"}) == Unit.KICK  # binomial synthetic games
+    dispersed = {"backend_params": {"dispersion": 1.3}}
+    assert unit(decision={"rule": "odds"}, **dispersed) == Unit.GAME
+    assert unit(decision={"rule": "odds", "unit": "kick"}, **dispersed) == Unit.KICK
+    assert unit(decision={"rule": "glr", "unit": "kick"}, **dispersed) == Unit.KICK
+    with pytest.raises(ConfigError, match=r"key 'decision.rule': GLR counts corner kicks"):
+        unit(decision={"rule": "glr"}, **dispersed)
+    with pytest.raises(ConfigError, match=r"key 'decision.unit': unit game is the odds rule's"):
+        unit(decision={"rule": "glr", "unit": "game"})
+    with pytest.raises(ConfigError, match=r"dispersion: expected a number from 1"):
+        unit(backend_params={"dispersion": 0.5})
+
+
+def test_synthetic_games_with_a_dispersion_vary_that_much_more() -> None:
+    from cornerfarm.common.stats.draws import game_successes
+
+    rng = np.random.default_rng(3)
+    for dispersion in (1.0, 1.3, 2.0):
+        k = np.array([game_successes(rng, 37, 0.3, dispersion) for _ in range(20_000)])
+        ratio = k.var() / (37 * 0.3 * 0.7)
+        assert abs(k.mean() / 37 - 0.3) < 0.005 and abs(ratio - dispersion) < 0.06 * dispersion

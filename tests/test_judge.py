@@ -138,3 +138,83 @@ def test_equal_verdicts_break_ties_by_variance() -> None:
     board = judge.Board.empty(1, 2)
     assert judge.decide(board, n, k, policy) == [(0, 0, 1, EQUAL)]
     assert board.equal[0, 0, 1] and board.better[0, 0, 1]
+
+
+def _opponent_paths(rng: np.random.Generator, rates: np.ndarray, games: int) -> np.ndarray:
+    """(R, K, games * CORNERS) kick outcomes whose g-th game is against opponent g mod S
+    of `rates` (R, K, S), as the coordinator plays a cluster of several opponents."""
+    turn = np.arange(games) % rates.shape[2]
+    per_game = rates[:, :, turn]  # (R, K, games)
+    kicks = np.repeat(per_game, CORNERS, axis=2)
+    return (rng.random(kicks.shape) < kicks).astype(np.int8)
+
+
+def _plan_with_opponents(
+    path: np.ndarray, policy: DecisionPolicy, opponents: int, capacity: int
+) -> tuple[list[PairVerdict], str, int]:
+    """The planner on one cluster of `opponents` teams whose games come from `path`."""
+    from cornerfarm.common.stats.planner import round_counts
+
+    games = dict.fromkeys(NAMES, 0)
+    decided: list[PairVerdict] = []
+    steps = 0
+    rng = np.random.default_rng(0)
+    while True:
+        arms = {}
+        for i, f in enumerate(NAMES):
+            series = tuple(
+                (CORNERS, int(path[i, g * CORNERS : (g + 1) * CORNERS].sum()))
+                for g in range(games[f])
+            )
+            n, k = sum(s[0] for s in series), sum(s[1] for s in series)
+            arms[f] = ArmCounts(games[f], n, k, series, round_counts(series, opponents))
+        plan = plan_cluster("c", arms, {}, decided, policy, rng, capacity=capacity)
+        decided = list(plan.decided)
+        if plan.finished:
+            assert plan.association is not None
+            return decided, plan.association.formation, steps
+        for formation in plan.schedule:
+            games[formation] += 1
+        steps += 1
+
+
+@pytest.mark.parametrize(
+    "policy",
+    [
+        DecisionPolicy(block_games=1, rule="glr"),
+        DecisionPolicy(block_games=3, rule="glr", goal="ranking"),
+        DecisionPolicy(block_games=2),
+        DecisionPolicy(rule="odds", allocation="balanced"),
+        DecisionPolicy(rule="odds", allocation="balanced", unit="game"),
+        DecisionPolicy(block_games=2, rule="odds", unit="game", goal="ranking"),
+    ],
+    ids=["glr", "glr-ranking", "paper", "odds-kick", "odds-game", "odds-game-ranking"],
+)
+def test_with_several_opponents_the_planner_and_simulator_decide_alike(
+    policy: DecisionPolicy,
+) -> None:
+    """Clusters of two opponents whose rates differ: each formation's games take turns
+    between them; both decide on the same games (GLR on complete rounds)."""
+    rng = np.random.default_rng(11)
+    runs, opponents = 10, 2
+    base = rng.uniform(0.15, 0.45, size=(runs, 1, opponents))
+    gaps = np.array([rng.permutation([0.0, 0.08, 0.16]) for _ in range(runs)])[:, :, None]
+    rates = np.clip(base + gaps + rng.uniform(-0.1, 0.1, size=(runs, 1, opponents)), 0.02, 0.95)
+    if policy.rule == "paper":
+        rates[:3, 1] = rates[:3, 0]
+    paths = _opponent_paths(rng, rates, 1500)
+    capacity = 2 if policy.allocation == "balanced" else 0
+    per_step = capacity or policy.block_games
+    sim = simulate(rates, policy, rng, per_step, 10_000, paths=paths, unit=CORNERS)
+    for r in range(runs):
+        decided, formation, steps = _plan_with_opponents(paths[r], policy, opponents, capacity)
+        assert sim.steps[r] == steps, f"run {r}: steps"
+        planned = {(d.better, d.worse, d.verdict) for d in decided}
+        simulated = {
+            (NAMES[i], NAMES[j], Verdict.EQUAL if sim.board.equal[r, i, j] else Verdict.GREATER)
+            for i in range(len(NAMES))
+            for j in range(len(NAMES))
+            if sim.board.better[r, i, j]
+        }
+        assert planned == simulated, f"run {r}: decisions"
+        assert formation == NAMES[sim.chosen[r]], f"run {r}: association"

@@ -327,3 +327,35 @@ def test_reissued_games_are_counted_again_after_a_restart(tmp_path: Path, campai
     assert store.reissue_count() == 2
     store.close()
     assert Store.create_or_resume(path, campaign).reissue_count() == 2
+
+
+def test_a_database_no_coordinator_upgraded_reads_as_the_current_schema(
+    tmp_path: Path, campaign
+) -> None:
+    """`table --db` and the Selector read a schema-4 database (no lease tokens, no
+    excluded results, no pins) without changing it."""
+    from cornerfarm.coordinator.table import association_table
+
+    path = tmp_path / "s.db"
+    store = Store.create_or_resume(path, campaign)
+    with store.transaction():
+        job = store.lease(store.add_job("A", "F1", "a1", 7, False, 0.0), "w1", 60.0, 0.0, TOKEN)
+        store.fold(job, 37, 5, {"goal": 5, "captured": 32}, "w1", {}, 1.0)
+    store.close()
+    conn = sqlite3.connect(path)
+    with conn:
+        conn.execute("ALTER TABLE ledger DROP COLUMN excluded")
+        conn.execute("ALTER TABLE jobs DROP COLUMN token")
+        conn.execute("DROP TABLE pins")
+        conn.execute("DROP TABLE excluded_workers")
+        conn.execute("UPDATE meta SET value = '4' WHERE key = 'schema'")
+    conn.close()
+    old = Store.read_only(path)
+    try:
+        assert [e.worker for e in old.ledger()] == ["w1"] and not old.ledger()[0].excluded
+        assert old.job(job.job_id).token is None  # type: ignore[union-attr]
+        table = association_table(old)
+        assert table["pins"] == {} and table["excluded_workers"] == {}
+        assert old.meta("schema") == "4"  # read, not upgraded
+    finally:
+        old.close()

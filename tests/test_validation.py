@@ -79,6 +79,11 @@ def test_progress_is_reported_per_step() -> None:
         (dict(bins=45), "bins must be at most 40"),
         (dict(rule="bayes"), "rule"),
         (dict(allocation="uniform"), "allocation"),
+        (dict(opponents=2), "played as games: give games"),
+        (dict(dispersion=1.3), "played as games: give games"),
+        (dict(games=1), "games must be 0"),
+        (dict(games=37, spread=0.7), "spread must be within"),
+        (dict(games=37, dispersion=0.5), "dispersion must be within"),
     ],
 )
 def test_bad_settings_are_refused(kwargs, message) -> None:
@@ -123,3 +128,29 @@ def test_validate_command_reports_unwritable_output(tmp_path: Path) -> None:
     done = cornerfarm("validate", "--json", str(tmp_path / "missing" / "v.json"))
     assert done.returncode == 1 and "no directory" in done.stderr
     assert done.stdout == ""  # refused before the run: no table was printed
+
+
+def test_clusters_of_several_opponents_and_overdispersed_games_are_validated() -> None:
+    """Pairs as clusters of three opponents met in turn, games of 37 kicks varying 1.3
+    times the binomial variance, the odds rule counting games: it errs on none."""
+    policy = DecisionPolicy(rule="odds", unit="game")
+    settings = ValidationSettings(
+        n=1, max_steps=300, pairs_per_bin=15, rule="odds", allocation="balanced",
+        games=37, opponents=3, spread=0.15, dispersion=1.3, policy=policy,
+    )  # fmt: skip
+    report = run_validation(settings)
+    assert all(b.wrong == 0.0 for b in report.bins)
+    assert report.bins[-1].correct > 0.9
+    assert report.to_json()["settings"]["opponents"] == 3
+
+
+def test_validate_command_takes_a_cluster_of_opponents() -> None:
+    done = cornerfarm(
+        "validate", "--rule", "odds", "--allocation", "balanced", "--unit", "game", "--games",
+        "37", "--n", "1", "--opponents", "2", "--dispersion", "1.3", "--pairs-per-bin", "3",
+        "--max-steps", "60",
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr
+    assert "2 opponents (offsets +-0.2) in turn, dispersion 1.3" in done.stdout
+    refused = cornerfarm("validate", "--opponents", "2")
+    assert refused.returncode == 2 and "give games" in refused.stderr

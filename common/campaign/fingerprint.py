@@ -17,7 +17,11 @@ from typing import Any
 from cornerfarm.common.campaign.model import Campaign
 
 MISSING = "(absent)"
-LEGACY_VALUES = {"decision.tie_break": "variance", "decision.threshold": "heuristic"}
+LEGACY_VALUES = {
+    "decision.tie_break": "variance",
+    "decision.threshold": "heuristic",
+    "decision.unit": "kick",
+}
 """Settings added after databases of schema 2 were written, at the value that does what
 those databases did: left out of the body at that value, so such a database resumes."""
 

@@ -32,6 +32,7 @@ from cornerfarm.common.campaign.outcomes import outcome_names
 from cornerfarm.common.campaign.sections import SectionReader
 from cornerfarm.common.errors import ConfigError, DecodeError
 from cornerfarm.common.opponents.clusters_file import load_clusters
+from cornerfarm.common.stats.policy import DecisionPolicy, Rule, Unit
 from cornerfarm.common.yamlsource import KeyPath, load_with_lines
 
 BACKEND_SPECS: dict[str, Callable[[str, dict[str, Any]], list[str]]] = {
@@ -91,6 +92,7 @@ class _Reader(SectionReader):
             if known is not None and outcome not in known:
                 self.problem(("games", "success", i), f"{outcome!r} is not an outcome of "
                              f"backend {backend}: one of {', '.join(sorted(known))}")  # fmt: skip
+        decision = self.unit_for(decision, top.get("decision"), backend, params)
         pinned = self.pins(top.get("pins"), backend, formations, opponents)
         odd = self.odd_workers(top.get("odd_workers"))
         if self.problems:
@@ -208,6 +210,36 @@ class _Reader(SectionReader):
                 continue
             out[str(name)] = value
         return out
+
+    def unit_for(
+        self,
+        decision: DecisionPolicy | None,
+        data: Any,
+        backend: Backend | None,
+        params: dict[str, Any],
+    ) -> DecisionPolicy | None:
+        """The proven rules' unit of evidence, as right for the campaign's games when the
+        file does not say: games whose kicks are not independent (real games, synthetic
+        ones with a dispersion) are counted as games by the odds rule; GLR, which has no
+        game form, must be told `unit: kick` to run on them."""
+        if decision is None or backend is None:
+            return decision
+        said = isinstance(data, dict) and "unit" in data
+        dispersion = params.get("dispersion", 1.0)
+        correlated = backend == Backend.RCSS or (
+            isinstance(dispersion, int | float) and dispersion > 1.0
+        )
+        if said or not correlated:
+            return decision
+        if decision.rule == Rule.ODDS:
+            return dataclasses.replace(decision, unit=Unit.GAME)
+        if decision.rule == Rule.GLR:
+            self.problem(("decision", "rule"), "GLR counts corner kicks, and its proof needs "
+                         "them independent, which the kicks of one game are not (real games "
+                         "vary about 1.3 times the binomial variance: docs/measured.md); use "
+                         "rule odds (it counts games), or say `unit: kick` to run GLR with "
+                         "that assumption")  # fmt: skip
+        return decision
 
     def odd_workers(self, data: Any) -> OddWorkerSettings:
         key: KeyPath = ("odd_workers",)

@@ -90,6 +90,7 @@ DECISION_KEYS = {
     "top_two_beta",
     "threshold",
     "tie_break",
+    "unit",
 }
 GAMES_KEYS = {"corner_kicks", "success", "seed_policy", "retry_limit"}
 BUS_KEYS = {

@@ -12,7 +12,9 @@ from typing import Any
 
 from cornerfarm.common.campaign.rcss_spec import TEAM_KEYS
 
-PARAM_KEYS = {"duration_s", "fail_rate"}
+PARAM_KEYS = {"duration_s", "fail_rate", "dispersion"}
+MAX_DISPERSION = 36.0
+"""A game's variance at most this many times the binomial's (all its kicks alike at 37)."""
 FORMATION_KEYS = set(TEAM_KEYS) - {"cluster"}
 """A formation entry may carry what the Selector prints (formation_dir, ...)."""
 OPPONENT_KEYS = set(TEAM_KEYS) | {"fail_rate"}
@@ -45,6 +47,12 @@ def check_spec(kind: str, spec: dict[str, Any]) -> list[str]:
         duration = spec.get("duration_s", 0.0)
         if not _number(duration) or duration < 0:
             problems.append(f"backend.params.duration_s: expected seconds >= 0, got {duration!r}")
+        dispersion = spec.get("dispersion", 1.0)
+        if not _number(dispersion) or not 1.0 <= dispersion <= MAX_DISPERSION:
+            problems.append(
+                f"backend.params.dispersion: expected a number from 1 (binomial games) to "
+                f"{MAX_DISPERSION:g}, got {dispersion!r}"
+            )
         return problems + _fail_rate("backend.params", spec)
     if kind == "formation":
         return _unknown("formation", spec, FORMATION_KEYS)

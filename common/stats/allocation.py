@@ -30,6 +30,16 @@ CHALLENGER_REDRAWS = 64
 """Fresh draws tried for a challenger before taking the runner-up of the last draw."""
 
 
+def opponent_turn(game: ArrayLike, opponents: int) -> NDArray[np.intp]:
+    """Which of a cluster's `opponents` (in the cluster's order, those the formation can
+    play) a formation's `game`-th game (from 0, in issue order) is against: they take
+    turns. So every formation's j-th game meets the same opponent, which the odds rule's
+    pairs and GLR's rounds rely on; the coordinator and the simulator both ask here."""
+    if opponents < 1:
+        raise InvalidInputError(f"a formation needs an opponent to play, got {opponents}")
+    return np.asarray(game, dtype=np.intp) % opponents
+
+
 def blocks_schedule(active: Sequence[str], block_games: int) -> tuple[str, ...]:
     """One round of the paper: `block_games` games for every active formation, in turn."""
     if block_games < 1:

@@ -250,41 +250,52 @@ def glr_threshold_proven(
     (K(K-1)/2 for goal ranking, K - 1 for goal best), c the `mixture_cost` (at most
     log(n + 1): the threshold is at most log(U / delta) + log(n1 + 1) + log(n2 + 1)).
 
-    Theorem. Let a cluster's K formations have success rates mu_1..mu_K, each corner kick
-    of formation a an independent Bernoulli(mu_a) draw, the formation of each kick chosen
-    from the kicks before it (any allocation, games in flight included, their results
-    counted in an order that does not depend on what they scored: with games in flight, a
-    game whose length depends on its corners can fold earlier because of them, which this
-    proof does not cover and the odds rule's does). If a pair (i, j)
-    is decided "i better" only when Z_ij > beta, then with probability at least 1 - delta:
-    (goal ranking) no decision of the cluster, at any time, is wrong; (goal best) a best
-    formation, fixed in advance by the rates, is never retired, so a cluster that ends
-    decided names a formation with the highest rate. Under goal best a decision between
-    two other formations is wrong with probability at most delta / U each, with no joint
-    guarantee, and at the budget the ranking by posterior mean has none (as for the odds
-    rule: `odds.odds_threshold` says what the theorems do not say).
+    Theorem. Let a cluster have K formations and S opponents; let every corner kick of a
+    game of formation a against opponent o be an independent Bernoulli(mu_a,o) draw (the
+    kicks of one game independent too: `Unit.KICK`); let each formation's games take turns
+    among the S opponents in issue order (`allocation.opponent_turn`), each game of the
+    campaign's corner kicks, and let Z_ij be computed on each formation's complete rounds
+    (`planner.round_counts`: its games in issue order up to the first not yet folded, cut
+    to a whole number of turns); let which formation plays each new game depend only on
+    results counted before (any allocation, games in flight included). Write
+    mu_a = (1 / S) sum_o mu_a,o, a's rate against the cluster with each opponent weighed
+    alike. If a pair (i, j) is decided "i better" only when Z_ij > beta, then with
+    probability at least 1 - delta: (goal ranking) no decision of the cluster, at any time,
+    puts a lower mu above a higher one; (goal best) a formation of the highest mu, fixed in
+    advance by the rates, is never retired, so a cluster that ends decided names a
+    formation with the highest mu. Under goal best a decision between two other formations
+    is wrong with probability at most delta / U each, with no joint guarantee, and at the
+    budget the ranking by posterior mean has none (as for the odds rule:
+    `odds.odds_threshold` says what the theorems do not say). A pairing flagged during the
+    campaign changes its formation's turns: its rounds from then on are over the opponents
+    left, which this statement does not cover.
 
-    Proof. (1) For one formation with true rate mu, after n kicks with k successes, let
-    M_n(mu) = integral over q in [0, 1] of q^k (1 - q)^(n - k) / (mu^k (1 - mu)^(n - k)) dq:
-    the likelihood ratio of Bernoulli(q) to Bernoulli(mu), mixed over q uniform. Each
-    ratio is a non-negative martingale with mean 1 (it is updated only by this
-    formation's kicks, whose choice is predictable), so M is one too, and so is the
-    product M^i M^j of two formations' (their kicks are independent given the choices).
-    (2) The integral is B(k + 1, n - k + 1) = 1 / ((n + 1) C(n, k)), so with p = k / n,
-    log M_n(mu) = n d(p, mu) - c(n, k), c(n, k) = log(n + 1) + log(C(n, k) p^k (1-p)^(n-k))
-    <= log(n + 1) (a binomial probability is at most 1).
+    Proof. (1) For one formation with rates mu_o, after its complete rounds (n kicks, k
+    successes), let M(mu) = integral over q in [0, 1] of q^k (1 - q)^(n - k) /
+    (mu^k (1 - mu)^(n - k)) dq, mu its average rate. Given everything before a round, one
+    game of n0 kicks against each opponent, the round multiplies the integrand by a
+    factor whose mean is prod_o (1 + y_o)^n0, y_o = (mu_o - mu)(q - mu) / (mu (1 - mu)),
+    sum_o y_o = 0: by the inequality of arithmetic and geometric means it is at most 1.
+    So M, read at the ends of the formation's rounds, is a non-negative supermartingale
+    starting at 1 (its rounds' games are chosen from results before them), and so is the
+    product M^i M^j of two formations' (their kicks are independent given the choices),
+    read as rounds complete (issue order: what a round holds does not depend on what it
+    scored). (2) The integral is B(k + 1, n - k + 1) = 1 / ((n + 1) C(n, k)), so with
+    p = k / n, log M(mu) = n d(p, mu) - c(n, k), c(n, k) = log(n + 1) + log(C(n, k)
+    p^k (1-p)^(n-k)) <= log(n + 1) (a binomial probability is at most 1).
     (3) If mu_i <= mu_j, the pair (mu_i, mu_j) is one of the alternatives over which Z_ij
     takes its infimum (Z_ij = inf over l_i <= l_j of N_i d(p_i, l_i) + N_j d(p_j, l_j),
     reached at the pooled rate), so Z_ij <= N_i d(p_i, mu_i) + N_j d(p_j, mu_j) =
     log(M^i M^j) + c_i + c_j. A wrong "i better" therefore needs M^i M^j > U / delta at
     some time; by Ville's inequality (Ville 1939: P(sup_t M_t >= c) <= 1/c for a
-    non-negative martingale of mean 1) that has probability at most delta / U.
+    non-negative supermartingale starting at 1) that has probability at most delta / U.
     (4) goal ranking: a union bound over the U = K(K - 1)/2 pairs (either direction of
     a pair is the same event) gives delta. Decisions implied through others (A > B and
     B > C) are right whenever the direct ones are. goal best: fix a best formation b;
     a decided cluster names a wrong formation only if b was retired, which needs "j
     better than b" for some j, with mu_j <= mu_b: U = K - 1 tests, each wrong with
-    probability at most delta / U.
+    probability at most delta / U. With one opponent a round is one game and mu_a its
+    rate.
 
     The mixture argument is the method of mixtures of Robbins (1970), as used for
     sequential tests by Kaufmann & Koolen (2021), "Mixture martingales revisited with

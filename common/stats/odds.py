@@ -55,11 +55,14 @@ Ints = NDArray[np.int64]
 def odds_threshold(delta: float, formations: int, goal: Goal) -> float:
     """log(U / delta): the log evidence that decides a pair, U = `policy.wrong_pairs`.
 
-    Theorem. Let a cluster's formations have rates mu_1..mu_K; given its corner kicks n
-    and everything before it was issued, let each game of formation a have its successes
-    Binomial(n, mu_a), independent of other games; let which formation plays each new
-    game depend only on results folded before (and the coordinator's own randomness),
-    and let no game's n, or whether it is abandoned, depend on its successes. If a pair
+    Theorem. Let a cluster's formations have rates mu_1..mu_K; let every game have the
+    campaign's corner kicks n, fixed in advance (its size must not depend on any result:
+    with the j-th game of one formation sized from the j-th of another, a table's
+    evidence has a mean above 1), and its successes Binomial(n, mu_a), independent of
+    other games, its kicks independent of one another (`Unit.KICK`; for games whose kicks
+    share something, `game_odds.py`); let which formation plays each new game depend only
+    on results folded before (and the coordinator's own randomness), and let whether a
+    game is abandoned not depend on its successes. If a pair
     (a, b) is decided "a better" only when log E+_ab >= log(U / delta), then with
     probability at least 1 - delta: (goal best) a best formation b, fixed in advance by
     the rates, is never retired, so a cluster that ends decided names a formation with

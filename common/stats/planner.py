@@ -27,8 +27,9 @@ from cornerfarm.common.stats.association import (
 )
 from cornerfarm.common.stats.beta import BetaPosterior, PosteriorSummary
 from cornerfarm.common.stats.compare import EQUAL, Verdict, compare
+from cornerfarm.common.stats.game_odds import GameBets
 from cornerfarm.common.stats.odds import PairEvidence, odds_threshold, pair_index
-from cornerfarm.common.stats.policy import Allocation, DecisionPolicy, Rule
+from cornerfarm.common.stats.policy import Allocation, DecisionPolicy, Rule, Unit
 
 
 @dataclass(frozen=True)
@@ -43,6 +44,20 @@ class ArmCounts:
     series: tuple[tuple[int, int], ...] = ()
     """The odds rule's input: the (n, k) of each game in the order the games were
     issued, up to the first not yet folded (abandoned games left out)."""
+    rounds: tuple[int, int] | None = None
+    """GLR's input: (n, k) over the formation's complete rounds (`round_counts`); None:
+    its counts, as a single opponent's with nothing in flight makes them."""
+
+
+def round_counts(series: Sequence[tuple[int, int]], rotation: int) -> tuple[int, int]:
+    """(n, k) over a formation's complete rounds: its games in issue order, up to the
+    first not yet folded (`series`), cut to a whole number of turns of its `rotation`
+    opponents (`allocation.opponent_turn`), so that it has met each of them equally
+    often: what GLR's proof with several opponents counts (`compare.glr_threshold_proven`)."""
+    if rotation < 1:
+        raise InvalidInputError(f"a formation plays at least one opponent, got {rotation}")
+    whole = len(series) - len(series) % rotation
+    return sum(n for n, _ in series[:whole]), sum(k for _, k in series[:whole])
 
 
 @dataclass(frozen=True)
@@ -111,10 +126,12 @@ def plan_cluster(
     board, n, k = _board(playable, arms, decided)
     evidence = None
     if policy.rule == Rule.ODDS:
-        evidence = PairEvidence.of_series([arms[f].series for f in playable])
+        kind = GameBets if policy.unit == Unit.GAME else PairEvidence
+        evidence = kind.of_series([arms[f].series for f in playable])
     if may_decide:
+        dn, dk = (n, k) if policy.rule != Rule.GLR else _rounds(playable, arms)
         new = judge.decide(
-            board, n, k, policy, exact=True, formations=len(names), evidence=evidence
+            board, dn, dk, policy, exact=True, formations=len(names), evidence=evidence
         )
         verdicts += [_pair_verdict(playable, arms, policy, d, evidence, len(names)) for d in new]
     active = [f for f, on in zip(playable, board.active(policy.goal)[0], strict=True) if on]
@@ -177,6 +194,15 @@ def _board(
     return board, n, k
 
 
+def _rounds(names: list[str], arms: Mapping[str, ArmCounts]) -> tuple[np.ndarray, np.ndarray]:
+    """GLR's (1, K) counts: each formation's over its complete rounds."""
+    counts = [arms[f].rounds or (arms[f].n, arms[f].k) for f in names]
+    return (
+        np.array([[c[0] for c in counts]], dtype=np.int64),
+        np.array([[c[1] for c in counts]], dtype=np.int64),
+    )
+
+
 def _ranking(
     names: list[str],
     playable: list[str],
@@ -211,8 +237,13 @@ def _pair_verdict(
         detail = f"odds evidence {strength:.2f} >= {beta:.2f} over {games} game pairs"
         return PairVerdict(names[better], names[worse], Verdict.GREATER, detail)
     first, second = sorted((names[better], names[worse]))
-    posts = {f: BetaPosterior(*policy.prior, n=arms[f].n, k=arms[f].k) for f in (first, second)}
-    kicks = sum(arms[f].n for f in names)  # as judge.decide counts them
+    counted = {  # what the decision was taken on: GLR's complete rounds
+        f: (arms[f].rounds or (arms[f].n, arms[f].k)) if policy.rule == Rule.GLR
+        else (arms[f].n, arms[f].k)
+        for f in names
+    }  # fmt: skip
+    posts = {f: BetaPosterior(*policy.prior, *counted[f]) for f in (first, second)}
+    kicks = sum(counted[f][0] for f in names)  # as judge.decide counts them
     detail = compare(policy, posts[first], posts[second], kicks, len(arms)).detail
     verdict = Verdict.EQUAL if code == EQUAL else Verdict.GREATER
     return PairVerdict(names[better], names[worse], verdict, detail)

@@ -27,6 +27,18 @@ class Rule(StrEnum):
     grid, stopping at 1 - delta with a proof (`odds.odds_threshold`)."""
 
 
+class Unit(StrEnum):
+    """What the proven rules count as one draw of evidence."""
+
+    KICK = "kick"
+    """A corner kick: the odds rule's conditional likelihood of each game pair's kicks,
+    GLR's kick counts. Their proofs need the kicks independent: true of the synthetic
+    backend's games, not of real ones (the kicks of a game share its players)."""
+    GAME = "game"
+    """A game: the odds rule's bet on each game pair (`game_odds.py`), whose proof holds
+    whatever the kicks of a game share. GLR has no game form."""
+
+
 class Threshold(StrEnum):
     """rule glr: how much evidence Z decides a pair (see `compare`)."""
 
@@ -91,6 +103,7 @@ ALLOCATIONS = tuple(Allocation)
 GOALS = tuple(Goal)
 CHECK_ORDERS = tuple(CheckOrder)
 THRESHOLDS = tuple(Threshold)
+UNITS = tuple(Unit)
 TIE_BREAKS = tuple(TieBreak)
 
 DEFAULT_PRIOR = (2.0, 2.0)
@@ -165,6 +178,8 @@ class DecisionPolicy:
     tie_break: TieBreak = TieBreak.VARIANCE
     """At "equal": which of the pair counts as better (at the budget, the ranking is by
     posterior mean whichever is chosen, smaller variance breaking ties)."""
+    unit: Unit = Unit.KICK
+    """The odds rule's unit of evidence: kicks, or games (see `Unit`)."""
 
     def _check_types(self) -> None:
         """Settings read from a file can be of any type: a count that is not a whole number,
@@ -191,6 +206,7 @@ class DecisionPolicy:
             ("check_order", CheckOrder),
             ("threshold", Threshold),
             ("tie_break", TieBreak),
+            ("unit", Unit),
         ):
             object.__setattr__(self, name, choice(kind, name, getattr(self, name)))
         self._check_types()
@@ -214,6 +230,16 @@ class DecisionPolicy:
             raise InvalidInputError(
                 "the paper rule needs a prior of whole numbers (e.g. [2, 2], the paper's), "
                 f"for which its difference HDI is exact to 1e-10; got {self.prior!r}"
+            )
+        if self.unit == Unit.GAME and self.rule != Rule.ODDS:
+            raise InvalidInputError(
+                "unit game is the odds rule's (its bet on each game pair); "
+                + (
+                    "GLR counts corner kicks and its proof needs them independent: use rule "
+                    "odds for games as the unit, or unit kick"
+                    if self.rule == Rule.GLR
+                    else "the paper rule's posteriors count corner kicks: leave unit out"
+                )
             )
         if not 0.0 < self.delta < 1.0:
             raise InvalidInputError(f"delta must be strictly between 0 and 1, got {self.delta!r}")

@@ -16,6 +16,14 @@ give `per_step` games to every active formation, Top-Two picks the formation of 
 `per_step` games, and a step of one or two games is a farm that folds while the next
 games are already being played. The odds rule judges pairs of games: each game of
 `unit` kicks is one, or with `unit` = 1 a formation's kicks of one step are one.
+
+A cluster of several opponents is `truth` of shape (R, K, S): each formation's rate
+against each opponent, a formation's games taking turns among them as the coordinator
+plays them (`allocation.opponent_turn`). `dispersion` > 1 draws overdispersed games: a
+game's rate from a Beta around its pairing's rate, so that its successes vary
+`dispersion` times the binomial variance (the kicks of one game share it), as real games
+do. Both need games (`unit` > 1). GLR counts each formation's complete rounds of games
+(`planner.round_counts`), as the planner does.
 """
 
 from __future__ import annotations
@@ -29,9 +37,11 @@ from numpy.typing import NDArray
 
 from cornerfarm.common.errors import InvalidInputError
 from cornerfarm.common.stats import judge
-from cornerfarm.common.stats.allocation import balanced_picks, top_two_many
+from cornerfarm.common.stats.allocation import balanced_picks, opponent_turn, top_two_many
+from cornerfarm.common.stats.draws import game_rates
+from cornerfarm.common.stats.game_odds import GameBets
 from cornerfarm.common.stats.odds import PairEvidence
-from cornerfarm.common.stats.policy import Allocation, DecisionPolicy, Rule
+from cornerfarm.common.stats.policy import Allocation, DecisionPolicy, Rule, Unit
 
 Progress = Callable[[int, int], None]
 """Called with (steps done, max_steps) after every step."""
@@ -64,8 +74,10 @@ def simulate(
     progress: Progress | None = None,
     paths: NDArray[np.int8] | None = None,
     unit: int = 1,
+    dispersion: float = 1.0,
 ) -> Runs:
-    """Play every run of `truth` ((R, K) true rates, columns in name order) to its end.
+    """Play every run of `truth` ((R, K) true rates, columns in name order, or (R, K, S)
+    against S opponents) to its end.
 
     `paths`: (R, K, T) outcomes of each formation's corner kicks, 1 a success, played in
     order instead of drawn (so the planner can be driven along the very same sample
@@ -81,7 +93,14 @@ def simulate(
     odds_rule = policy.rule == Rule.ODDS
     if odds_rule and growth:
         raise InvalidInputError("the odds rule pairs games: use it without growth")
-    runs, arms = truth.shape
+    rates = truth if truth.ndim == 3 else truth[:, :, None]
+    if rates.ndim != 3 or rates.shape[2] < 1:
+        raise InvalidInputError(f"truth is (runs, formations[, opponents]), got {truth.shape}")
+    if not dispersion >= 1.0:
+        raise InvalidInputError(f"dispersion is at least 1 (binomial games), got {dispersion!r}")
+    if unit == 1 and (rates.shape[2] > 1 or dispersion > 1.0):
+        raise InvalidInputError("several opponents and overdispersed games need games: unit > 1")
+    runs, arms = rates.shape[:2]
     n = np.zeros((runs, arms), dtype=np.int64)
     k = np.zeros((runs, arms), dtype=np.int64)
     board = judge.Board.empty(runs, arms)
@@ -92,7 +111,10 @@ def simulate(
     if paths is not None:
         zero = np.zeros((runs, arms, 1), dtype=np.int64)
         cumulative = np.concatenate([zero, np.cumsum(paths, axis=2)], axis=2)
-    games = _Games(runs, arms, unit) if odds_rule else None
+    games = None
+    if unit > 1 or odds_rule:
+        kind = (GameBets if policy.unit == Unit.GAME else PairEvidence) if odds_rule else None
+        games = _Games(runs, arms, unit, rates.shape[2], dispersion, kind)
     for step in range(1, max_steps + 1):
         live = np.flatnonzero((steps == 0) & ~over)
         if live.size == 0:
@@ -102,15 +124,16 @@ def simulate(
         active = board.active(policy.goal)[live]
         plays = unit * _plays(policy, rng, n[live], k[live], active, per_step, growth, unit)
         if games is not None:
-            k[live] += games.play(live, n[live], plays, truth, rng, cumulative)
+            k[live] += games.play(live, n[live], plays, rates, rng, cumulative)
         elif paths is None:
             for arm in range(arms):
-                k[live, arm] += rng.binomial(plays[:, arm], truth[live, arm])
+                k[live, arm] += rng.binomial(plays[:, arm], rates[live, arm, 0])
         else:
             k[live] = _successes(cumulative, live, n[live] + plays)
         n[live] += plays
         evidence = games.evidence if games is not None else None
-        judge.decide(board, n, k, policy, live, exact, evidence=evidence)
+        dn, dk = (games.round_n, games.round_k) if games and policy.rule == Rule.GLR else (n, k)
+        judge.decide(board, dn, dk, policy, live, exact, evidence=evidence)
         done = board.finished(policy.goal)[live]
         steps[live[done]] = step
         if max_samples is not None:
@@ -161,17 +184,32 @@ def _plays(
 
 
 class _Games:
-    """The odds rule's games: each formation's (n, k) per game, paired as they come.
+    """A run's games, each of `unit` corner kicks against the opponent whose turn it is:
+    drawn (or read from the paths), counted in complete rounds for GLR, and for the odds
+    rule paired as they come (its evidence of `kind`, by kicks or by games).
+    """
 
-    With `unit` > 1 a game is `unit` corner kicks; with `unit` = 1 a formation's kicks of
-    one step are one game (as the paper's validation plays n kicks per step)."""
-
-    def __init__(self, runs: int, arms: int, unit: int) -> None:
+    def __init__(
+        self,
+        runs: int,
+        arms: int,
+        unit: int,
+        opponents: int,
+        dispersion: float,
+        kind: type[PairEvidence] | type[GameBets] | None,
+    ) -> None:
         self.unit = unit
+        self.opponents = opponents
+        self.dispersion = dispersion
         self.n = np.zeros((runs, arms, 64), dtype=np.int64)
         self.k = np.zeros((runs, arms, 64), dtype=np.int64)
         self.count = np.zeros((runs, arms), dtype=np.int64)
-        self.evidence = PairEvidence.empty(runs, arms)
+        self.round_n = np.zeros((runs, arms), dtype=np.int64)
+        self.round_k = np.zeros((runs, arms), dtype=np.int64)
+        self.part_n = np.zeros((runs, arms), dtype=np.int64)
+        self.part_k = np.zeros((runs, arms), dtype=np.int64)
+        self.pairs = kind is not None
+        self.evidence = kind.empty(runs, arms) if kind is not None else None
 
     def play(
         self,
@@ -190,14 +228,42 @@ class _Games:
         else:
             kicks = plays[:, :, None]
         if cumulative is None:
-            won = rng.binomial(kicks, truth[live][:, :, None])
+            turn = opponent_turn(self.count[live][:, :, None] + np.arange(kicks.shape[2]),
+                                 self.opponents)  # fmt: skip
+            rate = np.take_along_axis(truth[live], turn, axis=2)
+            if self.dispersion > 1.0:
+                rate = game_rates(rng, rate, self.dispersion, self.unit)
+            won = rng.binomial(kicks, rate)
         else:
             ends = n[:, :, None] + np.cumsum(kicks, axis=2)
             at = np.concatenate([n[:, :, None], ends], axis=2)
             won = np.diff(_successes_at(cumulative, live, at), axis=2)
-        self._append(live, kicks, won)
-        self._pair(live)
+        self._rounds(live, kicks, won)
+        if self.pairs:
+            self._append(live, kicks, won)
+            self._pair(live)
+        else:
+            self.count[live] += (kicks > 0).sum(axis=2)
         return won.sum(axis=2)
+
+    def _rounds(
+        self, live: NDArray[np.intp], kicks: NDArray[np.int64], won: NDArray[np.int64]
+    ) -> None:
+        """Add each game to its formation's round; a round of one game per opponent,
+        once complete, goes into GLR's counts (`planner.round_counts`)."""
+        played = self.count[live].copy()
+        for g in range(kicks.shape[2]):
+            rows, arms = np.nonzero(kicks[:, :, g] > 0)
+            at = live[rows]
+            self.part_n[at, arms] += kicks[rows, arms, g]
+            self.part_k[at, arms] += won[rows, arms, g]
+            played[rows, arms] += 1
+            full = played[rows, arms] % self.opponents == 0
+            done_at, done_arm = at[full], arms[full]
+            self.round_n[done_at, done_arm] += self.part_n[done_at, done_arm]
+            self.round_k[done_at, done_arm] += self.part_k[done_at, done_arm]
+            self.part_n[done_at, done_arm] = 0
+            self.part_k[done_at, done_arm] = 0
 
     def _append(
         self, live: NDArray[np.intp], kicks: NDArray[np.int64], won: NDArray[np.int64]

@@ -11,6 +11,12 @@ decision step. A pair is correctly ordered when the formation the rule calls bet
 higher true rate, wrongly
 ordered otherwise, undecided when no verdict came within `max_steps` steps.
 
+Beyond the paper: with `games` each sample is a game of that many kicks; `opponents` > 1
+makes each pair a cluster of that many opponents, each formation's rate against one
+being its own rate plus the opponent's offset (uniform in +-`spread`, the same for both
+formations, so the better one is better against each), met in turn as the coordinator
+plays them; `dispersion` > 1 draws overdispersed games (`simulate.simulate`).
+
 Every random draw comes from one generator seeded with `seed`, so a run is reproducible
 bit for bit.
 """
@@ -43,15 +49,34 @@ class ValidationSettings:
     rule: Rule = Rule.PAPER
     allocation: Allocation = Allocation.BLOCKS
     seed: int = 0
+    games: int = 0
+    """Kicks per game; 0: each sample is one kick (the paper's validation)."""
+    opponents: int = 1
+    spread: float = 0.2
+    """With several opponents: each one's offset to the rates is uniform in +-spread."""
+    dispersion: float = 1.0
     policy: DecisionPolicy = field(default_factory=DecisionPolicy)
     """Prior, mass, ROPE, check order, HDI shortcut, delta and top-two beta come from here;
     its rule and allocation are replaced by the two fields above (`decision`)."""
 
     def __post_init__(self) -> None:
-        for name in ("n", "max_steps", "pairs_per_bin", "bins"):
+        for name in ("n", "max_steps", "pairs_per_bin", "bins", "opponents"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < 1:
                 raise InvalidInputError(f"{name} must be a positive integer, got {value!r}")
+        if not isinstance(self.games, int) or self.games < 0 or self.games == 1:
+            raise InvalidInputError(
+                f"games must be 0 (kicks) or at least 2 kicks, got {self.games!r}"
+            )
+        if not 0.0 <= self.spread <= 0.5:
+            raise InvalidInputError(f"spread must be within [0, 0.5], got {self.spread!r}")
+        if not 1.0 <= self.dispersion <= 36.0:
+            raise InvalidInputError(f"dispersion must be within [1, 36], got {self.dispersion!r}")
+        if not self.games and (self.opponents > 1 or self.dispersion > 1.0):
+            raise InvalidInputError(
+                "several opponents and overdispersed games are played as games: give games "
+                "(kicks per game, e.g. 37)"
+            )
         decision = dataclasses.replace(self.policy, rule=self.rule, allocation=self.allocation)
         object.__setattr__(self, "rule", decision.rule)
         object.__setattr__(self, "allocation", decision.allocation)
@@ -88,6 +113,11 @@ class ValidationSettings:
             "threshold": p.threshold,
             "tie_break": p.tie_break,
             "top_two_beta": p.top_two_beta,
+            "unit": p.unit,
+            "games": self.games,
+            "opponents": self.opponents,
+            "spread": self.spread,
+            "dispersion": self.dispersion,
         }
 
 
@@ -141,13 +171,21 @@ def run_validation(
     theta1, theta2, bins = draw_pairs(settings, rng)
     policy = settings.decision
     per_step = settings.n if policy.allocation == Allocation.BLOCKS else 2 * settings.n
+    truth = np.column_stack([theta1, theta2])
+    if settings.opponents > 1:
+        offsets = rng.uniform(
+            -settings.spread, settings.spread, (truth.shape[0], settings.opponents)
+        )
+        truth = np.clip(truth[:, :, None] + offsets[:, None, :], 0.01, 0.99)
     runs = simulate(
-        np.column_stack([theta1, theta2]),
+        truth,
         policy,
         rng,
         per_step,
         settings.max_steps,
         progress=progress,
+        unit=settings.games or 1,
+        dispersion=settings.dispersion,
     )
     first_better = runs.board.better[:, 0, 1]
     decided = first_better | runs.board.better[:, 1, 0]
@@ -193,10 +231,16 @@ def _bin_result(
 def format_table(report: ValidationReport) -> str:
     """The per-bin table printed by `cornerfarm validate`."""
     s = report.settings
+    samples = f"games of {s.games} kicks" if s.games else "samples"
+    cluster = (
+        f", {s.opponents} opponents (offsets +-{s.spread:g}) in turn" if s.opponents > 1 else ""
+    )
+    dispersed = f", dispersion {s.dispersion:g}" if s.dispersion > 1.0 else ""
+    unit = f" (unit {s.policy.unit})" if s.rule == "odds" else ""
     head = (
-        f"System validation: rule {s.rule}, allocation {s.allocation}, n = {s.n} samples per "
-        f"formation per step, at most {s.max_steps} steps, {s.pairs_per_bin} pairs per bin, "
-        f"seed {s.seed}"
+        f"System validation: rule {s.rule}{unit}, allocation {s.allocation}, n = {s.n} "
+        f"{samples} per formation per step{cluster}{dispersed}, at most {s.max_steps} steps, "
+        f"{s.pairs_per_bin} pairs per bin, seed {s.seed}"
     )
     cols = f"{'difference':>10}  {'pairs':>6}  {'correct':>7}  {'wrong':>6}  {'undecided':>9}"
     cols += f"  {'equal':>6}  {'mean steps':>10}  {'max steps':>9}"

@@ -18,7 +18,15 @@ from cornerfarm.common.campaign.model import Backend
 from cornerfarm.common.campaign.outcomes import SYNTHETIC_FAILURES
 from cornerfarm.common.errors import BackendError, GameFailedError
 from cornerfarm.common.messages import Job
+from cornerfarm.common.stats.draws import game_successes
 from cornerfarm.worker.backends.base import GameOutcome
+
+
+def _dispersion(params: dict[str, Any]) -> float:
+    value = params.get("dispersion", 1.0)
+    if not isinstance(value, int | float) or isinstance(value, bool) or value < 1.0:
+        raise BackendError(f"synthetic games need a dispersion >= 1, got {value!r}")
+    return float(value)
 
 
 class SyntheticBackend:
@@ -51,7 +59,7 @@ class SyntheticBackend:
         if fail_rate > 0 and rng.random() < fail_rate:
             raise GameFailedError(f"simulated failure (fail_rate {fail_rate})")
         n = job.corner_kicks
-        k = int(np.random.default_rng(job.seed).binomial(n, rate))
+        k = game_successes(np.random.default_rng(job.seed), n, rate, _dispersion(job.params))
         success = job.success[0] if job.success else "goal"
         failure = next(name for name in SYNTHETIC_FAILURES if name not in job.success)
         return GameOutcome(
