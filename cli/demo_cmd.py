@@ -196,7 +196,7 @@ def _demo_of(path: Path) -> str | None:
 
 def _demo_state(node: Any) -> tuple[Any, dict[str, Any], dict[str, Any]]:
     """The dashboard's data, read from the coordinator's last published snapshot."""
-    snapshot_items = getattr(node, "last_progress", None)
+    snapshot_items = node.outbound.last_progress
     if not snapshot_items:
         return None, {}, {}
     state: dict[str, Any] = {"summary": None, "clusters": {}, "workers": {}}

@@ -7,25 +7,20 @@ before any reply leaves (group commit). Time comes in as an argument.
 
 from __future__ import annotations
 
-import hmac
 import logging
 import math
 import secrets
-from collections import deque
 from collections.abc import Callable
 
 import numpy as np
 
 from cornerfarm.common.campaign.model import Campaign, SeedPolicy
-from cornerfarm.common.campaign.outcomes import outcome_names
 from cornerfarm.common.messages import (
     LEASE_TOKEN_HEX,
-    NO_TOKEN,
     Ack,
-    AckStatus,
+    Job,
     Result,
     WorkerStatus,
-    ack_of,
 )
 from cornerfarm.common.stats.allocation import opponent_turn
 from cornerfarm.common.stats.association import Association, FormationState
@@ -39,13 +34,13 @@ from cornerfarm.common.stats.planner import (
     round_counts,
 )
 from cornerfarm.common.stats.policy import Goal, Rule
-from cornerfarm.coordinator.admission import Refusal, checked_provenance, final_refusal
 from cornerfarm.coordinator.events import Event
+from cornerfarm.coordinator.folding import ResultDesk
 from cornerfarm.coordinator.gate import Gate
-from cornerfarm.coordinator.leases import Leases
+from cornerfarm.coordinator.leases import LeaseBook
 from cornerfarm.coordinator.oddwatch import OddWatch
 from cornerfarm.coordinator.rejections import RejectionLog
-from cornerfarm.coordinator.store import JobRow, JobState, Store
+from cornerfarm.coordinator.store import JobRow, Store
 from cornerfarm.coordinator.workers import WorkerBook
 
 log = logging.getLogger(__name__)
@@ -55,13 +50,9 @@ REPLAN_EVERY_S = 0.05
 STATUS_REFRESH_S = 1.0
 """blocks: a cluster with games in flight is replanned this often, for its statuses."""
 HOUSEKEEPING_S = 60.0
-RATE_WINDOW_S = 300.0
-"""Throughput (games/hour) is measured over the folds of the last five minutes."""
-MIN_RATE_SPAN_S = 1.0
-"""...and over at least this long."""
 
 
-class Engine(Leases):
+class Engine:
     """The farm's state machine for one campaign, over its store."""
 
     def __init__(
@@ -70,21 +61,16 @@ class Engine(Leases):
         store: Store,
         new_token: Callable[[], str] = lambda: secrets.token_hex(LEASE_TOKEN_HEX // 2),
     ) -> None:
+        """`new_token`: each leased attempt's secret (128 bits of the system's CSPRNG)."""
         self.campaign = campaign
         self.store = store
-        self.new_token = new_token
-        """Each leased attempt's secret: 128 bits from the operating system's CSPRNG."""
         self.plans: dict[str, ClusterPlan] = {}
         self.workers = WorkerBook()
         self.alive: set[str] = set()
         """Workers whose liveliness token is up (the node keeps it)."""
         self.rejections = RejectionLog()
         self.last_housekeeping = 0.0
-        self.fold_times: deque[float] = deque()
         self.rejected = store.rejection_count()
-        self.reissued = store.reissue_count()
-        self.held_over: set[tuple[str, int]] = set()  # `Leases.resume_leases`
-        """Re-issued games, counted on from what the database says (restarts included)."""
         self.associations: dict[str, Association] = {r.cluster: r for r in store.association()}
         """Decided clusters: sticky, whatever later games do to the posteriors."""
         self.validation_pending: dict[str, int] = {}
@@ -95,9 +81,30 @@ class Engine(Leases):
             len(campaign.formations) * len(campaign.opponents),
             dirty=set(campaign.clusters),
         )
+        self.leases = LeaseBook(
+            campaign,
+            store,
+            self.workers,
+            self.gate,
+            new_token=new_token,
+            unwanted=self.unwanted,
+            keep=self._unforgettable,
+        )
         self.dirty: set[str] = set()
-        self.last_replan: dict[str, float] = {}
         """Clusters with new folds, replanned once per batch (replan_dirty)."""
+        self.last_replan: dict[str, float] = {}
+        self.results = ResultDesk(
+            campaign,
+            store,
+            self.gate,
+            self.leases,
+            self.workers,
+            self.odd,
+            reject=self.reject,
+            unwanted=self.unwanted,
+            keep=self._unforgettable,
+            touched=self.dirty.add,
+        )
 
     # -- planning --------------------------------------------------------------------
     def replan_all(self, now: float) -> None:
@@ -123,7 +130,7 @@ class Engine(Leases):
         by_round = cluster in self.associations or self.campaign.decision.allocation.by_round
         if since >= (STATUS_REFRESH_S if by_round else REPLAN_EVERY_S):
             return True
-        in_flight = sum(self.store.in_flight(cluster).values())
+        in_flight = sum(self.store.jobs.in_flight(cluster).values())
         if by_round:
             return in_flight == 0
         return in_flight <= max(self.workers.total_asked(), 1)
@@ -145,7 +152,7 @@ class Engine(Leases):
             f: ArmCounts(*counts[(cluster, f)], series.get(f, ()), self._rounds(cluster, f, series))
             for f in formations
         }
-        in_flight = self.store.in_flight(cluster)
+        in_flight = self.store.jobs.in_flight(cluster)
         decided = [
             PairVerdict(better, worse, Verdict(verdict), detail)
             for better, worse, verdict, detail in self.store.decided(cluster)
@@ -162,7 +169,7 @@ class Engine(Leases):
             rng,
             self._capacity(cluster, in_flight),
             blocked=self._blocked(cluster),
-            failed=self.store.failed_attempts(cluster),
+            failed=self.store.jobs.failed_attempts(cluster),
         )
         known = {(d.better, d.worse) for d in decided}
         new = [d for d in plan.decided if (d.better, d.worse) not in known]
@@ -183,13 +190,13 @@ class Engine(Leases):
         if new and not self.campaign.per_team:
             for status in plan.formations:  # its queued games are not needed any more
                 if status.status == FormationState.RETIRED:
-                    self.store.cancel_queued(cluster, now, formation=status.formation)
+                    self.store.jobs.cancel_queued(cluster, now, formation=status.formation)
         stored = self.associations.get(cluster)
         if stored is None and plan.finished and plan.association is not None:
             stored = a = plan.association
             self.associations[cluster] = stored
             self.store.set_association(stored)
-            self.store.cancel_queued(cluster, now)
+            self.store.jobs.cancel_queued(cluster, now)
             log.info(
                 "coordinator: cluster %s -> %s (%s, %d games)",
                 cluster,
@@ -237,8 +244,8 @@ class Engine(Leases):
         cluster's choice. Returns the validation games still to fold."""
         wanted = self.campaign.per_team_min_games
         folded = self.store.per_team_sums()
-        flying = self.store.in_flight_by_team(cluster)
-        flagged = self.store.flagged_pairings(cluster)
+        flying = self.store.jobs.in_flight_by_team(cluster)
+        flagged = self.store.jobs.flagged_pairings(cluster)
         fixed = self.campaign.games.seed_policy == SeedPolicy.FIXED
         pending = 0
         for opponent in self.campaign.opponents_of(cluster):
@@ -250,7 +257,7 @@ class Engine(Leases):
                     pending += flight
                     continue
                 for _ in range(max(0, wanted - games - flight)):
-                    self.store.add_job(
+                    self.store.jobs.add_job(
                         cluster, formation, opponent.name, self.campaign.seed, fixed, now
                     )
                 pending += max(0, wanted - games)
@@ -266,7 +273,7 @@ class Engine(Leases):
 
     def _playable(self, cluster: str, formation: str) -> list[str]:
         """The cluster's opponents this formation's games do not fail against."""
-        flagged = self.store.flagged_pairings(cluster)
+        flagged = self.store.jobs.flagged_pairings(cluster)
         return [
             o.name
             for o in self.campaign.opponents_of(cluster)
@@ -290,13 +297,59 @@ class Engine(Leases):
             opponents = playable[formation]
             if not opponents:  # blocked: the planner schedules it no more once it knows
                 continue
-            turn = self.store.next_opponent_index(cluster, formation)
+            turn = self.store.jobs.next_opponent_index(cluster, formation)
             opponent = opponents[int(opponent_turn(turn, len(opponents)))]
-            self.store.add_job(cluster, formation, opponent, self.campaign.seed, fixed, now)
+            self.store.jobs.add_job(cluster, formation, opponent, self.campaign.seed, fixed, now)
 
     @property
     def finished(self) -> bool:
         return all(self.cluster_finished(c) for c in self.campaign.clusters)
+
+    # -- leases ----------------------------------------------------------------------
+    def lease_jobs(self, worker: str, slots: int, backends: list[str], now: float) -> list[Job]:
+        """Up to `slots` queued jobs for `worker`, oldest first, each a new attempt; a
+        worker of another backend, or asking for none, is noted and gets none."""
+        playable = self.campaign.backend in backends and slots > 0
+        jobs = self.leases.lease(worker, slots if playable else 0, now)
+        if jobs is None:
+            self.reject(Event.JOBS, f"worker {worker!r}: {self.workers.cap} workers are known", now)
+            return []
+        if playable and len(jobs) < slots:  # the planner may want more games queued
+            self.dirty.update(c for c in self.campaign.clusters if c not in self.associations)
+        return jobs
+
+    def renew(self, worker: str, jobs: list[tuple[str, int]], now: float) -> int:
+        return self.leases.renew(worker, jobs, now)
+
+    def resume_leases(self, now: float) -> int:
+        return self.leases.resume(now)
+
+    def worker_lost(self, worker: str, now: float) -> list[str]:
+        return self.leases.worker_lost(worker, now)
+
+    def expire_leases(self, now: float, alive: set[str] | None = None) -> list[str]:
+        return self.leases.expire(now, alive)
+
+    def games_to_stop(self) -> list[tuple[str, int]]:
+        return self.leases.to_stop()
+
+    @property
+    def reissued(self) -> int:
+        return self.leases.reissued
+
+    def unwanted(self, job: JobRow) -> bool:
+        """Nobody needs this job's game any more: its cluster is associated, or its
+        formation is retired there. With per-team validation every game of a pairing
+        counts towards its team's own check, so then every game is still needed."""
+        if self.campaign.per_team:
+            return False
+        if job.cluster in self.associations:
+            return True
+        plan = self.plans.get(job.cluster)
+        return plan is not None and any(
+            s.formation == job.formation and s.status == FormationState.RETIRED
+            for s in plan.formations
+        )
 
     # -- folding results -------------------------------------------------------------
     def reject(self, key: Event, reason: str, now: float) -> None:
@@ -322,155 +375,18 @@ class Engine(Leases):
 
     def _unforgettable(self) -> set[str]:
         """Workers whose record stays: they hold a lease or a liveliness token."""
-        return self.alive | self.store.lease_holders()
+        return self.alive | self.store.jobs.lease_holders()
 
     def accept_result(self, result: Result, now: float) -> Ack:
         """Fold a result exactly once, or say why not. The caller commits, then acks."""
-        job = self.store.job(result.job_id)
-
-        def counted(reason: str) -> None:
-            self.reject(
-                Event.RESULTS, f"job {result.job_id} attempt {result.attempt}: {reason}", now
-            )
-
-        def refuse(reason: str, status: AckStatus = AckStatus.REJECTED) -> Ack:
-            counted(reason)
-            return ack_of(result.job_id, result.attempt, status, reason)
-
-        if result.campaign != self.campaign.name:
-            return refuse(f"campaign {result.campaign!r} is not {self.campaign.name!r}")
-        if job is None:
-            return refuse("unknown job")
-        if job.state == JobState.DONE:
-            return refuse("already folded", status=AckStatus.DUPLICATE)
-        if result.worker in self.gate.excluded:
-            return refuse(f"worker {result.worker} is excluded from this campaign")
-        if result.attempt != job.attempt:
-            return refuse(f"stale attempt (current attempt is {job.attempt})")
-        if job.state == JobState.CANCELLED:  # e.g. a stopped result sent again
-            return refuse("cancelled: nobody needs its game any more", AckStatus.CANCELLED)
-        if job.state != JobState.LEASED:
-            return refuse(f"job is {job.state}, not leased")
-        if result.worker != job.worker:
-            return refuse(f"job was leased to {job.worker}, not {result.worker}")
-        if not _same_token(result.lease_token, job.token):  # the lease holder's alone
-            return refuse("wrong lease token: not the result of the attempt handed out")
-        pairing = (job.cluster, job.formation, job.opponent)
-        if (result.cluster, result.formation, result.opponent) != pairing:
-            return refuse("cluster, formation or opponent do not match the job")
-        if not result.ok:  # a stopped game of a job still needed fails like any other
-            return self._failed(job, result.reason or "game failed", now)
-        games = self.campaign.games
-        checked = checked_provenance(
-            result,
-            games.corner_kicks,
-            games.success,
-            outcome_names(self.campaign.backend, games.success),
-        )
-        if isinstance(checked, Refusal):
-            # The lease holder's own result for the attempt in force, and impossible: the
-            # game counts as failed, so a pairing that always yields such results is
-            # settled after retry_limit attempts instead of re-played forever.
-            counted(checked.reason)
-            return self._failed(job, f"result refused: {checked.reason}", now)
-        try:
-            played_otherwise = self.gate.programs(job, result, now)
-        except ValueError as exc:  # pins that cannot be read: as impossible counts
-            counted(str(exc))
-            return self._failed(job, f"result refused: {exc}", now)
-        if played_otherwise is not None:
-            return self._wrong_programs(job, result.worker, played_otherwise, now)
-        self.store.fold(job, result.n, result.k, result.outcomes, result.worker, checked, now)
-        self.odd.note_fold(job.cluster)
-        self.fold_times.append(now)
-        record = self.workers.note(result.worker, now, self._unforgettable)
-        if record is not None:  # the lease holder's: kept, unless the book was cleared
-            record.done += 1
-            record.corners += result.n
-        self.dirty.add(job.cluster)
-        return Ack(result.job_id, result.attempt, AckStatus.FOLDED)
+        return self.results.accept(result, now)
 
     def undecodable_result(self, entry: object, reason: str, now: float) -> Ack | None:
-        """A result entry that did not decode: counted as a failed attempt when it names
-        the attempt in force of a job leased to the worker it names, with that attempt's
-        token (so that a worker whose results never decode cannot keep a pairing alive,
-        and nobody else can fail its game), and answered with a final ack either way
-        when it names a job and attempt an ack can carry."""
-        final = final_refusal(entry, reason)
-        if final is None:
-            return None
-        job = self.store.job(final.job_id)
-        worker = entry.get("worker") if isinstance(entry, dict) else None
-        token = entry.get("lease_token") if isinstance(entry, dict) else None
-        if (
-            job is not None
-            and job.state == JobState.LEASED
-            and job.attempt == final.attempt
-            and job.worker == worker
-            and _same_token(token, job.token)
-        ):
-            return self._failed(job, f"result refused: {reason}", now)
-        return final
-
-    def _wrong_programs(self, job: JobRow, worker: str, reason: str, now: float) -> Ack:
-        """A game played with other programs than the campaign pins: not folded and not a
-        failure of its pairing; the job goes to another worker, and this one gets no more."""
-        self.reject(Event.RESULTS, f"job {job.job_id} attempt {job.attempt}: {reason}", now)
-        self._release(job, f"played by {worker} with other programs than pinned", now)
-        self.gate.shut(worker, reason)
-        self.dirty.add(job.cluster)
-        log.warning(
-            "coordinator: worker %s played job %s with other programs than the campaign "
-            "pins (%s); the job is handed out again and %s gets no more games",
-            worker,
-            job.job_id,
-            reason,
-            worker,
-        )
-        return ack_of(job.job_id, job.attempt, AckStatus.WRONG_PROGRAMS, reason)
-
-    def _failed(self, job: JobRow, reason: str, now: float) -> Ack:
-        """A game that did not count: cancelled if nobody needs it any more (stopped, or
-        failed after its formation retired), else retried, or given up at the limit."""
-        if self.unwanted(job):
-            self.store.cancel_leased(job, reason, now)
-            return ack_of(job.job_id, job.attempt, AckStatus.CANCELLED, reason)
-        if job.failures + 1 >= self.campaign.games.retry_limit:
-            self.store.give_up(job, reason, now)
-            self.store.cancel_queued(job.cluster, now, pairing=(job.formation, job.opponent))
-            log.error(
-                "coordinator: job %s failed %d times (%s); pairing %s/%s/%s flagged",
-                job.job_id,
-                job.failures + 1,
-                reason,
-                job.cluster,
-                job.formation,
-                job.opponent,
-            )
-            self.dirty.add(job.cluster)
-            return ack_of(job.job_id, job.attempt, AckStatus.FAILED, reason)
-        self.store.retry(job, reason, now)
-        self.reissued += 1
-        log.warning(
-            "coordinator: job %s attempt %d failed (%s); retrying", job.job_id, job.attempt, reason
-        )
-        return ack_of(job.job_id, job.attempt, AckStatus.RETRY, reason)
+        return self.results.undecodable(entry, reason, now)
 
     # -- progress --------------------------------------------------------------------
     def games_per_hour(self, now: float) -> float:
-        while self.fold_times and self.fold_times[0] < now - RATE_WINDOW_S:
-            self.fold_times.popleft()
-        if not self.fold_times:
-            return 0.0
-        # The folds after the first batch, over the time since it: the first batch only
-        # starts the clock (a batch of folds at one time says nothing of a rate), and
-        # the rate falls when folds stop coming.
-        first = self.fold_times[0]
-        at_first = next(
-            (i for i, t in enumerate(self.fold_times) if t != first), len(self.fold_times)
-        )
-        span = max(now - first, MIN_RATE_SPAN_S)
-        return 3600.0 * (len(self.fold_times) - at_first) / span
+        return self.results.games_per_hour(now)
 
     def note_worker_state(self, status: WorkerStatus, now: float) -> None:
         """What a known worker says of itself (running, draining, stopped, its slots)."""
@@ -480,11 +396,3 @@ class Engine(Leases):
         if record is not None:
             record.state = status.state
             record.reported = status.slots
-
-
-def _same_token(given: object, leased: str | None) -> bool:
-    """Whether `given` is the leased attempt's token (compared in constant time); NO_TOKEN,
-    what a result without one carries, is nobody's."""
-    if not isinstance(given, str) or leased in (None, NO_TOKEN) or len(given) != len(leased):
-        return False
-    return hmac.compare_digest(given.encode(), leased.encode())

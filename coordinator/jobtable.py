@@ -1,8 +1,9 @@
 """The jobs table: every write of a job's state, with the in-memory counts that follow it.
 
-`Store` is a JobTable: the state thread is the store's only writer, so every write here
-updates `counts` (`schema.JobCounts`) in the same step, and `recount` rebuilds them from
-the tables on open and after a rollback.
+The store holds one JobTable (`Store.jobs`), which alone writes the jobs table. The state
+thread is the store's only writer, so every write here updates `counts`
+(`schema.JobCounts`) in the same step, and `recount` rebuilds them from the tables on
+open and after a rollback.
 """
 
 from __future__ import annotations
@@ -18,14 +19,16 @@ from cornerfarm.coordinator.schema import SELECT_JOBS, JobCounts, JobRow, JobSta
 
 NOT_NEEDED = "not needed any more"
 """How the last error of a job cancelled while leased begins: its last attempt was played
-or stopped, never re-queued (`Store.reissue_count` counts on it)."""
+or stopped, never re-queued (`JobTable.reissue_count` counts on it)."""
 
 
 class JobTable:
     """Jobs: queued, leased, retried, given up, cancelled; and the counts that follow."""
 
-    conn: sqlite3.Connection
-    counts: JobCounts
+    def __init__(self, conn: sqlite3.Connection) -> None:
+        self.conn = conn
+        self.counts = JobCounts()
+        self.recount()
 
     def recount(self) -> None:
         """Rebuild the in-memory job counts from the table."""
@@ -88,7 +91,7 @@ class JobTable:
         ).fetchone()
         return None if row is None else _job_row(row)
 
-    def jobs(self, state: str | None = None) -> list[JobRow]:
+    def rows(self, state: str | None = None) -> list[JobRow]:
         rows = (
             self.conn.execute(SELECT_JOBS + " WHERE state = ? ORDER BY seq", (state,))
             if state
@@ -258,6 +261,28 @@ class JobTable:
         if cur.rowcount == 1:
             self.counts.move(job, JobState.CANCELLED)
         return cur.rowcount == 1
+
+    def mark_done(self, job: JobRow, now: float) -> None:
+        """A leased job whose result the store folded (in the same transaction)."""
+        self.conn.execute(
+            "UPDATE jobs SET state = 'done', lease_expires = NULL, token = NULL, updated = ?"
+            " WHERE job_id = ?",
+            (now, job.job_id),
+        )
+        self.counts.move(job, JobState.DONE)
+
+    def reissue_count(self) -> int:
+        """Games handed out again so far (a lease lost or a failed game), from the jobs
+        table: a queued job, or one cancelled while queued, was re-queued once per attempt
+        it had; any other (one cancelled while leased among them: its last attempt was
+        played or stopped, never re-queued) once per attempt after its first."""
+        row = self.conn.execute(
+            "SELECT COALESCE(SUM(CASE WHEN state = 'queued' OR (state = 'cancelled'"
+            " AND COALESCE(last_error, '') NOT LIKE ?) THEN attempt"
+            " ELSE MAX(attempt - 1, 0) END), 0) FROM jobs",
+            (f"{NOT_NEEDED}%",),
+        ).fetchone()
+        return int(row[0])
 
     def counts_by_state(self) -> dict[str, int]:
         return {state: c for state, c in sorted(self.counts.by_state.items()) if c > 0}

@@ -1,7 +1,9 @@
-"""Handing out games and taking them back: leases, renewals, expiry, and the games nobody
-needs any more (their formation retired, their cluster decided).
+"""Handing out games and taking them back: leases, renewals, expiry, re-issues.
 
-`Engine` is a Leases: these steps run on its store and campaign, inside the caller's
+The engine holds one LeaseBook. It owns what only leases concern: the leases a previous
+run left (`held_over`) and the count of games handed out again (`reissued`); it is told
+by the engine, through `unwanted`, which games nobody needs any more (their formation
+retired, their cluster decided). Its steps run on the store inside the caller's
 transaction, like every step of the engine.
 """
 
@@ -13,51 +15,59 @@ from collections.abc import Callable
 from cornerfarm.common.campaign.jobs import job_for
 from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.common.messages import MAX_RENEWAL_JOBS, NO_TOKEN, Job
-from cornerfarm.common.stats.association import Association, FormationState
-from cornerfarm.common.stats.planner import ClusterPlan
-from cornerfarm.coordinator.events import Event
 from cornerfarm.coordinator.gate import Gate
-from cornerfarm.coordinator.store import JobRow, JobState, Store
+from cornerfarm.coordinator.schema import JobRow, JobState
+from cornerfarm.coordinator.store import Store
 from cornerfarm.coordinator.workers import WorkerBook
 
 log = logging.getLogger("cornerfarm.coordinator.engine")
 
 
-class Leases:
-    """The lease steps of the engine (a mixin of `Engine`, which holds the state)."""
+class LeaseBook:
+    """The campaign's leases, over its store's jobs."""
 
-    campaign: Campaign
-    store: Store
-    workers: WorkerBook
-    plans: dict[str, ClusterPlan]
-    associations: dict[str, Association]
-    dirty: set[str]
-    reissued: int
-    held_over: set[tuple[str, int]]
-    """(job_id, attempt) of the leases a previous run left: the startup grace's concern."""
-    reject: Callable[[str, str, float], None]
-    new_token: Callable[[], str]
-    gate: Gate
-    _unforgettable: Callable[[], set[str]]
+    def __init__(
+        self,
+        campaign: Campaign,
+        store: Store,
+        workers: WorkerBook,
+        gate: Gate,
+        *,
+        new_token: Callable[[], str],
+        unwanted: Callable[[JobRow], bool],
+        keep: Callable[[], set[str]],
+    ) -> None:
+        self.campaign = campaign
+        self.store = store
+        self.workers = workers
+        self.gate = gate
+        self.new_token = new_token
+        """Each leased attempt's secret (`messages.LeaseToken`)."""
+        self.unwanted = unwanted
+        """Whether nobody needs a job's game any more (the engine knows)."""
+        self.keep = keep
+        """Workers whose records may not be forgotten (`WorkerBook.note`)."""
+        self.reissued = store.jobs.reissue_count()
+        """Games handed out again (a lease lost or a failed game), counted on from what the
+        database says (restarts included)."""
+        self.held_over: set[tuple[str, int]] = set()
+        """(job_id, attempt) of the leases a previous run left: the startup grace's concern."""
 
     # -- handing out jobs ------------------------------------------------------------
-    def lease_jobs(self, worker: str, slots: int, backends: list[str], now: float) -> list[Job]:
-        """Up to `slots` queued jobs for `worker`, oldest first, each a new attempt."""
-        record = self.workers.note(worker, now, self._unforgettable)
+    def lease(self, worker: str, slots: int, now: float) -> list[Job] | None:
+        """Up to `slots` queued jobs for `worker`, oldest first, each a new attempt; None
+        when the worker cannot be noted (the book is full of workers that must stay)."""
+        record = self.workers.note(worker, now, self.keep)
         if record is None:
-            self.reject(Event.JOBS, f"worker {worker!r}: {self.workers.cap} workers are known", now)
-            return []
-        if self.campaign.backend not in backends or slots <= 0:
-            return []
+            return None
         record.asked = max(record.asked, slots)  # what a worker of this backend asks for
         lease_s = self.campaign.bus.job_lease_s
-        jobs: list[Job] = []
-        for row in self.store.queued(slots):
-            leased = self.store.lease(row, worker, now + lease_s, now, self.new_token())
-            jobs.append(self.job_message(leased))
-        if len(jobs) < slots:  # the queue ran short: the planner may want more games queued
-            self.dirty.update(c for c in self.campaign.clusters if c not in self.associations)
-        return jobs
+        return [
+            self.job_message(
+                self.store.jobs.lease(row, worker, now + lease_s, now, self.new_token())
+            )
+            for row in self.store.jobs.queued(slots)
+        ]
 
     def job_message(self, row: JobRow) -> Job:
         return job_for(
@@ -76,30 +86,30 @@ class Leases:
 
         Costs at most the worker's own leases, whatever the message holds (the wire caps
         a renewal at MAX_RENEWAL_JOBS entries)."""
-        mine = {(j.job_id, j.attempt) for j in self.store.leased_to(worker)}
+        mine = {(j.job_id, j.attempt) for j in self.store.jobs.leased_to(worker)}
         if mine:
-            self.workers.note(worker, now, self._unforgettable)
+            self.workers.note(worker, now, self.keep)
         expires = now + self.campaign.bus.job_lease_s
         return sum(
-            self.store.renew(job_id, attempt, worker, expires)
+            self.store.jobs.renew(job_id, attempt, worker, expires)
             for job_id, attempt in mine.intersection(jobs)
         )
 
-    def resume_leases(self, now: float) -> int:
+    def resume(self, now: float) -> int:
         """Give the leases a previous run left a full term from `now` (its clock is not
         this run's: see `coordinator/clock.py`), and remember them (`held_over`); those of
         a worker excluded since go back at once."""
-        for job in self.store.jobs(JobState.LEASED):
+        for job in self.store.jobs.rows(JobState.LEASED):
             if job.worker in self.gate.excluded:
-                self._release(job, f"worker {job.worker} was excluded", now)
-        self.held_over = {(j.job_id, j.attempt) for j in self.store.jobs(JobState.LEASED)}
-        return self.store.extend_leases(now + self.campaign.bus.job_lease_s)
+                self.release(job, f"worker {job.worker} was excluded", now)
+        self.held_over = {(j.job_id, j.attempt) for j in self.store.jobs.rows(JobState.LEASED)}
+        return self.store.jobs.extend_leases(now + self.campaign.bus.job_lease_s)
 
     def worker_lost(self, worker: str, now: float) -> list[str]:
         """Re-issue every job leased to a worker whose liveliness token went away."""
-        leased = self.store.leased_to(worker)
+        leased = self.store.jobs.leased_to(worker)
         for job in leased:
-            self._release(job, f"worker {worker} went away", now)
+            self.release(job, f"worker {worker} went away", now)
         lost = [j.job_id for j in leased]
         self.workers.forget(worker)
         if lost:
@@ -107,49 +117,40 @@ class Leases:
                         "nobody needs them, cancelled", worker, lost)  # fmt: skip
         return lost
 
-    def expire_leases(self, now: float, alive: set[str] | None = None) -> list[str]:
+    def expire(self, now: float, alive: set[str] | None = None) -> list[str]:
         """Re-issue leased jobs whose lease ran out; with `alive` (the startup grace), also
         those held over from the previous run whose worker has not come back. A lease of
         this run stands until it runs out or its worker's token goes: a worker whose token
         reaches the coordinator after its first job request keeps its games."""
         expired = []
-        for job in self.store.jobs(JobState.LEASED):
+        for job in self.store.jobs.rows(JobState.LEASED):
             held_over = (job.job_id, job.attempt) in self.held_over
             gone = alive is not None and held_over and job.worker not in alive
             if gone or (job.lease_expires is not None and job.lease_expires < now):
-                self._release(job, "lease expired", now)
+                self.release(job, "lease expired", now)
                 expired.append(job.job_id)
         if expired:
             log.warning("coordinator: leases expired: %s re-issued or, if nobody needs "
                         "them, cancelled", expired)  # fmt: skip
         return expired
 
-    def unwanted(self, job: JobRow) -> bool:
-        """Nobody needs this job's game any more: its cluster is associated, or its
-        formation is retired there. With per-team validation every game of a pairing
-        counts towards its team's own check, so then every game is still needed."""
-        if self.campaign.per_team:
-            return False
-        if job.cluster in self.associations:
-            return True
-        plan = self.plans.get(job.cluster)
-        return plan is not None and any(
-            s.formation == job.formation and s.status == FormationState.RETIRED
-            for s in plan.formations
-        )
-
-    def games_to_stop(self) -> list[tuple[str, int]]:
+    def to_stop(self) -> list[tuple[str, int]]:
         """(job_id, attempt) of the leased games nobody needs any more: what StopGames
         names, so that the workers playing them stop instead of finishing them."""
         if self.campaign.per_team:
             return []
-        stop = [(j.job_id, j.attempt) for j in self.store.jobs(JobState.LEASED) if self.unwanted(j)]
-        return stop[:MAX_RENEWAL_JOBS]
+        leased = self.store.jobs.rows(JobState.LEASED)
+        return [(j.job_id, j.attempt) for j in leased if self.unwanted(j)][:MAX_RENEWAL_JOBS]
 
-    def _release(self, job: JobRow, why: str, now: float) -> None:
+    def release(self, job: JobRow, why: str, now: float) -> None:
         """A leased job whose lease is gone: re-issued, or cancelled if nobody needs it."""
         if self.unwanted(job):
-            self.store.cancel_leased(job, why, now)
+            self.store.jobs.cancel_leased(job, why, now)
         else:
-            self.store.requeue(job.job_id, now, error=why)
+            self.store.jobs.requeue(job.job_id, now, error=why)
             self.reissued += 1
+
+    def retry(self, job: JobRow, reason: str, now: float) -> None:
+        """A failed game's job, queued again as a new attempt."""
+        self.store.jobs.retry(job, reason, now)
+        self.reissued += 1

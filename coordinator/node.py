@@ -20,26 +20,24 @@ from typing import Any
 import zenoh
 
 from cornerfarm.common import messages
-from cornerfarm.common.bus import MSGPACK, BusConfig, open_session
+from cornerfarm.common.bus import BusConfig, open_session
 from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.common.errors import DecodeError
 from cornerfarm.common.keys import Keys, worker_of_token
 from cornerfarm.coordinator import progress
-from cornerfarm.coordinator.admission import final_refusal
 from cornerfarm.coordinator.clock import SteadyClock
 from cornerfarm.coordinator.dblock import sole_writer
 from cornerfarm.coordinator.engine import Engine
 from cornerfarm.coordinator.events import Event
 from cornerfarm.coordinator.oddwatch import META as ODD_META
 from cornerfarm.coordinator.outbound import Outbound
-from cornerfarm.coordinator.replies import payload_of, reply, reply_error
+from cornerfarm.coordinator.replies import reply_error
+from cornerfarm.coordinator.requests import LONG_POLL_S, RequestDesk
 from cornerfarm.coordinator.selector_desk import Selector, SelectorDesk
 from cornerfarm.coordinator.store import JobState, Store
 
 log = logging.getLogger(__name__)
 
-LONG_POLL_S = 1.0
-"""A job request with nothing to hand out is held this long before an empty answer."""
 TICK_S = 0.25
 DIRTY_TICK_S = 0.01
 PROGRESS_EVERY_S = 1.0
@@ -59,15 +57,6 @@ MAX_RENEWAL_BYTES = 64 * 1024
 
 
 @dataclass
-class _Waiting:
-    query: zenoh.Query
-    request: messages.JobRequest
-    deadline: float
-    acks: list[messages.Ack]
-    tried: bool = False
-
-
-@dataclass
 class CoordinatorOptions:
     serve: bool = False
     """Keep serving the table (and the Selector) after the campaign finished."""
@@ -77,7 +66,7 @@ class CoordinatorOptions:
     """Epoch seconds that never step (`coordinator/clock.py`): leases are durations."""
 
 
-class CoordinatorNode(Outbound):
+class CoordinatorNode:
     """Runs one campaign on the bus until it is finished (or stopped)."""
 
     def __init__(
@@ -99,14 +88,13 @@ class CoordinatorNode(Outbound):
         self.stop_event = threading.Event()
         self.alive = self.engine.alive
         """Workers whose liveliness token is up: the engine keeps their records."""
-        self.waiting: list[_Waiting] = []
         self.started = 0.0
         self.finished_at: float | None = None
         self.announced = False
-        self.told_finished: set[str] = set()
-        self.last_progress: list[tuple[str, dict[str, Any]]] = []
-        self.batch_answers: dict[str, Any] = {}
-        """Table and progress bodies of this batch of events (see `Outbound._once`)."""
+        self.requests = RequestDesk(self.engine, store, self.keys, self.alive)
+        """Job requests (held until a job is queued) and results."""
+        self.outbound = Outbound(campaign, store, self.engine, self.keys)
+        """What it puts and answers: progress, the table, stops."""
         self.ready = threading.Event()
         self.desk: SelectorDesk | None = None
 
@@ -177,7 +165,7 @@ class CoordinatorNode(Outbound):
             # The grace counts from when workers' tokens can first be seen, not from a
             # start whose planning or connecting may itself take seconds.
             self.started = self.options.clock()
-            done = self.store.counts_by_state().get(JobState.DONE, 0)
+            done = self.store.jobs.counts_by_state().get(JobState.DONE, 0)
             log.info(
                 "coordinator: campaign %s (%s) on %s, store %s",
                 self.campaign.name,
@@ -194,12 +182,7 @@ class CoordinatorNode(Outbound):
                 # Held job requests: after the loop's last batch committed, their folds are
                 # in the store, so their acks go now, with no jobs (a worker would send
                 # those results again otherwise). After a failed batch, nothing is said.
-                for waiting in self.waiting if ended else []:
-                    try:
-                        self._batch_reply(waiting.query, [], waiting.acks)()
-                    except Exception:  # the rest of the shutdown goes on
-                        log.exception("coordinator: a held request could not be answered")
-                self.waiting = []
+                self.requests.answer_held(ended)
                 for entity in entities:
                     entity.undeclare()
                 if self.desk is not None:
@@ -219,7 +202,7 @@ class CoordinatorNode(Outbound):
         while not self.stop_event.is_set():
             batch = self._next_batch()
             now = self.options.clock()
-            self.batch_answers = {}
+            self.outbound.answers.clear()
             replies: list[Callable[[], None]] = []
             with self.store.transaction():
                 replies.extend(self._selector_refusals(now))
@@ -237,24 +220,24 @@ class CoordinatorNode(Outbound):
                     last_expiry = now
                     if self.engine.expire_leases(now):
                         self.engine.replan_all(now)
-                replies.extend(self._serve_waiting(now))
+                replies.extend(self.requests.serve_waiting(now))
             for answer in replies:  # the transaction is committed: now it is safe to answer
                 answer()
             if now - last_progress >= PROGRESS_EVERY_S:
                 last_progress = now
                 self.engine.odd.refresh(self.store)
-                self._publish_progress(session, now)
-                self._publish_stops(session)
+                self.outbound.publish_progress(session, now)
+                self.outbound.publish_stops(session)
             if not self.announced and self._finished_and_drained(now):
                 self.announced = True
-                self._publish_progress(session, now)
+                self.outbound.publish_progress(session, now)
                 if self.options.on_finished is not None:
                     self.options.on_finished(self.engine)
                 linger_until = now + FINISHED_LINGER_S
             if (
                 self.announced
                 and not self.options.serve
-                and (now >= linger_until or self.alive <= self.told_finished)
+                and (now >= linger_until or self.alive <= self.requests.told_finished)
             ):
                 return
 
@@ -288,7 +271,7 @@ class CoordinatorNode(Outbound):
         if self.finished_at is None:
             self.finished_at = now
             log.info("coordinator: every cluster is finished")
-        leased = self.store.counts_by_state().get(JobState.LEASED, 0)
+        leased = self.store.jobs.counts_by_state().get(JobState.LEASED, 0)
         return leased == 0 or now - self.finished_at > FINISH_GRACE_S
 
     # -- applying events ---------------------------------------------------------------
@@ -311,9 +294,9 @@ class CoordinatorNode(Outbound):
 
     def _apply(self, kind: Event, payload: Any, now: float) -> list[Callable[[], None]]:
         if kind == Event.JOBS:
-            return self._job_request(payload, now)
+            return self.requests.job_request(payload, now)
         if kind == Event.RESULTS:
-            return self._result(payload, now)
+            return self.requests.result(payload, now)
         if kind == Event.RENEW:
             key, body = payload
             if len(body) > MAX_RENEWAL_BYTES:  # refused before decoding: it costs nothing
@@ -352,144 +335,12 @@ class CoordinatorNode(Outbound):
             return []
         if kind == Event.WORKER_DOWN:
             self.alive.discard(payload)
-            self.waiting = [w for w in self.waiting if w.request.worker != payload]
+            self.requests.forget(payload)
             if self.engine.worker_lost(payload, now):
                 self.engine.replan_all(now)
             return []
         if kind == Event.TABLE:
-            return [self._table_reply(payload)]
+            return [self.outbound.table_reply(payload)]
         if kind == Event.PROGRESS:
-            return [self._progress_reply(payload, now)]
+            return [self.outbound.progress_reply(payload, now)]
         return []
-
-    def _job_request(self, query: zenoh.Query, now: float) -> list[Callable[[], None]]:
-        try:
-            request = messages.decode(payload_of(query), messages.JobRequest)
-        except DecodeError as exc:
-            return self._refuse(query, Event.JOBS, exc, now)
-        asked_on = str(query.key_expr)
-        if request.worker != worker_of_token(asked_on):  # a worker asks under its own key
-            return self._refuse(
-                query, Event.JOBS, DecodeError(f"{request.worker!r} asked on {asked_on}"), now
-            )
-        acks = []
-        for entry in request.results:
-            try:
-                result = messages.result_from_dict(entry)
-            except DecodeError as exc:
-                reason = f"result inside a job request: {exc}"
-                self.engine.reject(Event.JOBS, reason, now)
-                final = self._undecodable(entry, reason, now)
-                if final is not None:  # so that its spool forgets it
-                    acks.append(final)
-                continue
-            acks.append(self._accept(result, now))
-        # Jobs are leased in _serve_waiting, after this batch's folds are planned.
-        self.waiting.append(_Waiting(query, request, now + LONG_POLL_S, acks))
-        return []
-
-    def _serve_waiting(self, now: float) -> list[Callable[[], None]]:
-        replies = []
-        still = []
-        queued = self.store.queued_count() if self.waiting else 0
-        for waiting in self.waiting:
-            r = waiting.request
-            if self.engine.finished:
-                if r.worker in self.alive:  # bounded like `alive`
-                    self.told_finished.add(r.worker)
-                replies.append(self._batch_reply(waiting.query, [], waiting.acks, finished=True))
-                continue
-            refusal = self.engine.gate.refusal(r.worker)
-            if refusal:  # it is told, and stops; its acks still go
-                self.engine.reject(Event.JOBS, f"job request of {r.worker}: {refusal}", now)
-                replies.append(self._batch_reply(waiting.query, [], waiting.acks, refusal=refusal))
-                continue
-            # A request that found the queue empty is tried again only once it is not.
-            jobs = []
-            if not waiting.tried or queued > 0:
-                waiting.tried = True
-                try:  # like every event: what goes wrong undoes this request's leases alone
-                    with self.store.savepoint():
-                        jobs = self.engine.lease_jobs(r.worker, r.slots, r.backends, now)
-                except Exception as exc:  # no jobs then, but the acks of its folds still go
-                    log.exception("coordinator: could not lease jobs to %s", r.worker)
-                    reason = f"could not be handled: {type(exc).__name__}: {exc}"[:500]
-                    self.engine.reject(Event.JOBS, reason, now)
-                    replies.append(self._batch_reply(waiting.query, [], waiting.acks))
-                    continue
-                queued = max(0, queued - len(jobs))
-            if jobs or r.slots <= 0 or not r.hold or now >= waiting.deadline:
-                replies.append(self._batch_reply(waiting.query, jobs, waiting.acks))
-            else:
-                still.append(waiting)
-        self.waiting = still
-        return replies
-
-    def _batch_reply(
-        self,
-        query: zenoh.Query,
-        jobs: list[messages.Job],
-        acks: list[messages.Ack],
-        finished: bool = False,
-        refusal: str = "",
-    ) -> Callable[[], None]:
-        body = messages.encode(
-            messages.JobBatch(
-                jobs=[messages.job_to_dict(j) for j in jobs],
-                finished=finished,
-                acks=[messages.to_dict(a) for a in acks],
-                refusal=messages.cut(refusal),
-            )
-        )
-        key = str(query.key_expr)
-        return lambda: reply(query, key, body, MSGPACK)
-
-    def _result(self, query: zenoh.Query, now: float) -> list[Callable[[], None]]:
-        data, key = payload_of(query), str(query.key_expr)
-        try:
-            result = messages.decode(data, messages.Result)
-        except DecodeError as exc:
-            reason = f"rejected: {exc}"
-            self.engine.reject(Event.RESULTS, str(exc), now)
-            final = self._undecodable(messages.peek(data), reason, now)
-            if final is None:
-                return [lambda: reply_error(query, reason)]
-            body = messages.encode(final)
-            return [lambda: reply(query, key, body, MSGPACK)]
-        ack = self._accept(result, now)
-        body = messages.encode(ack)
-        return [lambda: reply(query, key, body, MSGPACK)]
-
-    def _accept(self, result: messages.Result, now: float) -> messages.Ack:
-        """Fold one result in its own savepoint; one that cannot be folded is refused with
-        a final REJECTED ack (the worker drops it from its spool), never retried forever."""
-        try:
-            with self.store.savepoint():
-                return self.engine.accept_result(result, now)
-        except Exception as exc:  # the store refused it: undo it alone, say why
-            log.exception("coordinator: could not fold %s", result.job_id)
-            reason = f"could not be folded: {type(exc).__name__}: {exc}"[:500]
-            self.engine.reject(Event.RESULTS, f"job {result.job_id}: {reason}", now)
-            return messages.ack_of(
-                result.job_id, result.attempt, messages.AckStatus.REJECTED, reason
-            )
-
-    def _undecodable(self, entry: object, reason: str, now: float) -> messages.Ack | None:
-        """A result that did not decode, its game failed in its own savepoint (as `_accept`
-        folds one); if the store refuses that, the attempt is left to its lease, and the
-        final ack still goes, so that the worker's spool forgets the result."""
-        try:
-            with self.store.savepoint():
-                return self.engine.undecodable_result(entry, reason, now)
-        except Exception as exc:
-            log.exception("coordinator: could not fail the game of an undecodable result")
-            self.engine.reject(Event.RESULTS, f"could not be handled: {exc}"[:500], now)
-            return final_refusal(entry, reason)
-
-    def _refuse(
-        self, query: zenoh.Query, key: Event, exc: DecodeError, now: float
-    ) -> list[Callable[[], None]]:
-        """Count an undecodable query as rejected; its error reply says why."""
-        self.engine.reject(key, str(exc), now)
-        reason = f"rejected: {exc}"
-        return [lambda: reply_error(query, reason)]

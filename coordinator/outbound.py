@@ -2,7 +2,7 @@
 and the games nobody needs any more (the Selector answers on its own thread:
 `selector_desk`).
 
-`CoordinatorNode` is an Outbound: these run on its state thread, and whatever Zenoh
+The node holds one Outbound; it runs on the node's state thread, and whatever Zenoh
 refuses (a querier gone, a session closing) is logged, never raised into the loop.
 """
 
@@ -30,15 +30,17 @@ log = logging.getLogger("cornerfarm.coordinator.node")
 
 
 class Outbound:
-    """The coordinator's puts and query answers (a mixin of `CoordinatorNode`)."""
+    """The coordinator's puts and query answers."""
 
-    campaign: Campaign
-    store: Store
-    engine: Engine
-    keys: Keys
-    options: Any
-    last_progress: list[tuple[str, dict[str, Any]]]
-    batch_answers: dict[str, Any]
+    def __init__(self, campaign: Campaign, store: Store, engine: Engine, keys: Keys) -> None:
+        self.campaign = campaign
+        self.store = store
+        self.engine = engine
+        self.keys = keys
+        self.last_progress: list[tuple[str, dict[str, Any]]] = []
+        """The progress last published (an in-process dashboard reads it: the demo)."""
+        self.answers = BatchAnswers()
+        """Table and progress bodies of this batch of events (`BatchAnswers.once`)."""
 
     def table_payload(self) -> dict[str, Any]:
         from cornerfarm.coordinator.table import association_table
@@ -48,7 +50,7 @@ class Outbound:
     def progress_items(self, now: float) -> list[tuple[str, dict[str, Any]]]:
         return progress.items(self.engine, self.keys, now)
 
-    def _publish_progress(self, session: zenoh.Session, now: float) -> None:
+    def publish_progress(self, session: zenoh.Session, now: float) -> None:
         items = self.progress_items(now)
         self.last_progress = items  # read by an in-process dashboard (the demo)
         try:
@@ -57,7 +59,7 @@ class Outbound:
         except zenoh.ZError as exc:  # the session is closing
             log.info("coordinator: progress not published: %s", exc)
 
-    def _publish_stops(self, session: zenoh.Session) -> None:
+    def publish_stops(self, session: zenoh.Session) -> None:
         """Tell the workers which leased games nobody needs any more, so that they stop
         them; again every second while any is leased (a put may be lost)."""
         stop = self.engine.games_to_stop()
@@ -72,15 +74,15 @@ class Outbound:
         except zenoh.ZError as exc:  # the session is closing: the leases cover it
             log.info("coordinator: stop-games not published: %s", exc)
 
-    def _progress_reply(self, query: zenoh.Query, now: float) -> Callable[[], None]:
+    def progress_reply(self, query: zenoh.Query, now: float) -> Callable[[], None]:
         asked = str(query.key_expr)
 
         def matching() -> list[tuple[str, str]]:
             wanted = zenoh.KeyExpr(asked)
-            bodies = self._once("progress", lambda: self._progress_bodies(now))
+            bodies = self.answers.once("progress", lambda: self._progress_bodies(now))
             return [(k, b) for k, b in bodies if zenoh.KeyExpr(k).intersects(wanted)]
 
-        items = self._once(f"progress {asked}", matching)
+        items = self.answers.once(f"progress {asked}", matching)
 
         def send() -> None:
             try:
@@ -93,30 +95,12 @@ class Outbound:
 
         return send
 
-    def _table_reply(self, query: zenoh.Query) -> Callable[[], None]:
-        body = self._once("table", lambda: json.dumps(self.table_payload()))
+    def table_reply(self, query: zenoh.Query) -> Callable[[], None]:
+        body = self.answers.once("table", lambda: json.dumps(self.table_payload()))
         return lambda: reply(query, self.keys.table, body, JSON)
 
     def _progress_bodies(self, now: float) -> list[tuple[str, str]]:
         return [(key, json.dumps(body)) for key, body in self.progress_items(now)]
-
-    def _once(self, name: str, compute: Callable[[], Any]) -> Any:
-        """`compute()` at most once per batch of events: a batch's table or progress
-        queries, however many, cost one computation (`batch_answers` is emptied at each
-        batch). One that raised fails each later query of the batch too, each then
-        refused and counted by the event's containment, without computing again: the
-        first query's error carries the traceback, the later ones a fresh short error
-        (raising one exception object again would grow its traceback query by query)."""
-        if name not in self.batch_answers:
-            try:
-                self.batch_answers[name] = compute()
-            except Exception as exc:
-                self.batch_answers[name] = _Failed(f"{type(exc).__name__}: {exc}")
-                raise
-        value = self.batch_answers[name]
-        if isinstance(value, _Failed):
-            raise AnswerFailedError(f"the {name} answer failed in this batch: {value.reason}")
-        return value
 
 
 class AnswerFailedError(CornerfarmError):
@@ -128,3 +112,31 @@ class _Failed:
     """A computation of this batch that raised (see `Outbound._once`)."""
 
     reason: str
+
+
+class BatchAnswers:
+    """What one batch of events computed for its queries: each answer at most once."""
+
+    def __init__(self) -> None:
+        self.computed: dict[str, Any] = {}
+
+    def clear(self) -> None:
+        self.computed = {}
+
+    def once(self, name: str, compute: Callable[[], Any]) -> Any:
+        """`compute()` at most once per batch of events: a batch's table or progress
+        queries, however many, cost one computation (`clear` starts each batch). One
+        that raised fails each later query of the batch too, each then refused and
+        counted by the event's containment, without computing again: the first query's
+        error carries the traceback, the later ones a fresh short error (raising one
+        exception object again would grow its traceback query by query)."""
+        if name not in self.computed:
+            try:
+                self.computed[name] = compute()
+            except Exception as exc:
+                self.computed[name] = _Failed(f"{type(exc).__name__}: {exc}")
+                raise
+        value = self.computed[name]
+        if isinstance(value, _Failed):
+            raise AnswerFailedError(f"the {name} answer failed in this batch: {value.reason}")
+        return value

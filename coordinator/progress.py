@@ -14,7 +14,7 @@ from cornerfarm.coordinator.schema import JobState
 
 def summary(engine: Engine, now: float, workers: int) -> dict[str, object]:
     """The campaign as a whole: games, workers, throughput and time left."""
-    states = engine.store.counts_by_state()
+    states = engine.store.jobs.counts_by_state()
     rate = engine.games_per_hour(now)
     budget_left = sum(
         max(0, engine.campaign.decision.max_games - engine.plans[c].spent)
@@ -89,7 +89,7 @@ def cluster_progress(engine: Engine, cluster: str) -> dict[str, object]:
 
 def worker_progress(engine: Engine, worker: str, alive: bool, now: float) -> dict[str, object]:
     """One worker: what it says of itself and what the coordinator leased to it."""
-    running = [j.job_id for j in engine.store.leased_to(worker)]
+    running = [j.job_id for j in engine.store.jobs.leased_to(worker)]
     record = engine.workers.get(worker)
     return {
         "worker": worker,

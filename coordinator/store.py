@@ -23,7 +23,7 @@ from cornerfarm.common.campaign.fingerprint import changes, fingerprint_body, le
 from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.common.errors import StoreError
 from cornerfarm.common.stats.association import Association, AssociationReason
-from cornerfarm.coordinator.jobtable import NOT_NEEDED, JobTable
+from cornerfarm.coordinator.jobtable import JobTable
 from cornerfarm.coordinator.pintable import PinTable
 from cornerfarm.coordinator.schema import (  # noqa: F401 (the store's API)
     INDEXES,
@@ -49,7 +49,7 @@ ASSOCIATION_STATUS = "best"
 """The association table's status column (read by the Selector): always the chosen one."""
 
 
-class Store(JobTable):
+class Store:
     """The campaign database. Open with `Store.create_or_resume` or `Store.read_only`."""
 
     resumed = False
@@ -58,10 +58,10 @@ class Store(JobTable):
     def __init__(self, conn: sqlite3.Connection, path: Path) -> None:
         self.conn = conn
         self.path = path
+        self.jobs = JobTable(conn)
+        """The jobs and their counts (`coordinator/jobtable.py`)."""
         self.pins = PinTable(conn)
         """What results must have been played with (`coordinator/pintable.py`)."""
-        self.counts = JobCounts()
-        self.recount()
 
     # -- opening ---------------------------------------------------------------------
     @classmethod
@@ -164,7 +164,7 @@ class Store(JobTable):
                 log.warning(
                     "store: %s: upgraded, the campaign's full fingerprint stored", self.path
                 )
-        self.recount()
+        self.jobs.recount()
 
     def close(self) -> None:
         self.conn.close()
@@ -180,7 +180,7 @@ class Store(JobTable):
             with sqlite.savepoint(self.conn):
                 yield
         except BaseException:
-            self.recount()  # the counts followed writes that were rolled back
+            self.jobs.recount()  # the counts followed writes that were rolled back
             raise
 
     @contextmanager
@@ -190,7 +190,7 @@ class Store(JobTable):
             with sqlite.transaction(self.conn, immediate=True):
                 yield
         except BaseException:
-            self.recount()  # the counts followed writes that were rolled back
+            self.jobs.recount()  # the counts followed writes that were rolled back
             raise
 
     # -- meta ------------------------------------------------------------------------
@@ -238,12 +238,7 @@ class Store(JobTable):
             " WHERE cluster = ? AND formation = ?",
             (n, k, job.cluster, job.formation),
         )
-        self.conn.execute(
-            "UPDATE jobs SET state = 'done', lease_expires = NULL, token = NULL, updated = ?"
-            " WHERE job_id = ?",
-            (now, job.job_id),
-        )
-        self.counts.move(job, JobState.DONE)
+        self.jobs.mark_done(job, now)
 
     # -- posteriors and decisions ----------------------------------------------------
     def posteriors(self, cluster: str | None = None) -> dict[tuple[str, str], tuple[int, int, int]]:
@@ -437,19 +432,6 @@ class Store(JobTable):
         self.conn.executemany(
             "INSERT INTO rejections (at, key, reason, count) VALUES (?, ?, ?, ?)", rows
         )
-
-    def reissue_count(self) -> int:
-        """Games handed out again so far (a lease lost or a failed game), from the jobs
-        table: a queued job, or one cancelled while queued, was re-queued once per attempt
-        it had; any other (one cancelled while leased among them: its last attempt was
-        played or stopped, never re-queued) once per attempt after its first."""
-        row = self.conn.execute(
-            "SELECT COALESCE(SUM(CASE WHEN state = 'queued' OR (state = 'cancelled'"
-            " AND COALESCE(last_error, '') NOT LIKE ?) THEN attempt"
-            " ELSE MAX(attempt - 1, 0) END), 0) FROM jobs",
-            (f"{NOT_NEEDED}%",),
-        ).fetchone()
-        return int(row[0])
 
     def rejection_count(self) -> int:
         """Messages refused, summaries included."""

@@ -79,7 +79,7 @@ def test_failed_games_are_retried_then_flagged(tmp_path: Path) -> None:
         ack = engine.accept_result(play(again, ok=False, reason="a player left"), 2.0)
     assert ack.status == "failed"
     assert engine.store.flagged() == [(job.cluster, job.formation, job.opponent, "a player left")]
-    assert engine.store.job(job.job_id).state == "failed"
+    assert engine.store.jobs.job(job.job_id).state == "failed"
 
 
 def test_expired_lease_is_reissued_and_the_late_result_refused(tmp_path: Path) -> None:
@@ -106,7 +106,7 @@ def test_the_startup_grace_takes_back_only_leases_held_over_a_restart(tmp_path: 
         assert engine.resume_leases(100.0) == 1  # the coordinator restarted
         (new,) = engine.lease_jobs("early", 1, ["synthetic"], 101.0)
         assert engine.expire_leases(103.0, alive=set()) == [old.job_id]
-        assert engine.store.job(new.job_id).state == "leased"
+        assert engine.store.jobs.job(new.job_id).state == "leased"
         assert engine.accept_result(play(new, worker="early"), 104.0).status == "folded"
 
 
@@ -126,7 +126,7 @@ def test_worker_lost_requeues_only_its_jobs(tmp_path: Path) -> None:
         gone = engine.lease_jobs("gone", 2, ["synthetic"], 0.0)
         kept = engine.lease_jobs("kept", 1, ["synthetic"], 0.0)
         assert sorted(engine.worker_lost("gone", 1.0)) == sorted(j.job_id for j in gone)
-    assert engine.store.job(kept[0].job_id).state == "leased"
+    assert engine.store.jobs.job(kept[0].job_id).state == "leased"
 
 
 @pytest.mark.parametrize("min_games", [3])
@@ -198,12 +198,12 @@ def _run_with_failures(engine: Engine, failing: set[tuple[str, str]], limit: int
 def test_a_pairing_that_always_fails_is_settled_and_the_campaign_ends(tmp_path: Path) -> None:
     engine = engine_for(tmp_path, decision={"block_games": 2, "max_games": 200})
     handed = _run_with_failures(engine, {("F2", "a1")})
-    flagged = engine.store.flagged_pairings("A")
+    flagged = engine.store.jobs.flagged_pairings("A")
     assert flagged == {("F2", "a1"): "player crashed"}
     # Issued until its first job failed retry_limit (3) times, then never again.
     a1_f2 = [j for j in handed if (j.formation, j.opponent) == ("F2", "a1")]
     assert len({j.job_id for j in a1_f2}) <= 3 and len(a1_f2) <= 9
-    assert engine.store.failed_attempts("A")["F2"] == len(a1_f2)
+    assert engine.store.jobs.failed_attempts("A")["F2"] == len(a1_f2)
     # F2 still plays a2 in cluster A, and wins there (the campaign's clear winner).
     assert {r.cluster: r.formation for r in engine.store.association()} == {"A": "F2", "B": "F1"}
 
@@ -236,7 +236,7 @@ def test_failed_games_count_against_the_budget(tmp_path: Path) -> None:
         decision={"block_games": 1, "max_games": 12, "mass": 0.999},
     )
     _run_with_failures(engine, {("F1", "a1")})
-    failed = engine.store.failed_attempts("A").get("F1", 0)
+    failed = engine.store.jobs.failed_attempts("A").get("F1", 0)
     association = {r.cluster: r for r in engine.store.association()}["A"]
     assert association.reason == "budget reached"
     assert failed >= 3 and association.games + failed <= 12 + 2  # a round may finish
@@ -383,12 +383,12 @@ def test_a_retired_formations_games_are_cancelled_queued_and_stopped_leased(
             engine.accept_result(play(first), 5.0)
             engine.accept_result(play(third), 5.0)
             engine.replan_all(5.0)
-            if engine.unwanted(engine.store.job(by["F3"][-1].job_id)):
+            if engine.unwanted(engine.store.jobs.job(by["F3"][-1].job_id)):
                 break
     statuses = {s.formation: s.status for s in engine.plans["A"].formations}
     assert statuses["F3"] == "retired" and statuses["F1"] == "active"
-    assert [j for j in engine.store.jobs("queued") if j.formation == "F3"] == []
-    leased_f3 = [j for j in engine.store.jobs("leased") if j.formation == "F3"]
+    assert [j for j in engine.store.jobs.rows("queued") if j.formation == "F3"] == []
+    leased_f3 = [j for j in engine.store.jobs.rows("leased") if j.formation == "F3"]
     assert leased_f3 and set(engine.games_to_stop()) == {(j.job_id, j.attempt) for j in leased_f3}
     with engine.store.transaction():
         job = next(j for j in held if j.job_id == leased_f3[0].job_id)
@@ -397,18 +397,18 @@ def test_a_retired_formations_games_are_cancelled_queued_and_stopped_leased(
         )
         assert engine.accept_result(stopped, 6.0).status == "cancelled"
         assert engine.expire_leases(100.0)  # every lease ran out: F3's cancelled, others queued
-    states = {j.job_id: j.state for j in engine.store.jobs()}
+    states = {j.job_id: j.state for j in engine.store.jobs.rows()}
     assert all(states[j.job_id] == "cancelled" for j in leased_f3)
-    assert engine.store.failed_attempts("A").get("F3", 0) == 0
+    assert engine.store.jobs.failed_attempts("A").get("F3", 0) == 0
     assert any(states[j.job_id] == "queued" for j in by["F2"])  # still needed: re-issued
     # what a restart reads back: a job cancelled while leased was not re-issued
-    assert engine.store.reissue_count() == engine.reissued
+    assert engine.store.jobs.reissue_count() == engine.reissued
     with engine.store.transaction():  # a stop nobody sent: a failure like any other
         (again,) = [j for j in engine.lease_jobs("w", 12, ["synthetic"], 101.0) if
                     j.formation == "F2"][:1]  # fmt: skip
         lied = m.result_of(again, ok=False, n=0, k=0, outcomes={}, worker="w", stopped=True)
         assert engine.accept_result(lied, 101.0).status == "retry-scheduled"
-    assert engine.store.failed_attempts("A").get("F2", 0) == 1
+    assert engine.store.jobs.failed_attempts("A").get("F2", 0) == 1
 
 
 @pytest.mark.parametrize(
@@ -425,5 +425,5 @@ def test_the_games_rate_counts_the_folds_after_the_first_batch(
     tmp_path: Path, folds: list[float], now: float, expected: float
 ) -> None:
     engine = engine_for(tmp_path)
-    engine.fold_times.extend(folds)
+    engine.results.fold_times.extend(folds)
     assert engine.games_per_hour(now) == pytest.approx(expected)

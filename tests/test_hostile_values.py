@@ -164,7 +164,7 @@ def test_an_event_that_fails_is_undone_alone_and_refused(tmp_path: Path, monkeyp
             assert _ack(session, keys, result_for(second, "tester")).status == m.AckStatus.FOLDED
             # The poisoned fold left nothing behind: only the second game is in the books.
             assert db_value(tmp_path / "farm.db", "SELECT job_id FROM ledger") == second.job_id
-            assert store.counts.by_state["done"] == 1
+            assert store.jobs.counts.by_state["done"] == 1
             summary = progress.summary(node.engine, 0.0, 0)
             assert summary["games_done"] == 1 and summary["rejected"] == 1
     finally:

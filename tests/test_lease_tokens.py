@@ -89,7 +89,7 @@ def test_a_wrong_or_missing_token_is_refused_counted_and_the_lease_undisturbed(
         final = engine.undecodable_result(entry, "bad counts", 2.0)
     assert final is not None and final.status == m.AckStatus.REJECTED
     assert engine.rejected == rejected + 2
-    row = engine.store.job(job.job_id)
+    row = engine.store.jobs.job(job.job_id)
     assert row is not None and row.state == JobState.LEASED and row.attempt == job.attempt
     assert row.worker == "w" and row.failures == 0
     assert engine.store.ledger() == []
@@ -120,7 +120,7 @@ def test_a_token_survives_a_restart_of_the_store(tmp_path: Path) -> None:
         again.resume_leases(5.0)
         again.replan_all(5.0)
     assert _accept(again, play(job), now=6.0).status == m.AckStatus.FOLDED
-    assert store.job(job.job_id).token is None  # type: ignore[union-attr]  # done: forgotten
+    assert store.jobs.job(job.job_id).token is None  # type: ignore[union-attr]  # done: forgotten
 
 
 @pytest.mark.parametrize(
@@ -247,7 +247,7 @@ def test_a_client_that_reads_everything_cannot_fold_a_result_and_never_sees_a_to
 def _row(db: Path, job_id: str) -> tuple[int, str, str, str] | None:
     store = Store.read_only(db)
     try:
-        row = store.job(job_id)
+        row = store.jobs.job(job_id)
         return None if row is None else (row.attempt, row.cluster, row.formation, row.opponent)
     finally:
         store.close()
@@ -306,7 +306,7 @@ def test_a_spooled_result_folds_after_both_the_coordinator_and_its_worker_were_k
 def _leased(db: Path) -> tuple[str, int]:
     store = Store.read_only(db)
     try:
-        (job,) = store.jobs(JobState.LEASED)
+        (job,) = store.jobs.rows(JobState.LEASED)
         return job.job_id, job.attempt
     finally:
         store.close()

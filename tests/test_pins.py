@@ -127,7 +127,7 @@ def test_a_game_played_with_other_programs_is_refused_and_handed_out_again(
         "synthetic: the campaign pins 'cornerfarm-synthetic 9.9', this game was played with "
         f"'{REAL}'"
     )
-    row = engine.store.job(job.job_id)
+    row = engine.store.jobs.job(job.job_id)
     assert row is not None and row.state == JobState.QUEUED and row.failures == 0
     assert engine.store.ledger() == []
     assert "other programs than the campaign pins" in engine.gate.refusal("w")

@@ -24,7 +24,7 @@ from cornerfarm.common import messages as m
 from cornerfarm.common.bus import BusConfig, open_session, reply_payload
 from cornerfarm.common.errors import StoreError
 from cornerfarm.common.keys import Keys
-from cornerfarm.coordinator.outbound import AnswerFailedError, Outbound
+from cornerfarm.coordinator.outbound import AnswerFailedError, BatchAnswers
 from cornerfarm.coordinator.selector_desk import MAX_WAITING
 
 from .farmkit import ask, free_port, start_coordinator, stop, write_campaign
@@ -121,8 +121,7 @@ def test_a_flood_of_selector_queries_does_not_hold_up_the_farm(tmp_path: Path) -
 def test_a_failed_answer_fails_its_batchs_later_queries_with_a_short_error() -> None:
     """Computed once per batch, even when it fails; and raising one exception object
     again would grow its traceback with every query (512 queries: seconds of logging)."""
-    outbound = Outbound()
-    outbound.batch_answers = {}
+    answers = BatchAnswers()
     calls = []
 
     def table() -> str:
@@ -130,15 +129,15 @@ def test_a_failed_answer_fails_its_batchs_later_queries_with_a_short_error() -> 
         raise StoreError("database disk image is malformed")
 
     with pytest.raises(StoreError):
-        outbound._once("table", table)
+        answers.once("table", table)
     depths = []
     for _ in range(50):
         with pytest.raises(AnswerFailedError, match=r"table answer failed.*malformed") as info:
-            outbound._once("table", table)
+            answers.once("table", table)
         depths.append(len(traceback.extract_tb(info.value.__traceback__)))
     assert calls == [1]
     assert max(depths) == min(depths) <= 3, depths
-    outbound.batch_answers = {}  # the next batch computes again
+    answers.clear()  # the next batch computes again
     with pytest.raises(StoreError):
-        outbound._once("table", table)
+        answers.once("table", table)
     assert calls == [1, 1]

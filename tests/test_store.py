@@ -30,8 +30,8 @@ def campaign(tmp_path: Path):
 def test_fold_is_exactly_once(tmp_path: Path, campaign) -> None:
     store = Store.create_or_resume(tmp_path / "s.db", campaign)
     with store.transaction():
-        job = store.add_job("A", "F1", "a1", 7, False, 0.0)
-        job = store.lease(job.job_id, "w1", 60.0, 0.0, TOKEN)
+        job = store.jobs.add_job("A", "F1", "a1", 7, False, 0.0)
+        job = store.jobs.lease(job.job_id, "w1", 60.0, 0.0, TOKEN)
         store.fold(job, 37, 5, {"goal": 5}, "w1", {}, 1.0)
     with pytest.raises(sqlite3.IntegrityError), store.transaction():
         store.fold(job, 37, 5, {"goal": 5}, "w1", {}, 2.0)
@@ -42,26 +42,26 @@ def test_fold_is_exactly_once(tmp_path: Path, campaign) -> None:
 def test_rolled_back_fold_leaves_nothing(tmp_path: Path, campaign) -> None:
     store = Store.create_or_resume(tmp_path / "s.db", campaign)
     with store.transaction():
-        job = store.lease(
-            store.add_job("A", "F1", "a1", 7, False, 0.0).job_id, "w1", 60.0, 0.0, TOKEN
+        job = store.jobs.lease(
+            store.jobs.add_job("A", "F1", "a1", 7, False, 0.0).job_id, "w1", 60.0, 0.0, TOKEN
         )
     with pytest.raises(RuntimeError), store.transaction():
         store.fold(job, 37, 5, {}, "w1", {}, 1.0)
         raise RuntimeError("crash before commit")
     assert store.ledger_sums() == {}
     assert store.posteriors("A")[("A", "F1")] == (0, 0, 0)
-    assert store.job(job.job_id).state == "leased"
+    assert store.jobs.job(job.job_id).state == "leased"
 
 
 def test_resume_keeps_state(tmp_path: Path, campaign) -> None:
     store = Store.create_or_resume(tmp_path / "s.db", campaign)
     with store.transaction():
-        store.add_job("A", "F1", "a1", 7, False, 0.0)
+        store.jobs.add_job("A", "F1", "a1", 7, False, 0.0)
     store.close()
     again = Store.create_or_resume(tmp_path / "s.db", campaign)
-    assert [j.job_id for j in again.jobs()] == ["j0000000"]
+    assert [j.job_id for j in again.jobs.rows()] == ["j0000000"]
     with again.transaction():
-        assert again.add_job("A", "F2", "a1", 7, False, 0.0).job_id == "j0000001"
+        assert again.jobs.add_job("A", "F2", "a1", 7, False, 0.0).job_id == "j0000001"
 
 
 def test_another_campaigns_database_is_refused(tmp_path: Path, campaign) -> None:
@@ -124,37 +124,37 @@ def test_in_memory_job_counts_follow_every_write(tmp_path: Path, campaign) -> No
         with store.transaction():
             for _ in range(rng.randint(1, 4)):
                 op = rng.random()
-                queued = store.jobs("queued")
-                leased = store.jobs("leased")
+                queued = store.jobs.rows("queued")
+                leased = store.jobs.rows("leased")
                 if op < 0.35 or not (queued or leased):
-                    store.add_job(*rng.choice(pairings), 7, False, float(step))
+                    store.jobs.add_job(*rng.choice(pairings), 7, False, float(step))
                 elif op < 0.6 and queued:
-                    store.lease(rng.choice(queued), "w1", step + 60.0, float(step), TOKEN)
+                    store.jobs.lease(rng.choice(queued), "w1", step + 60.0, float(step), TOKEN)
                 elif op < 0.8 and leased:
                     store.fold(rng.choice(leased), 37, 4, {}, "w1", {}, float(step))
                 elif op < 0.85 and leased:
-                    store.requeue(rng.choice(leased).job_id, float(step), "lost")
+                    store.jobs.requeue(rng.choice(leased).job_id, float(step), "lost")
                 elif op < 0.9 and leased:
-                    store.retry(rng.choice(leased), "game failed", float(step))
+                    store.jobs.retry(rng.choice(leased), "game failed", float(step))
                 elif op < 0.95 and leased:
-                    store.give_up(rng.choice(leased), "broken", float(step))
+                    store.jobs.give_up(rng.choice(leased), "broken", float(step))
                 else:
-                    store.cancel_queued("B", float(step))
-        assert _nonzero(store.counts) == _nonzero(_sql_counts(store)), step
+                    store.jobs.cancel_queued("B", float(step))
+        assert _nonzero(store.jobs.counts) == _nonzero(_sql_counts(store)), step
     with pytest.raises(RuntimeError), store.transaction():
-        store.add_job("A", "F1", "a1", 7, False, 999.0)
+        store.jobs.add_job("A", "F1", "a1", 7, False, 999.0)
         raise RuntimeError("crash before commit")
-    assert _nonzero(store.counts) == _nonzero(_sql_counts(store))
+    assert _nonzero(store.jobs.counts) == _nonzero(_sql_counts(store))
     store.close()
     again = Store.create_or_resume(tmp_path / "s.db", campaign)
-    assert _nonzero(again.counts) == _nonzero(_sql_counts(again))
+    assert _nonzero(again.jobs.counts) == _nonzero(_sql_counts(again))
     in_flight = dict(
         again.conn.execute(
             "SELECT formation, COUNT(*) FROM jobs WHERE cluster = 'A'"
             " AND state IN ('queued', 'leased') GROUP BY formation"
         ).fetchall()
     )
-    assert again.in_flight("A") == in_flight
+    assert again.jobs.in_flight("A") == in_flight
 
 
 def _as_schema_1(path: Path, campaign) -> None:
@@ -178,11 +178,13 @@ def test_a_schema_1_database_is_upgraded_on_resume(tmp_path: Path, campaign, cap
     path = tmp_path / "s.db"
     store = Store.create_or_resume(path, campaign)
     with store.transaction():
-        broken = store.lease(store.add_job("A", "F1", "a1", 7, False, 0.0), "w1", 60.0, 0.0, TOKEN)
-        store.give_up(broken, "player crashed", 1.0)
-        store.add_job("A", "F2", "a1", 7, False, 1.0)
-        store.add_job("A", "F2", "a2", 7, False, 1.0)
-        assert store.cancel_queued("A", 2.0) == 2
+        broken = store.jobs.lease(
+            store.jobs.add_job("A", "F1", "a1", 7, False, 0.0), "w1", 60.0, 0.0, TOKEN
+        )
+        store.jobs.give_up(broken, "player crashed", 1.0)
+        store.jobs.add_job("A", "F2", "a1", 7, False, 1.0)
+        store.jobs.add_job("A", "F2", "a2", 7, False, 1.0)
+        assert store.jobs.cancel_queued("A", 2.0) == 2
     store.close()
     _as_schema_1(path, campaign)
     with caplog.at_level("WARNING"):
@@ -190,7 +192,7 @@ def test_a_schema_1_database_is_upgraded_on_resume(tmp_path: Path, campaign, cap
     assert "schema 1 -> 2: 2 jobs" in caplog.text
     assert store.meta("schema") == str(SCHEMA_VERSION)
     assert store.meta("fingerprint") == campaign.fingerprint
-    assert store.counts_by_state() == {"cancelled": 2, "failed": 1}
+    assert store.jobs.counts_by_state() == {"cancelled": 2, "failed": 1}
     given_up = store.conn.execute(
         "SELECT formation, opponent, COUNT(*) FROM jobs WHERE cluster = 'A' AND state = 'failed'"
         " GROUP BY formation, opponent"
@@ -206,7 +208,7 @@ def test_a_schema_2_database_is_upgraded_to_turns_and_counted_rejections(
     store = Store.create_or_resume(path, campaign)
     with store.transaction():
         for cluster in ("A", "A", "B", "A"):
-            store.add_job(cluster, "F1", "a1", 7, False, 0.0)
+            store.jobs.add_job(cluster, "F1", "a1", 7, False, 0.0)
     store.close()
     conn = sqlite3.connect(path)
     with conn:
@@ -221,7 +223,7 @@ def test_a_schema_2_database_is_upgraded_to_turns_and_counted_rejections(
     assert "schema 2 -> 3" in caplog.text and store.meta("schema") == str(SCHEMA_VERSION)
     turns = store.conn.execute("SELECT cluster, turn FROM jobs ORDER BY seq").fetchall()
     assert turns == [("A", 0), ("A", 1), ("B", 0), ("A", 2)]
-    assert [row.cluster for row in store.queued(4)] == ["A", "B", "A", "A"]
+    assert [row.cluster for row in store.jobs.queued(4)] == ["A", "B", "A", "A"]
     with store.transaction():
         store.add_rejections([(2.0, "jobs", "41 more refused within the minute", 41)])
     assert store.rejection_count() == 42
@@ -319,14 +321,16 @@ def test_reissued_games_are_counted_again_after_a_restart(tmp_path: Path, campai
     path = tmp_path / "s.db"
     store = Store.create_or_resume(path, campaign)
     with store.transaction():
-        first = store.lease(store.add_job("A", "F1", "a1", 7, False, 0.0), "w1", 60.0, 0.0, TOKEN)
-        store.retry(first, "player crashed", 1.0)  # re-queued: one re-issue
-        again = store.lease(store.job(first.job_id), "w2", 60.0, 2.0, TOKEN)  # type: ignore[arg-type]
-        store.retry(again, "player crashed", 3.0)  # and a second one
-        store.add_job("A", "F2", "a1", 7, False, 0.0)  # never issued
-    assert store.reissue_count() == 2
+        first = store.jobs.lease(
+            store.jobs.add_job("A", "F1", "a1", 7, False, 0.0), "w1", 60.0, 0.0, TOKEN
+        )
+        store.jobs.retry(first, "player crashed", 1.0)  # re-queued: one re-issue
+        again = store.jobs.lease(store.jobs.job(first.job_id), "w2", 60.0, 2.0, TOKEN)  # type: ignore[arg-type]
+        store.jobs.retry(again, "player crashed", 3.0)  # and a second one
+        store.jobs.add_job("A", "F2", "a1", 7, False, 0.0)  # never issued
+    assert store.jobs.reissue_count() == 2
     store.close()
-    assert Store.create_or_resume(path, campaign).reissue_count() == 2
+    assert Store.create_or_resume(path, campaign).jobs.reissue_count() == 2
 
 
 def test_a_database_no_coordinator_upgraded_reads_as_the_current_schema(
@@ -339,7 +343,9 @@ def test_a_database_no_coordinator_upgraded_reads_as_the_current_schema(
     path = tmp_path / "s.db"
     store = Store.create_or_resume(path, campaign)
     with store.transaction():
-        job = store.lease(store.add_job("A", "F1", "a1", 7, False, 0.0), "w1", 60.0, 0.0, TOKEN)
+        job = store.jobs.lease(
+            store.jobs.add_job("A", "F1", "a1", 7, False, 0.0), "w1", 60.0, 0.0, TOKEN
+        )
         store.fold(job, 37, 5, {"goal": 5, "captured": 32}, "w1", {}, 1.0)
     store.close()
     conn = sqlite3.connect(path)
@@ -353,7 +359,7 @@ def test_a_database_no_coordinator_upgraded_reads_as_the_current_schema(
     old = Store.read_only(path)
     try:
         assert [e.worker for e in old.ledger()] == ["w1"] and not old.ledger()[0].excluded
-        assert old.job(job.job_id).token is None  # type: ignore[union-attr]
+        assert old.jobs.job(job.job_id).token is None  # type: ignore[union-attr]
         table = association_table(old)
         assert table["pins"] == {} and table["excluded_workers"] == {}
         assert old.meta("schema") == "4"  # read, not upgraded

@@ -1,4 +1,5 @@
-"""A game slot's answer as the Result the worker delivers: counts, reason, provenance.
+"""A game slot's answer as the Result the worker delivers, and the coordinator's answer
+to it (its Ack), as the worker's log tells them.
 
 A slot answers with plain JSON (its game's outcome, or its death); the worker adds who
 played it and where, says in its log how the game went, and spools the Result.
@@ -58,3 +59,22 @@ def result_of_answer(
         log.warning("worker %s: game %s failed after %.1f s: %s", worker, game, seconds,
                     result.reason)  # fmt: skip
     return result
+
+
+def note_ack(worker: str, ack: messages.Ack, campaign: str) -> str | None:
+    """Say in the log what became of a result; why the worker must stop, if it must (its
+    game was played with other programs than the campaign pins)."""
+    if ack.status == messages.AckStatus.WRONG_PROGRAMS:
+        log.warning("worker %s: %s attempt %d refused: %s", worker, ack.job_id, ack.attempt,
+                    ack.reason)  # fmt: skip
+        return (
+            f"its games are played with other programs than campaign {campaign!r} pins "
+            f"({ack.reason})"
+        )
+    if ack.status == messages.AckStatus.REJECTED:
+        log.error("worker %s: %s attempt %d refused for good, dropped from the spool: %s",
+                  worker, ack.job_id, ack.attempt, ack.reason)  # fmt: skip
+    elif ack.status not in (messages.AckStatus.FOLDED, messages.AckStatus.DUPLICATE):
+        log.warning("worker %s: %s attempt %d %s: %s", worker, ack.job_id, ack.attempt,
+                    ack.status, ack.reason)  # fmt: skip
+    return None

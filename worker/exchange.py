@@ -4,12 +4,16 @@ takes from its answer. Pure: the node sends, receives and logs."""
 from __future__ import annotations
 
 import json
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any, TypeVar
 
 from cornerfarm.common import messages
 from cornerfarm.common.campaign.jobs import mismatch
 from cornerfarm.common.campaign.model import Backend, Campaign
+from cornerfarm.common.errors import DecodeError
+
+T = TypeVar("T")
 
 MAX_RESULTS_PER_REQUEST = 64
 
@@ -84,3 +88,18 @@ def refusal_of(
         if why is not None:
             return f"not a game of campaign {campaign.name!r}: {why}", True
     return None
+
+
+def decoded_entries(
+    entries: Sequence[Any], decode: Callable[[Any], T]
+) -> tuple[list[T], list[DecodeError]]:
+    """The entries of a batch that decode, and the errors of those that do not: a bad one
+    is skipped alone (its job's lease runs out, its result is sent again), never the
+    whole batch."""
+    good, bad = [], []
+    for entry in entries:
+        try:
+            good.append(decode(entry))
+        except DecodeError as exc:
+            bad.append(exc)
+    return good, bad

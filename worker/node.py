@@ -15,7 +15,6 @@ import logging
 import os
 import queue
 import shutil
-import signal
 import socket
 import tempfile
 import threading
@@ -29,15 +28,16 @@ from typing import Any, TypeVar
 import zenoh
 
 from cornerfarm.common import messages
-from cornerfarm.common.bus import BusConfig, open_session, reply_payload
+from cornerfarm.common.bus import BusConfig, reply_payload
 from cornerfarm.common.campaign.model import Backend, Campaign
-from cornerfarm.common.errors import BusError, DecodeError, InvalidInputError
+from cornerfarm.common.errors import DecodeError, InvalidInputError
 from cornerfarm.common.keys import Keys
 from cornerfarm.common.messages import WorkerState
-from cornerfarm.worker.answers import result_of_answer
+from cornerfarm.worker.answers import note_ack, result_of_answer
 from cornerfarm.worker.events import WorkerEvent
-from cornerfarm.worker.exchange import Exchange, fitting, refusal_of
+from cornerfarm.worker.exchange import Exchange, decoded_entries, fitting, refusal_of
 from cornerfarm.worker.heartbeat import Heartbeat
+from cornerfarm.worker.lifecycle import Lifecycle
 from cornerfarm.worker.pace import Pace
 from cornerfarm.worker.slot_pool import SlotAnswer, SlotPool
 from cornerfarm.worker.spool import Spool
@@ -55,10 +55,6 @@ REQUEST_TIMEOUT_S = 10.0
 IDLE_RETRY_S = 1.0
 """Pause before asking again when the coordinator is unreachable."""
 FINISHED_RETRY_S = 5.0
-CONNECT_RETRY_FIRST_S = 1.0
-CONNECT_RETRY_MAX_S = 10.0
-DRAIN_DELIVERY_S = 30.0
-"""While draining, keep trying to deliver spooled results this long; the rest stay spooled."""
 
 
 @dataclass
@@ -76,14 +72,13 @@ class WorkerOptions:
     """`--campaign`: play only jobs that are games of this campaign as written here."""
 
 
-class WorkerNode(Heartbeat):
+class WorkerNode:
     """One worker process with `slots` game slots."""
 
     def __init__(self, bus: BusConfig, prefix: str, options: WorkerOptions) -> None:
         self.bus = bus
         self.keys = Keys(prefix)
         self.options = options
-        self.slot_count = options.slots
         self.id = options.worker_id
         try:  # the id is a key chunk and a field of every message: refuse a bad one now
             messages.check(messages.JobRequest(self.id, 0, []))
@@ -110,11 +105,8 @@ class WorkerNode(Heartbeat):
         self.starved = False
         """The last request for jobs came back empty: ask again only when a game ends."""
         self.pace = Pace()
-        self.draining = threading.Event()
-        self.stopping = threading.Event()
-        self.signals = 0
-        """SIGTERMs and SIGINTs received; the loop acts on them (`_take_signals`)."""
-        self.signals_taken = 0
+        self.life = Lifecycle(self.id, wake=lambda: self.events.put((WorkerEvent.WAKE, None)))
+        """Draining and stopping, on signals and on the coordinator's word."""
         self.stops_waiting = threading.BoundedSemaphore(MAX_STOPS_WAITING)
         """StopGames samples queued and not handled yet, at most MAX_STOPS_WAITING."""
         self.jobs_taken = 0
@@ -125,35 +117,19 @@ class WorkerNode(Heartbeat):
         those the campaign pins, or it was excluded): it stops (`cornerfarm worker`
         exits with 7)."""
         self.state = WorkerState.STARTING
-        self.last_renewal = 0.0
-        self.last_state: tuple[str, int, int] | None = None
-        self.last_state_at = 0.0
-        self.drain_started: float | None = None
         self.host = socket.gethostname()
+        self.heartbeat = Heartbeat(self.id, self.keys, self.host, options.slots)
+        """What it says of itself: its state, and its lease renewals."""
 
-    # -- signals -----------------------------------------------------------------------
     def install_signal_handlers(self) -> None:
-        def on_term(signum: int, frame: object) -> None:
-            # Only a count and a SimpleQueue put: a handler interrupts the main thread
-            # anywhere, perhaps holding the very lock an Event or a logger would take.
-            self.signals += 1
-            self.events.put((WorkerEvent.WAKE, None))
+        self.life.install()
 
-        signal.signal(signal.SIGTERM, on_term)
-        signal.signal(signal.SIGINT, on_term)
-
-    def _take_signals(self) -> None:
-        """The first signal drains, the second stops at once (on the main thread)."""
-        while self.signals_taken < self.signals:
-            self.signals_taken += 1
-            if self.draining.is_set():
-                log.warning("worker %s: second signal, stopping now", self.id)
-                self.stopping.set()
-            else:
-                log.info(
-                    "worker %s: draining (finishing %d running games)", self.id, self.running()
-                )
-                self.draining.set()
+    def _report_state(self, session: zenoh.Session, force: bool = False) -> None:
+        draining = self.life.draining.is_set() and self.state != WorkerState.STOPPED
+        state = WorkerState.DRAINING if draining else self.state
+        self.heartbeat.report(
+            session, state, self.running(), len(self.spool), self.jobs_taken, force=force
+        )
 
     def running(self) -> int:
         return self.slots.running()
@@ -220,11 +196,11 @@ class WorkerNode(Heartbeat):
         except DecodeError as exc:
             log.error("worker %s: bad job batch: %s", self.id, exc)
             return
-        jobs = self._entries(batch.jobs, messages.job_from_dict)
+        jobs = self._decoded(batch.jobs, messages.job_from_dict)
         # One result per (job, attempt) in a request (`exchange.fitting`), so an ack names one.
         carried = {(r.job_id, r.attempt): r for r in exchange.results}
         acks = []
-        for ack in self._entries(batch.acks, messages.ack_from_dict):
+        for ack in self._decoded(batch.acks, messages.ack_from_dict):
             if (ack.job_id, ack.attempt) in carried:  # an ack for any other is not ours to take
                 acks.append(ack)
             else:
@@ -256,36 +232,22 @@ class WorkerNode(Heartbeat):
                 self.misconfigured = True
                 log.error("worker %s: stopping: its --campaign file is not the "
                           "coordinator's campaign; restart it with that file", self.id)  # fmt: skip
-                self.draining.set()
+                self.life.draining.set()
         self.spool.ack_many([carried[(a.job_id, a.attempt)] for a in acks])
         for ack in acks:
             exchange.acked.add((ack.job_id, ack.attempt))
-            if ack.status == messages.AckStatus.WRONG_PROGRAMS:
-                log.warning("worker %s: %s attempt %d refused: %s", self.id, ack.job_id,
-                            ack.attempt, ack.reason)  # fmt: skip
-                self._shut_out(
-                    f"its games are played with other programs than campaign "
-                    f"{carried[(ack.job_id, ack.attempt)].campaign!r} pins ({ack.reason})"
-                )
-            elif ack.status == messages.AckStatus.REJECTED:
-                log.error(
-                    "worker %s: %s attempt %d refused for good, dropped from the spool: %s",
-                    self.id,
-                    ack.job_id,
-                    ack.attempt,
-                    ack.reason,
-                )
-            elif ack.status not in (messages.AckStatus.FOLDED, messages.AckStatus.DUPLICATE):
-                log.warning(
-                    "worker %s: %s attempt %d %s: %s",
-                    self.id,
-                    ack.job_id,
-                    ack.attempt,
-                    ack.status,
-                    ack.reason,
-                )
+            shut_out = note_ack(self.id, ack, carried[(ack.job_id, ack.attempt)].campaign)
+            if shut_out is not None:
+                self._shut_out(shut_out)
         if batch.refusal:
             self._shut_out(f"the coordinator hands it no more games: {batch.refusal}")
+
+    def _decoded(self, entries: list[Any], decode: Callable[[Any], T]) -> list[T]:
+        """The entries of a batch that decode; a bad one is logged and skipped alone."""
+        good, bad = decoded_entries(entries, decode)
+        for problem in bad:
+            log.error("worker %s: bad entry in a job batch: %s", self.id, problem)
+        return good
 
     def _shut_out(self, why: str) -> None:
         """Stop at once: the games still running could not count either. Their leases
@@ -294,18 +256,7 @@ class WorkerNode(Heartbeat):
             self.shut_out = why
             log.warning("worker %s: stopping: %s; fix this machine, then start it again",
                         self.id, why)  # fmt: skip
-        self.stopping.set()
-
-    def _entries(self, entries: list[Any], decode: Callable[[Any], T]) -> list[T]:
-        """The entries of a batch that decode; a bad one is logged and skipped alone (its
-        job's lease runs out, its result is sent again), never the whole batch."""
-        out = []
-        for entry in entries:
-            try:
-                out.append(decode(entry))
-            except DecodeError as exc:
-                log.error("worker %s: bad entry in a job batch: %s", self.id, exc)
-        return out
+        self.life.stopping.set()
 
     def _on_exchange_done(self, token: int) -> None:
         """The round trip is over: back off what was not acked, learn from its timing."""
@@ -338,7 +289,7 @@ class WorkerNode(Heartbeat):
         are long; with short games playing it is answered at once, so that their
         results do not wait behind a long poll.
         """
-        if self.draining.is_set() or self.state == WorkerState.DONE:
+        if self.life.draining.is_set() or self.state == WorkerState.DONE:
             return 0, False
         prefetch, in_hand = self.pace.prefetch(), self.in_hand()
         target = self.options.slots * (1 + prefetch)
@@ -354,7 +305,7 @@ class WorkerNode(Heartbeat):
     def run(self) -> int:
         self.slots.start(self.options.slots)
         try:
-            session = self._connect()
+            session = self.life.connect(self.bus, self.running)
             if session is None:
                 return 0
             with session:
@@ -388,8 +339,8 @@ class WorkerNode(Heartbeat):
         """One thread, one queue of events: slot answers, replies, the end of a round
         trip, signals. At most one round trip is in flight at a time."""
         while True:
-            self._take_signals()
-            if self.stopping.is_set():
+            self.life.take(self.running())
+            if self.life.stopping.is_set():
                 return
             self._report_state(session)
             self._feed_slots()
@@ -401,10 +352,14 @@ class WorkerNode(Heartbeat):
                 due = self.spool.due(time.time())
                 if want or due:
                     self._send_exchange(session, due, want, hold)
-            winding_down = self.draining.is_set() or self.state == WorkerState.DONE
-            if winding_down and self.exchange is None and self._may_exit():
+            winding_down = self.life.draining.is_set() or self.state == WorkerState.DONE
+            if (
+                winding_down
+                and self.exchange is None
+                and self.life.may_exit(self.in_hand(), self.spool)
+            ):
                 return
-            self._renew(session)
+            self.heartbeat.renew(session, self.slots.jobs() + list(self.backlog))
             self._wait(self._timeout(now))
 
     def _timeout(self, now: float) -> float:
@@ -465,41 +420,6 @@ class WorkerNode(Heartbeat):
         if not self.stops_waiting.acquire(blocking=False):
             return  # a flood: the coordinator names its stops again every second
         self.events.put((WorkerEvent.STOP, body if len(body) <= MAX_STOP_BYTES else len(body)))
-
-    def _connect(self) -> zenoh.Session | None:
-        """Open the session, waiting for the coordinator's router if it is not up yet."""
-        delay = CONNECT_RETRY_FIRST_S
-        while True:
-            try:
-                return open_session(self.bus)
-            except BusError as exc:
-                self._take_signals()
-                if self.draining.is_set() or self.stopping.is_set():
-                    return None
-                log.warning("worker %s: %s; retrying in %.0f s", self.id, exc, delay)
-                waited = time.monotonic() + delay
-                while self.signals == self.signals_taken and time.monotonic() < waited:
-                    time.sleep(0.1)
-                delay = min(delay * 2, CONNECT_RETRY_MAX_S)
-
-    def _may_exit(self) -> bool:
-        if self.in_hand() > 0:
-            return False
-        if self.drain_started is None:
-            self.drain_started = time.monotonic()
-        if len(self.spool) == 0:
-            return True
-        if time.monotonic() - self.drain_started > DRAIN_DELIVERY_S:
-            log.warning(
-                "worker %s: %d results still unacknowledged; they stay in %s and go out "
-                "when a worker starts on it (--spool %s)",
-                self.id,
-                len(self.spool),
-                self.spool.path,
-                self.spool.path,
-            )
-            return True
-        return False
 
 
 def _remove_spool(path: Path) -> None:
