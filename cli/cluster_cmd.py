@@ -31,9 +31,9 @@ from cornerfarm.common.opponents.distributions import LOG_SUFFIXES, Collection, 
 from cornerfarm.common.opponents.partition import Partition, default_partition
 from cornerfarm.common.opponents.positions import LARGE_SET, LARGE_SET_SUPPORT, SUPPORT_POINTS
 from cornerfarm.common.yamlsource import load_with_lines
-from cornerfarm.coordinator.live import LivePlacement, LivePlacer, watch
-from cornerfarm.coordinator.selector import formation_path
-from cornerfarm.coordinator.selector_db import read_db, select
+from cornerfarm.selector.data import read_db, select
+from cornerfarm.selector.live import LivePlacement, LivePlacer, watch
+from cornerfarm.selector.placement import formation_path
 
 PRINT_CHOICES = ("text", "formation", "formation-dir", "json")
 

@@ -6,8 +6,9 @@ import argparse
 import logging
 import os
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import msgspec
 
@@ -18,6 +19,7 @@ from cornerfarm.coordinator.table import FORMATS, render
 
 if TYPE_CHECKING:
     from cornerfarm.common.campaign.model import Campaign
+    from cornerfarm.common.messages import SelectQuery
 
 log = logging.getLogger(__name__)
 
@@ -101,9 +103,22 @@ def cmd_coordinator(args: argparse.Namespace) -> int:
 
     campaign = load_campaign(args.campaign)
     bus = coordinator_bus(campaign, args.listen, args.connect, args.zenoh_config)
-    table = run_coordinator(campaign, args.db or campaign.store_path, bus, serve=args.serve)
+    db = args.db or campaign.store_path
+    table = run_coordinator(campaign, db, bus, serve=args.serve, selector=_selector(Path(db)))
     print(render(table, args.format), end="")
     return exitcodes.OK
+
+
+def _selector(db: Path) -> Callable[[SelectQuery], dict[str, Any]]:
+    """The Selector the coordinator serves with --serve (`cornerfarm/select?team=NAME`, or a
+    JSON `SelectQuery` payload with the defence seen), on its own database."""
+
+    def answer(query: SelectQuery) -> dict[str, Any]:
+        from cornerfarm.selector.data import select_query
+
+        return select_query(db, query).to_dict()
+
+    return answer
 
 
 # -- worker ---------------------------------------------------------------------------

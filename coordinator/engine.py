@@ -24,7 +24,7 @@ from cornerfarm.common.messages import (
 )
 from cornerfarm.common.stats.allocation import opponent_turn
 from cornerfarm.common.stats.association import Association, FormationState
-from cornerfarm.common.stats.beta import PosteriorSummary
+from cornerfarm.common.stats.beta import BetaPosterior
 from cornerfarm.common.stats.compare import Verdict
 from cornerfarm.common.stats.planner import (
     ArmCounts,
@@ -231,10 +231,10 @@ class Engine:
         self.associations[row.cluster] = refreshed
         self.store.set_association(refreshed)
 
-    def posteriors(self, arms: dict[str, ArmCounts]) -> dict[str, PosteriorSummary]:
+    def posteriors(self, arms: dict[str, ArmCounts]) -> dict[str, BetaPosterior]:
         policy = self.campaign.decision
         return {
-            f: PosteriorSummary.of(policy.prior, c.games, c.n, c.k, policy.mass)
+            f: BetaPosterior.of(policy.prior, c.games, c.n, c.k, policy.mass)
             for f, c in arms.items()
         }
 

@@ -7,7 +7,7 @@ Views only: nothing here changes the engine. The coordinator's node publishes th
 from __future__ import annotations
 
 from cornerfarm.common.keys import Keys
-from cornerfarm.common.stats.beta import PosteriorSummary
+from cornerfarm.common.stats.beta import BetaPosterior
 from cornerfarm.coordinator.engine import Engine
 from cornerfarm.coordinator.schema import JobState
 
@@ -63,7 +63,7 @@ def cluster_progress(engine: Engine, cluster: str) -> dict[str, object]:
     formations = []
     for f in plan.formations:
         games, n, k = counts[(cluster, f.formation)]
-        posterior = PosteriorSummary.of(policy.prior, games, n, k, policy.mass)
+        posterior = BetaPosterior.of(policy.prior, games, n, k, policy.mass)
         formations.append({"formation": f.formation, "status": f.status, **posterior.to_json()})
     return {
         "cluster": cluster,

@@ -124,6 +124,20 @@ class LedgerEntry:
     excluded: bool = False
 
 
+@dataclass(frozen=True)
+class OpponentRow:
+    """One team of the campaign: an opponent it plays, or a member of a cluster it does
+    not play (kept for the Selector), with the defence the clusters file stored."""
+
+    name: str
+    cluster: str
+    played: bool
+    distribution: tuple[float, ...] | None = None
+    corners: int | None = None
+    positions: tuple[tuple[float, float], ...] = ()
+    position_error: float = 0.0
+
+
 @dataclass
 class JobCounts:
     """The job table's counts that the hot path asks for, kept in memory.

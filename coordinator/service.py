@@ -5,16 +5,14 @@ from __future__ import annotations
 import logging
 import signal
 import threading
-from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 from cornerfarm.common.bus import BusConfig
 from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.common.errors import Interrupted
-from cornerfarm.common.messages import SelectQuery
 from cornerfarm.coordinator.node import CoordinatorNode, CoordinatorOptions
-from cornerfarm.coordinator.selector_db import select_query
+from cornerfarm.coordinator.selector_desk import Selector
 from cornerfarm.coordinator.store import Store
 from cornerfarm.coordinator.table import association_table
 
@@ -40,13 +38,19 @@ def open_store(campaign: Campaign, path: Path, demo: bool = False) -> Store:
 
 
 def run_coordinator(
-    campaign: Campaign, db_path: Path, bus: BusConfig, serve: bool = False
+    campaign: Campaign,
+    db_path: Path,
+    bus: BusConfig,
+    serve: bool = False,
+    selector: Selector | None = None,
 ) -> dict[str, Any]:
-    """Run until every cluster is finished (or SIGTERM/SIGINT); return the association table."""
+    """Run until every cluster is finished (or SIGTERM/SIGINT); return the association table.
+    With `serve`, keep serving the table, and the Selector if one is given (the command
+    line's: `cornerfarm.selector`)."""
     store = open_store(campaign, db_path)
     signalled: list[int] = []
     try:
-        options = CoordinatorOptions(serve=serve, selector=_selector(store) if serve else None)
+        options = CoordinatorOptions(serve=serve, selector=selector if serve else None)
         node = CoordinatorNode(campaign, store, bus, options)
         if threading.current_thread() is threading.main_thread():
 
@@ -66,14 +70,3 @@ def run_coordinator(
         return association_table(store, campaign.decision.mass)
     finally:
         store.close()
-
-
-def _selector(store: Store) -> Callable[[SelectQuery], dict[str, Any]]:
-    """The Selector for the coordinator's queryable (`cornerfarm/select?team=NAME`, or a
-    JSON `SelectQuery` payload with the defence seen)."""
-    path = store.path
-
-    def answer(query: SelectQuery) -> dict[str, Any]:
-        return select_query(path, query).to_dict()
-
-    return answer

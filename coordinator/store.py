@@ -36,6 +36,7 @@ from cornerfarm.coordinator.schema import (  # noqa: F401 (the store's API)
     JobRow,
     JobState,
     LedgerEntry,
+    OpponentRow,
     read_as_current,
     set_meta,
     upgrade,
@@ -440,6 +441,62 @@ class Store:
         )
 
     # -- the campaign as stored ------------------------------------------------------
+    @contextmanager
+    def snapshot(self) -> Iterator[None]:
+        """Reads inside see one state of every table (a read transaction under WAL): a
+        coordinator folding meanwhile commits either before or after it."""
+        self.conn.execute("BEGIN")
+        try:
+            yield
+        finally:
+            self.conn.execute("ROLLBACK")
+
+    def formation_specs(self) -> dict[str, dict[str, Any]]:
+        """formation -> its campaign entry."""
+        rows = self.conn.execute("SELECT name, spec FROM formations ORDER BY position")
+        return {
+            name: self.parsed(spec, f"formations[{name!r}].spec", dict) or {} for name, spec in rows
+        }
+
+    def opponent_rows(self) -> list[OpponentRow]:
+        """Every team of the campaign, played or not, by name."""
+        rows = self.conn.execute(
+            "SELECT name, cluster, played, distribution, corners, positions FROM opponents"
+            " ORDER BY name"
+        )
+        return [self._opponent(*row) for row in rows]
+
+    def _opponent(
+        self, name: str, cluster: str, played: int, distribution: str | None,
+        corners: int | None, positions: str | None,
+    ) -> OpponentRow:  # fmt: skip
+        where = f"opponents[{name!r}]"
+        values = None
+        if distribution is not None:
+            values = tuple(float(v) for v in self.parsed(distribution, where, list))
+        points: tuple[tuple[float, float], ...] = ()
+        error = 0.0
+        if positions is not None:
+            data = self.parsed(positions, f"{where}.positions", dict)
+            try:
+                points = tuple((float(x), float(y)) for x, y in data["points"])
+                error = float(data["error"])
+            except (KeyError, TypeError, ValueError) as exc:
+                raise StoreError(
+                    f"{self.path}: {where}.positions: expected points and error"
+                ) from exc
+        return OpponentRow(name, cluster, bool(played), values, corners, points, error)
+
+    def parsed(self, text: str, where: str, kind: type) -> Any:
+        """A JSON column's value, or StoreError naming the database and the column."""
+        try:
+            value = json.loads(text)
+        except (TypeError, json.JSONDecodeError) as exc:
+            raise StoreError(f"{self.path}: {where} is not valid JSON: {exc}") from exc
+        if not isinstance(value, kind):
+            raise StoreError(f"{self.path}: {where}: expected a JSON {kind.__name__}")
+        return value
+
     def formations(self) -> list[str]:
         return [
             name for (name,) in self.conn.execute("SELECT name FROM formations ORDER BY position")

@@ -12,11 +12,14 @@ import json
 from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
+from cornerfarm.common.errors import InvalidInputError, StoreError
+from cornerfarm.common.stats.policy import DEFAULT_PRIOR
 from cornerfarm.coordinator.store import Store
 
 if TYPE_CHECKING:
-    from cornerfarm.common.stats.beta import PosteriorSummary
+    from cornerfarm.common.stats.beta import BetaPosterior
     from cornerfarm.common.stats.odd_workers import OddWorker
+    from cornerfarm.common.stats.pooling import TeamEstimate
 
 FORMATS = ("text", "csv", "json", "markdown")
 COLUMNS = ("cluster", "formation", "mean", "hdi_lo", "hdi_hi", "ratio", "games", "status", "reason")
@@ -41,7 +44,7 @@ PER_TEAM_COLUMNS = (
 
 def _prior(store: Store) -> tuple[float, float]:
     raw = store.meta("prior")
-    return tuple(json.loads(raw)) if raw else (2.0, 2.0)  # type: ignore[return-value]
+    return tuple(json.loads(raw)) if raw else DEFAULT_PRIOR  # type: ignore[return-value]
 
 
 def association_table(
@@ -130,18 +133,10 @@ def per_team_table(store: Store, mass: float = 0.95) -> dict[str, Any]:
     the pooled ones are `common/stats/pooling.py`'s (the pooling strength in `kappa`).
     A team is listed when its own best, or its pooled choice, is not its cluster's.
     """
-    from cornerfarm.common.stats.pooling import pool  # scipy only when a table is built
-
     prior = _prior(store)
     selected = {row["cluster"]: row["formation"] for row in association_table(store, mass)["rows"]}
     sums = store.per_team_sums()
-    teams = dict(store.opponents())
-    kappa, pooled = pool(
-        prior,
-        teams,
-        {key: (n, k) for key, (_, n, k) in store.posteriors().items()},
-        {(o, f): (n, k) for (c, o, f), (_, n, k) in sums.items() if teams.get(o) == c},
-    )
+    kappa, pooled = pooled_estimates(store)
     rows: list[dict[str, Any]] = []
     for team, cluster in store.opponents():
         arms = {
@@ -181,6 +176,27 @@ def per_team_table(store: Store, mass: float = 0.95) -> dict[str, Any]:
     return {"campaign": store.meta("campaign"), "kappa": kappa, "rows": rows}
 
 
+def pooled_estimates(store: Store) -> tuple[float | None, dict[tuple[str, str], TeamEstimate]]:
+    """Each played team's own games pooled with its cluster's (`pooling.pool`): the
+    pooling strength kappa (None when no team has games of its own) and every
+    (team, formation) estimate. What `table --per-team` and the Selector both read."""
+    from cornerfarm.common.stats.pooling import pool  # scipy only when a table is built
+
+    clusters = dict(store.opponents())
+    team_counts = {
+        (o, f): (n, k) for (c, o, f), (_, n, k) in store.per_team_sums().items()
+        if clusters.get(o) == c
+    }  # fmt: skip
+    played = {t: c for t, c in clusters.items() if any(o == t for o, _ in team_counts)}
+    if not played:
+        return None, {}
+    cluster_counts = {key: (n, k) for key, (_, n, k) in store.posteriors().items()}
+    try:
+        return pool(_prior(store), played, cluster_counts, team_counts)
+    except InvalidInputError as exc:
+        raise StoreError(f"{store.path}: the ledger and the posteriors disagree: {exc}") from exc
+
+
 def _odd(store: Store) -> list[OddWorker]:
     from cornerfarm.coordinator.oddwatch import check  # scipy: see _summary
 
@@ -189,11 +205,11 @@ def _odd(store: Store) -> list[OddWorker]:
 
 def _summary(
     prior: tuple[float, float], counts: tuple[int, int, int], mass: float
-) -> PosteriorSummary:
+) -> BetaPosterior:
     # scipy (for the HDI) only when a table is built: a worker imports this module's FORMATS.
-    from cornerfarm.common.stats.beta import PosteriorSummary
+    from cornerfarm.common.stats.beta import BetaPosterior
 
-    return PosteriorSummary.of(prior, *counts, mass)
+    return BetaPosterior.of(prior, *counts, mass)
 
 
 def render(table: dict[str, Any], fmt: str, columns: Sequence[str] = COLUMNS) -> str:

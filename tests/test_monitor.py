@@ -15,8 +15,8 @@ from cornerfarm.common.errors import BusError, LogFormatError
 from cornerfarm.common.opponents.distributions import defended_corners
 from cornerfarm.common.opponents.monitor import PLAY_MODES, MonitorEvents
 from cornerfarm.common.opponents.rcglog import PlayModeChange, ShowFrame, TeamChange, read_log
-from cornerfarm.coordinator.live import LivePlacer, watch
-from cornerfarm.coordinator.selector_db import read_db
+from cornerfarm.selector.data import read_db
+from cornerfarm.selector.live import LivePlacer, watch
 
 from .rcgfixtures import StagedCorner, write_log
 from .test_selector import HIGH, NEAR_PACKED, PACKED, positions_db

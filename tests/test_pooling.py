@@ -12,6 +12,7 @@ from scipy import integrate, stats
 from cornerfarm.common.errors import InvalidInputError
 from cornerfarm.common.opponents.distance import Distance, TeamMetric
 from cornerfarm.common.opponents.partition import default_partition
+from cornerfarm.common.stats.association import Association, AssociationReason
 from cornerfarm.common.stats.pooling import (
     KAPPA_MAX,
     cluster_mean,
@@ -19,7 +20,7 @@ from cornerfarm.common.stats.pooling import (
     pool,
     pooling_strength,
 )
-from cornerfarm.coordinator.selector import Association, Evidence, Member, place
+from cornerfarm.selector.placement import Evidence, Member, place
 
 PRIOR = (2.0, 2.0)
 
@@ -85,7 +86,9 @@ def test_counts_beyond_the_clusters_are_refused() -> None:
 # --- the Selector -----------------------------------------------------------------------
 
 MEMBERS = tuple(Member(f"t{i}", "c1") for i in range(1, 9))
-ASSOCIATIONS = (Association("c1", "F1", 0.30, 0.28, 0.32, 1.5, 400, "decided", "HDI above"),)
+ASSOCIATIONS = (
+    Association("c1", "F1", 0.30, (0.28, 0.32), 1.5, 400, AssociationReason.DECIDED, ("F1",)),
+)
 FORMATIONS = {"F1": {"name": "F1"}, "F2": {"name": "F2"}}
 METRIC = TeamMetric(Distance.BLOCKS, default_partition())
 

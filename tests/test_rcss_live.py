@@ -22,7 +22,7 @@ import pytest
 from cornerfarm.common.bus import BusConfig, open_session
 from cornerfarm.common.opponents.monitor import DISPINIT, MonitorEvents
 from cornerfarm.common.opponents.rcglog import PlayModeChange
-from cornerfarm.coordinator.selector_db import read_db
+from cornerfarm.selector.data import read_db
 from cornerfarm.worker.rcss.backend import RcssBackend
 from cornerfarm.worker.rcss.ports import lease_ports
 from tests import rcsskit

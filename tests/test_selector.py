@@ -20,9 +20,11 @@ from cornerfarm.common.opponents.distance import Distance, TeamMetric
 from cornerfarm.common.opponents.distributions import TeamDistribution, collect
 from cornerfarm.common.opponents.emd import GroundDistance
 from cornerfarm.common.opponents.partition import Block, Partition, default_partition
-from cornerfarm.coordinator.selector import Association, Member, Placement, place
-from cornerfarm.coordinator.selector_db import read_db, select, select_query
+from cornerfarm.common.stats.association import Association, AssociationReason
+from cornerfarm.coordinator.schema import SCHEMA as STORE_SCHEMA
 from cornerfarm.coordinator.store import Store
+from cornerfarm.selector.data import read_db, select, select_query
+from cornerfarm.selector.placement import Member, Placement, place
 
 from .rcgfixtures import StagedCorner, write_log
 
@@ -46,10 +48,9 @@ MEMBERS = (
     Member("HighA", "c2", counts(HIGH), 37),
     Member("NoLog", "c3", None, None),
 )
-ASSOCIATIONS = (
-    Association("c1", "F2", 0.22, 0.20, 0.24, 1.73, 600, "decided", "HDI above the others"),
-    Association("c2", "F1", 0.49, 0.47, 0.51, None, 300, "budget", "budget spent"),
-    Association("c3", None, None, None, None, None, 40, "running", "too few games"),
+ASSOCIATIONS = (  # c3 is not decided yet: no association
+    Association("c1", "F2", 0.22, (0.20, 0.24), 1.73, 600, AssociationReason.DECIDED, ("F2",)),
+    Association("c2", "F1", 0.49, (0.47, 0.51), None, 300, AssociationReason.BUDGET, ("F1",)),
 )
 FORMATIONS = {
     "F1": {"name": "F1", "formation_dir": "formations/F1"},
@@ -91,7 +92,7 @@ def test_an_unknown_team_joins_the_cluster_nearest_on_average() -> None:
     assert (got.cluster, got.formation, got.corners) == ("c1", "F2", 5)
     assert got.distance == pytest.approx(to_c1)
     assert got.candidates == (("c1", pytest.approx(to_c1)), ("c2", pytest.approx(to_c2)))
-    assert (got.mean, got.ratio, got.status) == (0.22, 1.73, "decided")
+    assert (got.mean, got.ratio, got.status, got.reason) == (0.22, 1.73, "best", "decided")
 
 
 @pytest.mark.parametrize(
@@ -121,20 +122,11 @@ def test_a_placement_beyond_the_clustering_threshold_is_flagged(
 def test_the_nearest_cluster_needs_an_association() -> None:
     members = (Member("Lone", "c3", counts(PACKED)), *MEMBERS[2:3])
     observed = TeamDistribution("New", 2, counts(PACKED))
-    with pytest.raises(SelectionError, match=r"cluster 'c3'.*status running: too few games"):
+    with pytest.raises(SelectionError, match=r"cluster 'c3', which has no associated formation"):
         place("New", observed, members, ASSOCIATIONS, FORMATIONS, BLOCKS)
 
 
 # --- the database and the command -------------------------------------------------------
-
-SCHEMA = """
-CREATE TABLE formations(name TEXT PRIMARY KEY, spec TEXT);
-CREATE TABLE opponents(name TEXT PRIMARY KEY, cluster TEXT, distribution TEXT NULL,
-                       corners INTEGER NULL);
-CREATE TABLE association(cluster TEXT PRIMARY KEY, formation TEXT, mean REAL, hdi_lo REAL,
-                         hdi_hi REAL, ratio REAL NULL, games INTEGER, status TEXT, reason TEXT);
-CREATE TABLE meta(key TEXT PRIMARY KEY, value TEXT);
-"""
 
 
 def make_db(
@@ -143,28 +135,35 @@ def make_db(
     partition: Partition | None = None,
     threshold: float | None = None,
 ) -> Path:
+    """A campaign database of the store's layout holding these teams and associations."""
     with sqlite3.connect(path) as db:
-        db.executescript(SCHEMA)
+        db.executescript(STORE_SCHEMA)
         db.executemany(
-            "INSERT INTO formations VALUES (?, ?)",
-            [(name, json.dumps(spec)) for name, spec in FORMATIONS.items()],
+            "INSERT INTO formations VALUES (?, ?, ?)",
+            [(name, i, json.dumps(spec)) for i, (name, spec) in enumerate(FORMATIONS.items())],
         )
         db.executemany(
-            "INSERT INTO opponents VALUES (?, ?, ?, ?)",
+            "INSERT INTO opponents (name, cluster, position, spec, distribution, corners)"
+            " VALUES (?, ?, ?, '{}', ?, ?)",
             [
                 (
                     m.name,
                     m.cluster,
+                    i,
                     json.dumps(m.distribution) if m.distribution else None,
                     m.corners,
                 )
-                for m in members
+                for i, m in enumerate(members)
             ],
         )
         db.executemany(
-            "INSERT INTO association VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-            [tuple(a.__dict__.values()) for a in ASSOCIATIONS],
-        )
+            "INSERT INTO association VALUES (?, ?, ?, ?, ?, ?, ?, 'best', ?, ?)",
+            [
+                (a.cluster, a.formation, a.mean, *a.hdi, a.ratio, a.games, str(a.reason),
+                 json.dumps(list(a.ranking)))
+                for a in ASSOCIATIONS
+            ],
+        )  # fmt: skip
         if partition is not None:
             db.execute(
                 "INSERT INTO meta VALUES ('partition', ?)", (json.dumps(partition.to_dict()),)
@@ -315,8 +314,8 @@ def campaign_db(tmp_path: Path, logs: list[Path], played: dict[str, str]) -> Pat
     with sqlite3.connect(tmp_path / "farm.db") as db:
         for team, formation in played.items():
             db.execute(
-                "INSERT OR REPLACE INTO association (cluster, formation, mean, games, status)"
-                " VALUES (?, ?, 0.3, 100, 'decided')",
+                "INSERT OR REPLACE INTO association VALUES"
+                " (?, ?, 0.3, 0.25, 0.35, NULL, 100, 'best', 'decided', '[]')",
                 (clusters.cluster_of(team).name, formation),  # type: ignore[union-attr]
             )
     db.close()

@@ -12,7 +12,7 @@ from enum import StrEnum
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from cornerfarm.common.stats.beta import PosteriorSummary
+    from cornerfarm.common.stats.beta import BetaPosterior
 
 
 class FormationState(StrEnum):
@@ -57,7 +57,7 @@ class Association:
     reason: AssociationReason
     ranking: tuple[str, ...]
 
-    def refreshed(self, posteriors: Mapping[str, PosteriorSummary]) -> Association:
+    def refreshed(self, posteriors: Mapping[str, BetaPosterior]) -> Association:
         """The same decision with the numbers of the counts now (late or validation games)."""
         chosen = posteriors[self.formation]
         others = [p.mean for f, p in posteriors.items() if f != self.formation]

@@ -18,6 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import optimize, special
 
 from cornerfarm.common.errors import InvalidInputError
+from cornerfarm.common.stats.policy import DEFAULT_MASS, DEFAULT_PRIOR
 
 GL_NODES = 48
 """Gauss-Legendre nodes per quadrature of the difference of two Betas: endpoint errors
@@ -57,24 +58,45 @@ def check_mass(mass: float) -> None:
 # --------------------------------------------------------------------------- posterior
 
 
+def mean_variance(a: ArrayLike, b: ArrayLike) -> tuple[Array, Array]:
+    """Mean and variance of Beta(a, b), elementwise: the one place they are written."""
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    s = a + b
+    return a / s, a * b / (s * s * (s + 1.0))
+
+
 @dataclass(frozen=True)
 class BetaPosterior:
-    """Beta(prior_a + k, prior_b + n - k): a prior and integer counts, so that updates are
-    exact and their order does not matter."""
+    """One formation's posterior: Beta(prior_a + k, prior_b + n - k) from a prior and
+    integer counts, so that updates are exact and their order does not matter; with its
+    games and HDI mass, it is what every view shows (the planner, the progress topics,
+    the table, the plots)."""
 
-    prior_a: float = 2.0
-    prior_b: float = 2.0
+    prior_a: float = DEFAULT_PRIOR[0]
+    prior_b: float = DEFAULT_PRIOR[1]
     n: int = 0
     k: int = 0
+    games: int = 0
+    mass: float = DEFAULT_MASS
+    """Of the HDI."""
 
     def __post_init__(self) -> None:
         check_shape(prior_a=self.prior_a, prior_b=self.prior_b)
         _check_counts(self.n, self.k)
 
+    @classmethod
+    def of(
+        cls, prior: tuple[float, float], games: int, n: int, k: int, mass: float = DEFAULT_MASS
+    ) -> BetaPosterior:
+        return cls(prior[0], prior[1], n, k, games, mass)
+
     def update(self, n: int, k: int) -> BetaPosterior:
         """The posterior after one more game of `n` corner kicks with `k` successes."""
         _check_counts(n, k)
-        return BetaPosterior(self.prior_a, self.prior_b, self.n + n, self.k + k)
+        return BetaPosterior(
+            self.prior_a, self.prior_b, self.n + n, self.k + k, self.games + 1, self.mass
+        )
 
     @property
     def a(self) -> float:
@@ -86,50 +108,16 @@ class BetaPosterior:
 
     @property
     def mean(self) -> float:
-        return self.a / (self.a + self.b)
+        return float(mean_variance(self.a, self.b)[0])
 
     @property
     def variance(self) -> float:
-        s = self.a + self.b
-        return self.a * self.b / (s * s * (s + 1.0))
-
-    def hdi(self, mass: float = 0.95) -> tuple[float, float]:
-        return beta_hdi(self.a, self.b, mass)
-
-
-@dataclass(frozen=True)
-class PosteriorSummary:
-    """What every view shows of one formation's posterior: the one summary that the
-    planner, the engine's progress topics, the table and the plots read."""
-
-    games: int
-    n: int
-    k: int
-    alpha: float
-    beta: float
-    """The posterior is Beta(alpha, beta)."""
-    mass: float
-    """Of the HDI."""
-
-    @classmethod
-    def of(
-        cls, prior: tuple[float, float], games: int, n: int, k: int, mass: float
-    ) -> PosteriorSummary:
-        return cls(games, n, k, prior[0] + k, prior[1] + n - k, mass)
-
-    @property
-    def mean(self) -> float:
-        return self.alpha / (self.alpha + self.beta)
-
-    @property
-    def variance(self) -> float:
-        s = self.alpha + self.beta
-        return self.alpha * self.beta / (s * s * (s + 1.0))
+        return float(mean_variance(self.a, self.b)[1])
 
     @functools.cached_property
     def hdi(self) -> tuple[float, float]:
         """The exact `mass` HDI, solved only when someone reads it (the planner does not)."""
-        return beta_hdi(self.alpha, self.beta, self.mass)
+        return beta_hdi(self.a, self.b, self.mass)
 
     def to_json(self) -> dict[str, object]:
         return {
@@ -138,8 +126,8 @@ class PosteriorSummary:
             "k": self.k,
             "mean": self.mean,
             "hdi": list(self.hdi),
-            "alpha": self.alpha,
-            "beta": self.beta,
+            "alpha": self.a,
+            "beta": self.b,
         }
 
 
@@ -159,8 +147,7 @@ def beta_moments(a: ArrayLike, b: ArrayLike) -> tuple[Array, Array, Array, Array
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
     s = a + b
-    mean = a / s
-    var = a * b / (s * s * (s + 1.0))
+    mean, var = mean_variance(a, b)
     skew = 2.0 * (b - a) * np.sqrt(s + 1.0) / ((s + 2.0) * np.sqrt(a * b))
     exkurt = 6.0 * ((a - b) ** 2 * (s + 1.0) - a * b * (s + 2.0)) / (a * b * (s + 2.0) * (s + 3.0))
     return mean, var, skew * var**1.5, exkurt * var * var

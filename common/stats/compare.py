@@ -37,7 +37,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import special
 
 from cornerfarm.common.errors import InvalidInputError
-from cornerfarm.common.stats.beta import BetaPosterior, beta_hdi_many
+from cornerfarm.common.stats.beta import BetaPosterior, beta_hdi_many, mean_variance
 from cornerfarm.common.stats.difference import (
     FAST_PATH_MASSES,
     diff_hdi_many,
@@ -424,11 +424,8 @@ def first_wins_tie(
     Then formation 1 (the first by name). For rates below 0.5 and equal games the
     paper's rule picks the lower mean, since a Beta's variance grows with its mean there.
     """
-    a1, b1, a2, b2 = (np.asarray(x, dtype=float) for x in (a1, b1, a2, b2))
-    s1, s2 = a1 + b1, a2 + b2
-    var1 = a1 * b1 / (s1 * s1 * (s1 + 1.0))
-    var2 = a2 * b2 / (s2 * s2 * (s2 + 1.0))
-    mean1, mean2 = a1 / s1, a2 / s2
+    mean1, var1 = mean_variance(a1, b1)
+    mean2, var2 = mean_variance(a2, b2)
     by_mean = np.where(mean1 != mean2, mean1 > mean2, var1 <= var2)
     by_variance = np.where(var1 != var2, var1 < var2, mean1 >= mean2)
     return by_mean if tie_break == TieBreak.MEAN else by_variance

@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from cornerfarm.common.stats.beta import mean_variance
 from cornerfarm.common.stats.compare import EQUAL, GREATER, LESS, first_wins_tie, verdict_codes
 from cornerfarm.common.stats.odds import PairEvidence
 from cornerfarm.common.stats.policy import DecisionPolicy, Goal
@@ -159,11 +160,7 @@ def _settled(board: Board, runs: NDArray[np.intp], i: int, j: int, goal: Goal) -
 def ranking(board: Board, n: Counts, k: Counts, policy: DecisionPolicy) -> NDArray[np.intp]:
     """(R, K): each run's formations, best first (see the module's docstring)."""
     pa, pb = policy.prior
-    a = pa + k
-    b = pb + n - k
-    s = a + b
-    mean = a / s
-    variance = a * b / (s * s * (s + 1.0))
+    mean, variance = mean_variance(pa + k, pb + n - k)
     dominated = board.above().sum(axis=1)
     names = np.broadcast_to(np.arange(board.formations), n.shape)
     # lexsort: the last key is the primary one.

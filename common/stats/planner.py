@@ -25,7 +25,7 @@ from cornerfarm.common.stats.association import (
     AssociationReason,
     FormationState,
 )
-from cornerfarm.common.stats.beta import BetaPosterior, PosteriorSummary
+from cornerfarm.common.stats.beta import BetaPosterior
 from cornerfarm.common.stats.compare import EQUAL, Verdict, compare
 from cornerfarm.common.stats.game_odds import GameBets
 from cornerfarm.common.stats.odds import PairEvidence, odds_threshold, pair_index
@@ -77,7 +77,7 @@ class PairVerdict:
 class FormationStatus:
     formation: str
     status: FormationState
-    posterior: PosteriorSummary
+    posterior: BetaPosterior
 
 
 @dataclass(frozen=True)
@@ -165,7 +165,7 @@ def plan_cluster(
             schedule = tuple(active[i] for i in picks)
 
     posts = {
-        f: PosteriorSummary.of(policy.prior, arms[f].games, arms[f].n, arms[f].k, policy.mass)
+        f: BetaPosterior.of(policy.prior, arms[f].games, arms[f].n, arms[f].k, policy.mass)
         for f in names
     }
     ranking = _ranking(names, playable, board, n, k, posts, policy)
@@ -209,7 +209,7 @@ def _ranking(
     board: judge.Board,
     n: np.ndarray,
     k: np.ndarray,
-    posts: Mapping[str, PosteriorSummary],
+    posts: Mapping[str, BetaPosterior],
     policy: DecisionPolicy,
 ) -> tuple[str, ...]:
     """The playable formations in the judge's order, then the blocked ones by mean."""
@@ -252,7 +252,7 @@ def _pair_verdict(
 def _association(
     cluster: str,
     ranking: tuple[str, ...],
-    posts: Mapping[str, PosteriorSummary],
+    posts: Mapping[str, BetaPosterior],
     games: int,
     reason: AssociationReason,
 ) -> Association:

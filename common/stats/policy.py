@@ -107,7 +107,9 @@ UNITS = tuple(Unit)
 TIE_BREAKS = tuple(TieBreak)
 
 DEFAULT_PRIOR = (2.0, 2.0)
+"""The paper's prior, Beta(2, 2), for every formation."""
 DEFAULT_MASS = 0.95
+"""The paper's HDI mass."""
 DEFAULT_ROPE = (-0.015, 0.015)
 DEFAULT_DELTA = 0.05
 DEFAULT_BLOCK_GAMES = 10

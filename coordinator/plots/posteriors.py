@@ -12,7 +12,8 @@ import matplotlib.pyplot as plt
 import numpy as np
 from scipy import stats
 
-from cornerfarm.common.stats.beta import PosteriorSummary
+from cornerfarm.common.stats.beta import BetaPosterior
+from cornerfarm.common.stats.policy import DEFAULT_PRIOR
 from cornerfarm.coordinator.store import Store
 
 
@@ -20,7 +21,7 @@ def plot_posteriors(store: Store, out_dir: Path, mass: float = 0.95) -> list[Pat
     """One PNG per cluster and one with every cluster side by side; returns their paths."""
     out_dir.mkdir(parents=True, exist_ok=True)
     prior = store.meta("prior")
-    a0, b0 = (2.0, 2.0) if prior is None else json.loads(prior)
+    a0, b0 = DEFAULT_PRIOR if prior is None else json.loads(prior)
     posteriors = store.posteriors()
     clusters = store.clusters()
     best = {row.cluster: row.formation for row in store.association()}
@@ -59,7 +60,7 @@ def _draw_cluster(
         highs.append(stats.beta.ppf(1 - 1e-4, a0 + k, b0 + n - k))
     x = np.linspace(max(0.0, min(lows) - 0.02), min(1.0, max(highs) + 0.02), 800)
     for formation, n, k in arms:
-        posterior = PosteriorSummary.of((a0, b0), 0, n, k, mass)
+        posterior = BetaPosterior.of((a0, b0), 0, n, k, mass)
         a, b = posterior.alpha, posterior.beta
         density = stats.beta.pdf(x, a, b)
         label = f"{formation}: Beta({a:g}, {b:g})" + ("  best" if formation == best else "")

@@ -8,9 +8,8 @@ a stored defence). The answer carries how sure the learned association is: the
 formation's posterior mean success rate, its HDI and the ratio to the runner-up, as the
 Learner stored them.
 
-This is the pure core: rows in, a frozen Selection out. `selector_db.py` reads the
-campaign database and the log, and calls it; so do the coordinator's queryable and the
-live Selector.
+This is the pure core: rows in, a frozen Selection out. `data.py` reads the campaign
+database (through the store) and the log, and calls it; so does the live Selector.
 """
 
 from __future__ import annotations
@@ -25,7 +24,9 @@ from typing import Any
 from cornerfarm.common.errors import InvalidInputError, SelectionError
 from cornerfarm.common.opponents.distance import Distance, TeamMetric
 from cornerfarm.common.opponents.distributions import TeamDistribution
+from cornerfarm.common.stats.association import Association
 from cornerfarm.common.stats.pooling import TeamEstimate
+from cornerfarm.coordinator.store import ASSOCIATION_STATUS
 
 FORMATION_PATH_KEYS = ("formation_dir", "formation_file")
 
@@ -53,21 +54,6 @@ class Evidence(StrEnum):
 
     CLUSTER = "its cluster's games"
     TEAM = "its own games, pooled with its cluster's"
-
-
-@dataclass(frozen=True)
-class Association:
-    """One row of the `association` table: a cluster's learned formation."""
-
-    cluster: str
-    formation: str | None
-    mean: float | None = None
-    hdi_lo: float | None = None
-    hdi_hi: float | None = None
-    ratio: float | None = None
-    games: int | None = None
-    status: str = ""
-    reason: str = ""
 
 
 @dataclass(frozen=True)
@@ -307,13 +293,12 @@ def _with_formation(
 ) -> Selection:
     row = next((a for a in associations if a.cluster == cluster), None)
     if row is None or not row.formation:
-        state = f" (status {row.status}: {row.reason})" if row is not None and row.status else ""
+        state = f" (status {ASSOCIATION_STATUS}: {row.reason})" if row is not None else ""
         raise SelectionError(
             f"team {team!r} is in cluster {cluster!r}, which has no associated formation "
             f"yet{state}; run the campaign further"
         )
     spec = formations.get(row.formation, {"name": row.formation})
-    hdi = (row.hdi_lo, row.hdi_hi) if row.hdi_lo is not None and row.hdi_hi is not None else None
     return Selection(
         team=team,
         cluster=cluster,
@@ -321,9 +306,9 @@ def _with_formation(
         formation=row.formation,
         formation_spec_json=json.dumps(dict(spec), sort_keys=True),
         mean=row.mean,
-        hdi=hdi,
+        hdi=row.hdi,
         ratio=row.ratio,
         games=row.games,
-        status=row.status,
-        reason=row.reason,
+        status=ASSOCIATION_STATUS,
+        reason=str(row.reason),
     )

@@ -1,19 +1,18 @@
-"""The Selector's data: the campaign database read (read-only), a log or a bus query
-turned into an observed defence, and the answer from the pure core (`selector.py`).
+"""The Selector's data: the campaign database read through the store (read-only), a log
+or a bus query turned into an observed defence, and the answer from the pure core
+(`placement.py`).
 """
 
 from __future__ import annotations
 
-import json
 import sqlite3
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 from cornerfarm.common.errors import (
     ConfigError,
-    InvalidInputError,
     LogFormatError,
     SelectionError,
     StoreError,
@@ -28,8 +27,11 @@ from cornerfarm.common.opponents.distributions import (
 )
 from cornerfarm.common.opponents.partition import Partition, default_partition
 from cornerfarm.common.opponents.positions import SUPPORT_POINTS
-from cornerfarm.common.stats.pooling import TeamEstimate, pool
-from cornerfarm.coordinator.selector import Association, Member, Selection, place
+from cornerfarm.common.stats.association import Association
+from cornerfarm.common.stats.pooling import TeamEstimate
+from cornerfarm.coordinator.store import Store
+from cornerfarm.coordinator.table import pooled_estimates
+from cornerfarm.selector.placement import Member, Selection, place
 
 
 @dataclass(frozen=True)
@@ -60,135 +62,60 @@ class SelectorData:
 
 
 def read_db(db_path: str | Path) -> SelectorData:
-    """Read the tables the Selector uses, with SQLite opened read-only, in one read
-    transaction: a coordinator folding meanwhile commits either before or after it,
+    """What the Selector needs of a campaign database, read through the store (read-only)
+    in one snapshot: a coordinator folding meanwhile commits either before or after it,
     so the posteriors and the ledger always agree."""
-    path = Path(db_path)
-    if not path.is_file():
-        raise StoreError(f"{path}: no such campaign database")
+    store = Store.read_only(Path(db_path))
     try:
-        connection = sqlite3.connect(f"{path.resolve().as_uri()}?mode=ro", uri=True)
+        with store.snapshot():
+            return _read(store)
     except sqlite3.Error as exc:
-        raise StoreError(f"{path}: cannot open the campaign database: {exc}") from exc
-    try:
-        connection.execute("BEGIN")  # one snapshot of every table (WAL)
-        return _read_tables(connection, path)
-    except sqlite3.Error as exc:
-        raise StoreError(f"{path}: not a campaign database the Selector can read: {exc}") from exc
+        raise StoreError(
+            f"{db_path}: not a campaign database the Selector can read: {exc}"
+        ) from exc
     finally:
-        connection.close()
+        store.close()
 
 
-def _read_tables(connection: sqlite3.Connection, path: Path) -> SelectorData:
-    formations: dict[str, Mapping[str, Any]] = {}
-    for name, spec in connection.execute("SELECT name, spec FROM formations"):
-        formations[name] = _json_value(spec, path, f"formations[{name!r}].spec", dict) or {}
-    columns = {row[1] for row in connection.execute("PRAGMA table_info(opponents)")}
-    stored = "positions" if "positions" in columns else "NULL"
+def _read(store: Store) -> SelectorData:
+    path = store.path
     members = tuple(
-        _member(path, name, cluster, dist, corners, points)
-        for name, cluster, dist, corners, points in connection.execute(
-            f"SELECT name, cluster, distribution, corners, {stored} FROM opponents ORDER BY name"
-        )
-    )
-    associations = tuple(
-        Association(*row)
-        for row in connection.execute(
-            "SELECT cluster, formation, mean, hdi_lo, hdi_hi, ratio, games, "
-            "COALESCE(status, ''), COALESCE(reason, '') FROM association ORDER BY cluster"
-        )
+        Member(o.name, o.cluster, o.distribution, o.corners, o.positions, o.position_error)
+        for o in store.opponent_rows()
     )
     partition = default_partition()
-    row = connection.execute("SELECT value FROM meta WHERE key = 'partition'").fetchone()
-    if row is not None and row[0]:
-        data = _json_value(row[0], path, "meta['partition']", dict)
+    raw = store.meta("partition")
+    if raw:
+        data = store.parsed(raw, "meta['partition']", dict)
         try:
             partition = Partition.from_dict(data, f"{path}: meta['partition']")
         except ConfigError as exc:
             raise StoreError(f"{path}: the stored partition is not valid: {exc}") from exc
     threshold = None
-    row = connection.execute("SELECT value FROM meta WHERE key = 'threshold'").fetchone()
-    if row is not None and row[0] is not None:
+    raw = store.meta("threshold")
+    if raw is not None:
         try:
-            threshold = float(row[0])
+            threshold = float(raw)
         except ValueError as exc:
-            raise StoreError(f"{path}: meta['threshold'] is not a number: {row[0]!r}") from exc
+            raise StoreError(f"{path}: meta['threshold'] is not a number: {raw!r}") from exc
     distance = LEGACY_DISTANCE
-    row = connection.execute("SELECT value FROM meta WHERE key = 'distance'").fetchone()
-    if row is not None and row[0]:
+    raw = store.meta("distance")
+    if raw:
         try:
-            distance = Distance(row[0])
+            distance = Distance(raw)
         except ValueError as exc:
-            raise StoreError(f"{path}: meta['distance'] is unknown: {row[0]!r}") from exc
-    kappa, estimates = _pooled_estimates(connection, path, members)
+            raise StoreError(f"{path}: meta['distance'] is unknown: {raw!r}") from exc
+    kappa, estimates = pooled_estimates(store)
     return SelectorData(
-        members, associations, formations, partition, threshold, distance, estimates, kappa
+        members,
+        tuple(store.association()),
+        store.formation_specs(),
+        partition,
+        threshold,
+        distance,
+        estimates,
+        kappa,
     )
-
-
-def _pooled_estimates(
-    connection: sqlite3.Connection, path: Path, members: Sequence[Member]
-) -> tuple[float | None, dict[tuple[str, str], TeamEstimate]]:
-    """The played teams' games pooled with their clusters' (none without a ledger)."""
-    tables = {row[0] for row in connection.execute("SELECT name FROM sqlite_master")}
-    if not {"ledger", "posteriors"} <= tables:
-        return None, {}
-    row = connection.execute("SELECT value FROM meta WHERE key = 'prior'").fetchone()
-    prior = tuple(_json_value(row[0], path, "meta['prior']", list)) if row else (2.0, 2.0)
-    clusters = {m.name: m.cluster for m in members}
-    cluster_counts = {
-        (c, f): (int(n), int(k))
-        for c, f, n, k in connection.execute("SELECT cluster, formation, n, k FROM posteriors")
-    }
-    team_counts = {
-        (o, f): (int(n), int(k))
-        for c, o, f, n, k in connection.execute(
-            "SELECT cluster, opponent, formation, SUM(n), SUM(k) FROM ledger"
-            " GROUP BY cluster, opponent, formation"
-        )
-        if clusters.get(o) == c
-    }
-    played = {t: c for t, c in clusters.items() if any(o == t for o, _ in team_counts)}
-    if not played:
-        return None, {}
-    try:
-        return pool((float(prior[0]), float(prior[1])), played, cluster_counts, team_counts)
-    except InvalidInputError as exc:
-        raise StoreError(f"{path}: the ledger and the posteriors disagree: {exc}") from exc
-
-
-def _member(
-    path: Path,
-    name: str,
-    cluster: str,
-    distribution: str | None,
-    corners: int | None,
-    positions: str | None,
-) -> Member:
-    where = f"opponents[{name!r}]"
-    values = None
-    if distribution is not None:
-        values = tuple(float(v) for v in _json_value(distribution, path, where, list))
-    points: tuple[tuple[float, float], ...] = ()
-    error = 0.0
-    if positions is not None:
-        data = _json_value(positions, path, f"{where}.positions", dict)
-        try:
-            points = tuple((float(x), float(y)) for x, y in data["points"])
-            error = float(data["error"])
-        except (KeyError, TypeError, ValueError) as exc:
-            raise StoreError(f"{path}: {where}.positions: expected points and error") from exc
-    return Member(name, cluster, values, corners, points, error)
-
-
-def _json_value(text: str, path: Path, where: str, kind: type) -> Any:
-    try:
-        value = json.loads(text)
-    except (TypeError, json.JSONDecodeError) as exc:
-        raise StoreError(f"{path}: {where} is not valid JSON: {exc}") from exc
-    if not isinstance(value, kind):
-        raise StoreError(f"{path}: {where}: expected a JSON {kind.__name__}")
-    return value
 
 
 def select(

@@ -27,8 +27,8 @@ from cornerfarm.common.opponents.distributions import (
 from cornerfarm.common.opponents.monitor import DISPBYE, DISPINIT, MonitorEvents
 from cornerfarm.common.opponents.positions import SUPPORT_POINTS
 from cornerfarm.common.opponents.rcglog import LogEvent, PlayModeChange
-from cornerfarm.coordinator.selector import Selection, place
-from cornerfarm.coordinator.selector_db import SelectorData
+from cornerfarm.selector.data import SelectorData
+from cornerfarm.selector.placement import Selection, place
 
 log = logging.getLogger(__name__)
 
