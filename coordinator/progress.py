@@ -1,4 +1,5 @@
-"""The progress topics: the engine's state shaped as the JSON that monitors read.
+"""The progress topics: the engine's state as the messages monitors read
+(`common/progress.py` declares them).
 
 Views only: nothing here changes the engine. The coordinator's node publishes them on
 `cornerfarm/progress/...`; `monitor`, the dashboard and `table --connect` read them.
@@ -6,6 +7,7 @@ Views only: nothing here changes the engine. The coordinator's node publishes th
 
 from __future__ import annotations
 
+from cornerfarm.common import progress as topics
 from cornerfarm.common.keys import Keys
 from cornerfarm.common.stats.beta import BetaPosterior
 from cornerfarm.coordinator.engine import Engine
@@ -22,26 +24,30 @@ def summary(engine: Engine, now: float, workers: int) -> dict[str, object]:
         if c in engine.plans and c not in engine.associations
     )
     pending = states.get(JobState.QUEUED, 0) + states.get(JobState.LEASED, 0)
-    return {
-        "campaign": engine.campaign.name,
-        "games_done": states.get(JobState.DONE, 0),
-        "running": states.get(JobState.LEASED, 0),
-        "queued": states.get(JobState.QUEUED, 0),
-        "failed": len(engine.store.flagged()),
-        "rejected": engine.rejected,
-        "reissued": engine.reissued,
-        "workers": workers,
-        "slots": engine.workers.total_slots(),
-        "games_per_hour": round(rate, 1),
-        "eta_s": round(3600.0 * pending / rate, 1) if rate > 0 else None,
-        # The worst case: every budget spent, and never less than what is already queued.
-        "eta_budget_s": round(3600.0 * max(budget_left, pending) / rate, 1) if rate > 0 else None,
-        "clusters_finished": sum(1 for c in engine.campaign.clusters if engine.cluster_finished(c)),
-        "clusters": len(engine.campaign.clusters),
-        "odd_workers": sorted({flag.worker for flag in engine.odd.flags}),
-        "finished": engine.finished,
-        "at": now,
-    }
+    return topics.to_json_body(
+        topics.Summary(
+            campaign=engine.campaign.name,
+            games_done=states.get(JobState.DONE, 0),
+            running=states.get(JobState.LEASED, 0),
+            queued=states.get(JobState.QUEUED, 0),
+            failed=len(engine.store.flagged()),
+            rejected=engine.rejected,
+            reissued=engine.reissued,
+            workers=workers,
+            slots=engine.workers.total_slots(),
+            games_per_hour=round(rate, 1),
+            eta_s=round(3600.0 * pending / rate, 1) if rate > 0 else None,
+            # The worst case: every budget spent, and never less than what is queued.
+            eta_budget_s=round(3600.0 * max(budget_left, pending) / rate, 1) if rate > 0 else None,
+            clusters_finished=sum(
+                1 for c in engine.campaign.clusters if engine.cluster_finished(c)
+            ),
+            clusters=len(engine.campaign.clusters),
+            odd_workers=sorted({flag.worker for flag in engine.odd.flags}),
+            finished=engine.finished,
+            at=now,
+        )
+    )
 
 
 def summary_line(body: dict[str, object]) -> str:
@@ -64,45 +70,53 @@ def cluster_progress(engine: Engine, cluster: str) -> dict[str, object]:
     for f in plan.formations:
         games, n, k = counts[(cluster, f.formation)]
         posterior = BetaPosterior.of(policy.prior, games, n, k, policy.mass)
-        formations.append({"formation": f.formation, "status": f.status, **posterior.to_json()})
-    return {
-        "cluster": cluster,
-        "finished": engine.cluster_finished(cluster),
-        "validation_pending": engine.validation_pending.get(cluster, 0),
-        "formations": formations,
-        "decided": [
-            {"better": d.better, "worse": d.worse, "verdict": d.verdict, "detail": d.detail}
-            for d in plan.decided
-        ],
-        "association": None
-        if stored is None
-        else {
-            "formation": stored.formation,
-            "mean": stored.mean,
-            "hdi": list(stored.hdi),
-            "ratio": stored.ratio,
-            "games": stored.games,
-            "reason": stored.reason,
-        },
-    }
+        formations.append(
+            topics.FormationProgress(formation=f.formation, status=f.status, **posterior.to_json())
+        )
+    return topics.to_json_body(
+        topics.ClusterProgress(
+            cluster=cluster,
+            finished=engine.cluster_finished(cluster),
+            validation_pending=engine.validation_pending.get(cluster, 0),
+            formations=formations,
+            decided=[
+                topics.DecidedPair(
+                    better=d.better, worse=d.worse, verdict=d.verdict, detail=d.detail
+                )
+                for d in plan.decided
+            ],
+            association=None
+            if stored is None
+            else topics.AssociationView(
+                formation=stored.formation,
+                mean=stored.mean,
+                hdi=list(stored.hdi),
+                ratio=stored.ratio,
+                games=stored.games,
+                reason=stored.reason,
+            ),
+        )
+    )
 
 
 def worker_progress(engine: Engine, worker: str, alive: bool, now: float) -> dict[str, object]:
     """One worker: what it says of itself and what the coordinator leased to it."""
     running = [j.job_id for j in engine.store.jobs.leased_to(worker)]
     record = engine.workers.get(worker)
-    return {
-        "worker": worker,
-        "alive": alive,
-        "state": None if record is None else record.state,
-        "slots": 0 if record is None else record.slots,
-        "running": running,
-        "done": 0 if record is None else record.done,
-        "corners": 0 if record is None else record.corners,
-        "last_seen_s": None if record is None else round(now - record.seen, 1),
-        "odd": [flag.to_json() for flag in engine.odd.of_worker(worker)],
-        "refused": engine.gate.refusal(worker),
-    }
+    return topics.to_json_body(
+        topics.WorkerProgress(
+            worker=worker,
+            alive=alive,
+            state=None if record is None else record.state,
+            slots=0 if record is None else record.slots,
+            running=running,
+            done=0 if record is None else record.done,
+            corners=0 if record is None else record.corners,
+            last_seen_s=None if record is None else round(max(now - record.seen, 0.0), 1),
+            odd=[topics.OddFlag(**flag.to_json()) for flag in engine.odd.of_worker(worker)],
+            refused=engine.gate.refusal(worker),
+        )
+    )
 
 
 def items(engine: Engine, keys: Keys, now: float) -> list[tuple[str, dict[str, object]]]:

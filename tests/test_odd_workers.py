@@ -14,8 +14,9 @@ import msgspec
 import numpy as np
 import pytest
 
-from cornerfarm.cli.progress_state import WORKER, file_progress
+from cornerfarm.cli.progress_state import file_progress
 from cornerfarm.common import messages as m
+from cornerfarm.common import progress as topics
 from cornerfarm.common.keys import Keys
 from cornerfarm.common.stats.odd_workers import Pairing, flagged, prefix, threshold
 from cornerfarm.coordinator import progress
@@ -61,7 +62,8 @@ def test_a_worker_whose_rate_differs_from_every_other_is_flagged() -> None:
         "worker", "cluster", "formation", "opponent", "games", "rate", "others_rate",
         "log_evidence", "threshold", "direction",
     }  # fmt: skip
-    assert WORKER({"worker": "w0", "odd": [body]})  # the dashboards' check takes it
+    sample = {"worker": "w0", "odd": [body]}
+    assert topics.checked(sample, topics.WorkerProgress) == sample  # the dashboards take it
 
 
 def test_an_honest_worker_is_not_flagged_for_differing_from_an_odd_one() -> None:
