@@ -13,8 +13,8 @@ import logging
 from collections import deque
 from collections.abc import Callable
 
+from cornerfarm.common.campaign.backends import spec_of
 from cornerfarm.common.campaign.model import Campaign
-from cornerfarm.common.campaign.outcomes import outcome_names
 from cornerfarm.common.messages import NO_TOKEN, Ack, AckStatus, Result, ack_of
 from cornerfarm.coordinator.admission import Refusal, checked_provenance, final_refusal
 from cornerfarm.coordinator.events import Event
@@ -103,7 +103,7 @@ class ResultDesk:
             result,
             games.corner_kicks,
             games.success,
-            outcome_names(self.campaign.backend, games.success),
+            spec_of(self.campaign.backend).outcomes(games.success),
         )
         if isinstance(checked, Refusal):
             # The lease holder's own result for the attempt in force, and impossible: the

@@ -11,6 +11,7 @@ from __future__ import annotations
 import logging
 
 from cornerfarm.common.campaign import pins
+from cornerfarm.common.campaign.backends import spec_of
 from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.common.messages import Result, cut
 from cornerfarm.coordinator.store import JobRow, Store
@@ -43,7 +44,7 @@ class Gate:
         """Why the result was not played with what the campaign pins (every differing item
         with both values), or None; items nothing pins yet are pinned by it. A
         provenance whose pins cannot be read raises ValueError with the reason."""
-        wanted = pins.items_of(self.campaign.backend, job.formation, job.opponent)
+        wanted = spec_of(self.campaign.backend).pin_items(job.formation, job.opponent)
         reported = pins.reported(result.provenance)
         if isinstance(reported, str):
             raise ValueError(reported)

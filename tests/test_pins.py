@@ -21,6 +21,7 @@ import yaml
 from cornerfarm.common import messages as m
 from cornerfarm.common.bus import BusConfig, open_session
 from cornerfarm.common.campaign import pins
+from cornerfarm.common.campaign.backends import spec_of
 from cornerfarm.common.campaign.loader import load_campaign
 from cornerfarm.common.campaign.model import Backend
 from cornerfarm.common.errors import ConfigError
@@ -47,7 +48,7 @@ REAL = "cornerfarm-synthetic 0.1.0"
 
 
 def test_the_items_of_a_real_game_and_their_comparison() -> None:
-    assert pins.items_of(Backend.RCSS, "F1", "ZoneA") == (
+    assert spec_of(Backend.RCSS).pin_items("F1", "ZoneA") == (
         "rcssserver",
         "programs/F1",
         "programs/ZoneA",
@@ -56,7 +57,7 @@ def test_the_items_of_a_real_game_and_their_comparison() -> None:
     )
     pinned = {"rcssserver": ("rcssserver 19.0.0", "the campaign"), "programs/F1": (SHA, "w1")}
     got = {"rcssserver": "rcssserver 18.1.3", "programs/F1": SHA, "formation/F1": "cd" * 32}
-    differences, new = pins.compare(pinned, got, pins.items_of(Backend.RCSS, "F1", "ZoneA"))
+    differences, new = pins.compare(pinned, got, spec_of(Backend.RCSS).pin_items("F1", "ZoneA"))
     assert [d.reason for d in differences] == [
         "rcssserver: the campaign pins 'rcssserver 19.0.0', this game was played with "
         "'rcssserver 18.1.3'"

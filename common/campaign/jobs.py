@@ -6,7 +6,8 @@ and opponent before it takes any job, so both sides read a job one way.
 
 from __future__ import annotations
 
-from cornerfarm.common.campaign.model import Backend, Campaign
+from cornerfarm.common.campaign.backends import spec_of
+from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.common.messages import NO_TOKEN, Job
 
 
@@ -24,9 +25,9 @@ def job_for(
     the secret of the attempt it is leased as (none for a probe or a comparison)."""
     ours = campaign.formation(formation)
     theirs = campaign.opponent(opponent)
-    params = dict(campaign.backend_params)
-    if campaign.backend == Backend.SYNTHETIC:
-        params["true_rate"] = theirs.true_rates[formation]
+    params = spec_of(campaign.backend).job_params(
+        campaign.backend_params, theirs.true_rates, formation
+    )
     return Job(
         job_id=job_id,
         attempt=attempt,

@@ -14,7 +14,8 @@ from typing import Any
 import msgspec
 
 from cornerfarm.common import messages as wire
-from cornerfarm.common.campaign import pins, rcss_spec, synthetic_spec
+from cornerfarm.common.campaign import pins
+from cornerfarm.common.campaign.backends import spec_of
 from cornerfarm.common.campaign.fingerprint import digest, fingerprint_body
 from cornerfarm.common.campaign.jobs import probe_jobs
 from cornerfarm.common.campaign.model import (
@@ -28,18 +29,11 @@ from cornerfarm.common.campaign.model import (
     OddWorkerSettings,
     Opponent,
 )
-from cornerfarm.common.campaign.outcomes import outcome_names
 from cornerfarm.common.campaign.sections import SectionReader
 from cornerfarm.common.errors import ConfigError, DecodeError
 from cornerfarm.common.opponents.clusters_file import load_clusters
 from cornerfarm.common.stats.policy import DecisionPolicy, Rule, Unit
 from cornerfarm.common.yamlsource import KeyPath, load_with_lines
-
-BACKEND_SPECS: dict[str, Callable[[str, dict[str, Any]], list[str]]] = {
-    Backend.SYNTHETIC: synthetic_spec.check_spec,
-    Backend.RCSS: rcss_spec.check_spec,
-}
-"""Each backend's declaration of its settings (params, formation and opponent entries)."""
 
 
 def example_path(name: str = "paper.yaml") -> Path:
@@ -85,9 +79,10 @@ class _Reader(SectionReader):
         per_team, per_team_min = self.per_team(top.get("per_team"))
         clusters = self.clusters_from(top.get("clusters_from"))
         opponents, members = self.apply_clusters(opponents, clusters)
-        if backend in BACKEND_SPECS:
-            self.backend_specs(BACKEND_SPECS[backend], params, formations, opponents)
-        known = outcome_names(backend, games.success)
+        spec = None if backend is None else spec_of(backend)
+        if spec is not None:
+            self.backend_specs(spec.check, params, formations, opponents)
+        known = None if spec is None else spec.outcomes(games.success)
         for i, outcome in enumerate(games.success):
             if known is not None and outcome not in known:
                 self.problem(("games", "success", i), f"{outcome!r} is not an outcome of "
@@ -197,7 +192,9 @@ class _Reader(SectionReader):
         if data is None or backend is None:
             return {}
         entry = self.mapping(data, key)
-        known = pins.known_items(backend, [f.name for f in formations], [o.name for o in opponents])
+        known = spec_of(backend).known_pins(
+            [f.name for f in formations], [o.name for o in opponents]
+        )
         out = {}
         for name, value in entry.items():
             if str(name) not in known:
@@ -225,11 +222,7 @@ class _Reader(SectionReader):
         if decision is None or backend is None:
             return decision
         said = isinstance(data, dict) and "unit" in data
-        dispersion = params.get("dispersion", 1.0)
-        correlated = backend == Backend.RCSS or (
-            isinstance(dispersion, int | float) and dispersion > 1.0
-        )
-        if said or not correlated:
+        if said or spec_of(backend).kicks_independent(params):
             return decision
         if decision.rule == Rule.ODDS:
             return dataclasses.replace(decision, unit=Unit.GAME)
@@ -370,7 +363,7 @@ class _Reader(SectionReader):
                 )
             else:
                 out[fname] = float(rate)
-        if backend == Backend.SYNTHETIC:
+        if backend is not None and spec_of(backend).needs_true_rates:
             for fname in formations:
                 if fname not in rates and "true_rates" in entry:
                     self.problem((*at, "true_rates"), f"missing the rate of formation {fname!r}")

@@ -17,8 +17,6 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from cornerfarm.common.campaign.model import Backend
-
 SERVER = "rcssserver"
 """The server's version line, as `rcssserver --version` prints it ("rcssserver 19.0.0")."""
 PROGRAMS = "programs"
@@ -36,27 +34,6 @@ MAX_VALUE = 200
 
 def item(kind: str, name: str) -> str:
     return f"{kind}/{name}"
-
-
-def items_of(backend: Backend, formation: str, opponent: str) -> tuple[str, ...]:
-    """The items a result of (formation, opponent) played by `backend` reports."""
-    if backend == Backend.RCSS:
-        return (
-            SERVER,
-            item(PROGRAMS, formation),
-            item(PROGRAMS, opponent),
-            item(FORMATION, formation),
-            item(FORMATION, opponent),
-        )
-    return (SYNTHETIC,)
-
-
-def known_items(backend: Backend, formations: Iterable[str], opponents: Iterable[str]) -> set[str]:
-    """Every item a campaign of these teams can pin."""
-    names = [*formations, *opponents]
-    if backend == Backend.RCSS:
-        return {SERVER} | {item(kind, n) for kind in (PROGRAMS, FORMATION) for n in names}
-    return {SYNTHETIC}
 
 
 def value_problem(name: str, value: Any) -> str | None:

@@ -9,9 +9,11 @@ a game is the worker's question (`RcssBackend.missing`).
 from __future__ import annotations
 
 import shlex
-from collections.abc import Mapping
+from collections.abc import Iterable, Mapping
 from typing import Any
 
+from cornerfarm.common.campaign import pins
+from cornerfarm.common.campaign.backends import BackendSpec
 from cornerfarm.common.errors import ConfigError
 
 PLACEHOLDERS = (
@@ -211,3 +213,31 @@ def _check_template(where: str, template: str, vars_: dict[str, Any]) -> list[st
     except ConfigError as exc:
         return [f"{where}: {p}" for p in exc.problems]
     return []
+
+
+def _items(formation: str, opponent: str) -> tuple[str, ...]:
+    return (
+        pins.SERVER,
+        pins.item(pins.PROGRAMS, formation),
+        pins.item(pins.PROGRAMS, opponent),
+        pins.item(pins.FORMATION, formation),
+        pins.item(pins.FORMATION, opponent),
+    )
+
+
+def _known(formations: Iterable[str], opponents: Iterable[str]) -> set[str]:
+    names = [*formations, *opponents]
+    return {pins.SERVER} | {
+        pins.item(kind, n) for kind in (pins.PROGRAMS, pins.FORMATION) for n in names
+    }
+
+
+SPEC = BackendSpec(
+    check=check_spec,
+    outcomes=lambda success: frozenset(OUTCOMES),
+    pin_items=_items,
+    known_pins=_known,
+    job_params=lambda params, true_rates, formation: dict(params),
+    needs_true_rates=False,
+    kicks_independent=lambda params: False,  # a real game's players are drawn per game
+)

@@ -8,10 +8,15 @@ a game failing, or silently ignoring it, later.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable, Mapping
 from typing import Any
 
+from cornerfarm.common.campaign import pins
+from cornerfarm.common.campaign.backends import BackendSpec
 from cornerfarm.common.campaign.rcss_spec import TEAM_KEYS
 
+SYNTHETIC_FAILURES = ("captured", "missed", "other")
+"""A synthetic corner that is not a success ends as the first of these not in success."""
 PARAM_KEYS = {"duration_s", "fail_rate", "dispersion"}
 MAX_DISPERSION = 36.0
 """A game's variance at most this many times the binomial's (all its kicks alike at 37)."""
@@ -59,3 +64,29 @@ def check_spec(kind: str, spec: dict[str, Any]) -> list[str]:
     if kind == "opponent":
         return _unknown("opponent", spec, OPPONENT_KEYS) + _fail_rate("opponent", spec)
     return [f"unknown kind {kind!r}: expected params, formation or opponent"]
+
+
+def _job_params(
+    params: Mapping[str, Any], true_rates: Mapping[str, float], formation: str
+) -> dict[str, Any]:
+    return {**params, "true_rate": true_rates[formation]}
+
+
+def _independent(params: Mapping[str, Any]) -> bool:
+    dispersion = params.get("dispersion", 1.0)
+    return not (isinstance(dispersion, int | float) and dispersion > 1.0)
+
+
+def _known(formations: Iterable[str], opponents: Iterable[str]) -> set[str]:
+    return {pins.SYNTHETIC}
+
+
+SPEC = BackendSpec(
+    check=check_spec,
+    outcomes=lambda success: frozenset(success) | frozenset(SYNTHETIC_FAILURES),
+    pin_items=lambda formation, opponent: (pins.SYNTHETIC,),
+    known_pins=_known,
+    job_params=_job_params,
+    needs_true_rates=True,
+    kicks_independent=_independent,
+)

@@ -15,7 +15,7 @@ import numpy as np
 from cornerfarm.common import __version__
 from cornerfarm.common.campaign import pins
 from cornerfarm.common.campaign.model import Backend
-from cornerfarm.common.campaign.outcomes import SYNTHETIC_FAILURES
+from cornerfarm.common.campaign.synthetic_spec import SYNTHETIC_FAILURES
 from cornerfarm.common.errors import BackendError, GameFailedError
 from cornerfarm.common.messages import Job
 from cornerfarm.common.stats.draws import game_successes
