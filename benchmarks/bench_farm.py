@@ -29,7 +29,6 @@ import signal
 import socket
 import statistics
 import subprocess
-import sys
 import tempfile
 import time
 from pathlib import Path
@@ -38,17 +37,12 @@ from typing import Any
 import yaml
 import zenoh
 
+from cornerfarm.cli.local_farm import cornerfarm_command, free_port, worker_args
 from cornerfarm.common import messages as m
 from cornerfarm.common.bus import BusConfig, open_session
 from cornerfarm.common.keys import Keys
 from cornerfarm.coordinator.store import Store
 from cornerfarm.worker.pace import MAX_PREFETCH_PER_SLOT
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def listening(port: int) -> bool:
@@ -193,7 +187,7 @@ def campaign_file(directory: Path, port: int, duration: float, max_games: int) -
 
 def cornerfarm(*args: str) -> subprocess.Popen[bytes]:
     return subprocess.Popen(
-        [sys.executable, "-m", "cornerfarm.cli.main", *args],
+        cornerfarm_command(*args),
         stdout=subprocess.DEVNULL,
         stderr=subprocess.DEVNULL,
         start_new_session=True,
@@ -202,18 +196,7 @@ def cornerfarm(*args: str) -> subprocess.Popen[bytes]:
 
 def worker(port: int, directory: Path, name: str, *extra: str) -> subprocess.Popen[bytes]:
     """A single-slot worker process with its spool and game directory in `directory`."""
-    return cornerfarm(
-        "worker",
-        "--connect",
-        f"tcp/127.0.0.1:{port}",
-        "--id",
-        name,
-        "--spool",
-        str(directory / f"spool-{name}.db"),
-        "--workdir",
-        str(directory / f"games-{name}"),
-        *extra,
-    )
+    return cornerfarm(*worker_args(f"tcp/127.0.0.1:{port}", name, directory, *extra))
 
 
 def stop_all(processes: list[subprocess.Popen[bytes]]) -> None:

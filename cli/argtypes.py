@@ -62,10 +62,10 @@ def key_value(text: str) -> str:
 
 def endpoint(text: str) -> str:
     """A Zenoh endpoint with its protocol, e.g. tcp/10.0.0.5:7447."""
-    if "/" not in text:
-        raise argparse.ArgumentTypeError(
-            f"endpoint {text!r} needs its protocol: e.g. tcp/{text} (or tls/...)"
-        )
+    from cornerfarm.common.bus import endpoint_problem
+
+    if (problem := endpoint_problem(text)) is not None:
+        raise argparse.ArgumentTypeError(problem)
     return text
 
 

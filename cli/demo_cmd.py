@@ -6,10 +6,8 @@ import argparse
 import contextlib
 import shutil
 import signal
-import socket
 import sqlite3
 import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -17,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from cornerfarm.cli import argtypes, exitcodes
+from cornerfarm.cli.local_farm import cornerfarm_command, free_port, worker_args
 from cornerfarm.cli.paths import plot_directory, replaceable
 from cornerfarm.cli.progress_state import file_progress
 from cornerfarm.common.bus import BusConfig
@@ -55,12 +54,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--plot", type=Path, default=None, help="also write posterior plots here")
     p.add_argument("--quiet", action="store_true", help="no live dashboard")
     p.set_defaults(func=cmd_demo)
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def cmd_demo(args: argparse.Namespace) -> int:
@@ -103,23 +96,16 @@ def cmd_demo(args: argparse.Namespace) -> int:
     scratch = Path(tempfile.mkdtemp(prefix="cornerfarm-demo-"))
     workers = [
         subprocess.Popen(
-            [
-                sys.executable,
-                "-m",
-                "cornerfarm.cli.main",
-                "worker",
-                "--connect",
-                endpoint,
-                "--prefix",
-                campaign.bus.prefix,
-                "--id",
-                f"demo-w{i}",
-                "--exit-when-done",
-                "--spool",
-                str(scratch / f"spool-{i}.db"),
-                "--workdir",
-                str(scratch / f"games-{i}"),
-            ],
+            cornerfarm_command(
+                *worker_args(
+                    endpoint,
+                    f"demo-w{i}",
+                    scratch,
+                    "--prefix",
+                    campaign.bus.prefix,
+                    "--exit-when-done",
+                )
+            ),
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,
         )

@@ -4,13 +4,9 @@ from __future__ import annotations
 
 import argparse
 import logging
-import os
-import tempfile
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
-
-import msgspec
 
 from cornerfarm.cli import argtypes, exitcodes
 from cornerfarm.cli.busopts import add_bus_options, client_bus, coordinator_bus
@@ -122,33 +118,12 @@ def _selector(db: Path) -> Callable[[SelectQuery], dict[str, Any]]:
 
 
 # -- worker ---------------------------------------------------------------------------
-def _rcss_auto_slots(campaign: Campaign | None) -> int:
-    """Measured from a probe game of the campaign's when it is given, else the ratio."""
-    from cornerfarm.worker.rcss.slots import auto_slots, available_cores, measured_slots
-
-    if campaign is None or campaign.backend != Backend.RCSS:
-        slots = auto_slots()
-        log.info("worker: --slots auto: %d (cores / 1.2; give --campaign to measure)", slots)
-        return slots
-    from cornerfarm.common.campaign.jobs import probe_jobs
-
-    job = msgspec.structs.replace(probe_jobs(campaign)[0], attempt=1)
-    with tempfile.TemporaryDirectory(prefix="cornerfarm-slots-") as tmp:
-        slots, cores = measured_slots(job, Path(tmp))
-    log.info(
-        "worker: --slots auto: %d (a probe game kept %.2f cores busy; %d cores here)",
-        slots,
-        cores,
-        available_cores(),
-    )
-    return slots
-
-
 def resolve_slots(value: str, backends: list[Backend], campaign: Campaign | None = None) -> int:
+    """`--slots`: a count, or `auto`: the fewest any of the worker's backends asks for."""
     if value == "auto":
-        if Backend.RCSS in backends:
-            return _rcss_auto_slots(campaign)
-        return os.cpu_count() or 1
+        from cornerfarm.worker.backends import load_backend
+
+        return min(load_backend(backend).auto_slots(campaign) for backend in backends)
     return argtypes.positive_int(value)  # the rule `--slots` was parsed with
 
 

@@ -47,6 +47,13 @@ class BusConfig:
             raise ConfigError(f"bus mode must be one of {known}, got {self.mode!r}") from None
 
 
+def endpoint_problem(endpoint: str) -> str | None:
+    """Why `endpoint` is not a Zenoh endpoint (it lacks its protocol), or None."""
+    if "/" not in endpoint:
+        return f"endpoint {endpoint!r} needs its protocol: e.g. tcp/{endpoint} (or tls/...)"
+    return None
+
+
 def zenoh_config(bus: BusConfig) -> zenoh.Config:
     """A zenoh.Config from settings; ConfigError names a bad key or value."""
     try:
@@ -56,10 +63,8 @@ def zenoh_config(bus: BusConfig) -> zenoh.Config:
             f"cannot use Zenoh config file {bus.config_file}: {zenoh_reason(exc)}"
         ) from exc
     for endpoint in (*bus.listen, *bus.connect):
-        if "/" not in endpoint:
-            raise ConfigError(
-                f"endpoint {endpoint!r} needs its protocol: e.g. tcp/{endpoint} (or tls/...)"
-            )
+        if (problem := endpoint_problem(endpoint)) is not None:
+            raise ConfigError(problem)
     settings: list[tuple[str, Any]] = [
         ("mode", str(bus.mode)),
         ("scouting/multicast/enabled", False),

@@ -378,7 +378,7 @@ class Engine:
         return self.alive | self.store.jobs.lease_holders()
 
     def accept_result(self, result: Result, now: float) -> Ack:
-        """Fold a result exactly once, or say why not. The caller commits, then acks."""
+        """The result desk's verdict on `result` (`ResultDesk.accept`)."""
         return self.results.accept(result, now)
 
     def undecodable_result(self, entry: object, reason: str, now: float) -> Ack | None:

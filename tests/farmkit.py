@@ -7,9 +7,7 @@ import os
 import queue
 import re
 import signal
-import socket
 import subprocess
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -17,15 +15,11 @@ from pathlib import Path
 import yaml
 import zenoh
 
+from cornerfarm.cli.local_farm import cornerfarm_command, worker_args
+from cornerfarm.cli.local_farm import free_port as free_port  # the tests take it from here
 from cornerfarm.common import messages as m
 from cornerfarm.common.bus import reply_payload
 from cornerfarm.coordinator.store import Store
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 def write_campaign(
@@ -75,7 +69,7 @@ def cornerfarm(
     this process's environment)."""
     out = open(log, "ab") if log else subprocess.DEVNULL  # noqa: SIM115
     return subprocess.Popen(
-        [sys.executable, "-m", "cornerfarm.cli.main", "-v", *args],
+        cornerfarm_command("-v", *args),
         stdout=out,
         stderr=subprocess.STDOUT,
         start_new_session=True,
@@ -87,16 +81,7 @@ def start_worker(
     port: int, tmp: Path, name: str, *extra: str, env: dict[str, str] | None = None
 ) -> subprocess.Popen[bytes]:
     return cornerfarm(
-        "worker",
-        "--connect",
-        f"tcp/127.0.0.1:{port}",
-        "--id",
-        name,
-        "--spool",
-        str(tmp / f"spool-{name}.db"),
-        "--workdir",
-        str(tmp / f"games-{name}"),
-        *extra,
+        *worker_args(f"tcp/127.0.0.1:{port}", name, tmp, *extra),
         log=tmp / f"{name}.log",
         env=env,
     )

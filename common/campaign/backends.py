@@ -15,6 +15,14 @@ from typing import Any
 
 from cornerfarm.common.campaign.model import Backend
 
+ENTRY_KINDS = ("params", "formation", "opponent")
+"""The campaign entries a backend checks: its params, each formation's, each opponent's."""
+
+
+def unknown_kind(kind: str) -> list[str]:
+    """The problem of a check asked about an entry kind that is not one of ENTRY_KINDS."""
+    return [f"unknown kind {kind!r}: expected params, formation or opponent"]
+
 
 @dataclass(frozen=True)
 class BackendSpec:

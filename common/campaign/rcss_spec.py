@@ -13,7 +13,7 @@ from collections.abc import Iterable, Mapping
 from typing import Any
 
 from cornerfarm.common.campaign import pins
-from cornerfarm.common.campaign.backends import BackendSpec
+from cornerfarm.common.campaign.backends import BackendSpec, unknown_kind
 from cornerfarm.common.errors import ConfigError
 
 PLACEHOLDERS = (
@@ -128,12 +128,12 @@ def expand(template: str, values: Mapping[str, object]) -> list[str]:
 
 
 def check_spec(kind: str, spec: dict[str, Any]) -> list[str]:
-    """Problems with one campaign entry: kind is 'params', 'formation' or 'opponent'."""
+    """Problems with one campaign entry of real games (`BackendSpec.check`)."""
     if kind == "params":
         return check_params(spec)
     if kind in ("formation", "opponent"):
         return check_team(kind, spec)
-    return [f"unknown kind {kind!r}: expected params, formation or opponent"]
+    return unknown_kind(kind)
 
 
 def _check_types(where: str, spec: dict[str, Any], keys: dict[str, Any]) -> list[str]:

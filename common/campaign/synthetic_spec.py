@@ -12,7 +12,7 @@ from collections.abc import Iterable, Mapping
 from typing import Any
 
 from cornerfarm.common.campaign import pins
-from cornerfarm.common.campaign.backends import BackendSpec
+from cornerfarm.common.campaign.backends import BackendSpec, unknown_kind
 from cornerfarm.common.campaign.rcss_spec import TEAM_KEYS
 
 SYNTHETIC_FAILURES = ("captured", "missed", "other")
@@ -46,7 +46,7 @@ def _fail_rate(where: str, spec: dict[str, Any]) -> list[str]:
 
 
 def check_spec(kind: str, spec: dict[str, Any]) -> list[str]:
-    """Problems with one campaign entry: kind is 'params', 'formation' or 'opponent'."""
+    """Problems with one campaign entry of synthetic games (`BackendSpec.check`)."""
     if kind == "params":
         problems = _unknown("backend.params", spec, PARAM_KEYS)
         duration = spec.get("duration_s", 0.0)
@@ -63,7 +63,7 @@ def check_spec(kind: str, spec: dict[str, Any]) -> list[str]:
         return _unknown("formation", spec, FORMATION_KEYS)
     if kind == "opponent":
         return _unknown("opponent", spec, OPPONENT_KEYS) + _fail_rate("opponent", spec)
-    return [f"unknown kind {kind!r}: expected params, formation or opponent"]
+    return unknown_kind(kind)
 
 
 def _job_params(

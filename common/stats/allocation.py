@@ -25,6 +25,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from cornerfarm.common.errors import InvalidInputError
+from cornerfarm.common.stats.bounds import check_at_least_one, check_open_unit
 
 CHALLENGER_REDRAWS = 64
 """Fresh draws tried for a challenger before taking the runner-up of the last draw."""
@@ -42,8 +43,7 @@ def opponent_turn(game: ArrayLike, opponents: int) -> NDArray[np.intp]:
 
 def blocks_schedule(active: Sequence[str], block_games: int) -> tuple[str, ...]:
     """One round of the paper: `block_games` games for every active formation, in turn."""
-    if block_games < 1:
-        raise InvalidInputError(f"block_games must be at least 1, got {block_games!r}")
+    check_at_least_one("block_games", block_games)
     return tuple(name for _ in range(block_games) for name in active)
 
 
@@ -83,8 +83,7 @@ def top_two_draws(
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
     active = np.asarray(active, dtype=bool)
-    if not 0.0 < beta < 1.0:
-        raise InvalidInputError(f"top-two beta must be strictly between 0 and 1, got {beta!r}")
+    check_open_unit("top_two_beta", beta)
     if count < 0:
         raise InvalidInputError(f"count must be non-negative, got {count!r}")
     choices = np.flatnonzero(active)

@@ -18,6 +18,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import optimize, special
 
 from cornerfarm.common.errors import InvalidInputError
+from cornerfarm.common.stats.bounds import check_open_unit
 from cornerfarm.common.stats.policy import DEFAULT_MASS, DEFAULT_PRIOR
 
 GL_NODES = 48
@@ -51,8 +52,7 @@ def check_shape(**params: Any) -> None:
 
 
 def check_mass(mass: float) -> None:
-    if not (isinstance(mass, int | float) and 0.0 < mass < 1.0):
-        raise InvalidInputError(f"mass must be strictly between 0 and 1, got {mass!r}")
+    check_open_unit("mass", mass)
 
 
 # --------------------------------------------------------------------------- posterior

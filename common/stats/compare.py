@@ -38,6 +38,7 @@ from scipy import special
 
 from cornerfarm.common.errors import InvalidInputError
 from cornerfarm.common.stats.beta import BetaPosterior, beta_hdi_many, mean_variance
+from cornerfarm.common.stats.bounds import check_open_unit
 from cornerfarm.common.stats.difference import (
     FAST_PATH_MASSES,
     diff_hdi_many,
@@ -209,16 +210,11 @@ def glr_statistic(n1: ArrayLike, k1: ArrayLike, n2: ArrayLike, k2: ArrayLike) ->
     return np.sign(p1 - p2) * z
 
 
-def _check_delta(delta: float) -> None:
-    if not 0.0 < delta < 1.0:
-        raise InvalidInputError(f"delta must be strictly between 0 and 1, got {delta!r}")
-
-
 def glr_threshold_heuristic(t: ArrayLike, delta: float) -> NDArray[np.float64]:
     """beta(t, delta) = log((1 + log t) / delta), t >= 1 corner kicks played.
 
     A heuristic (Garivier & Kaufmann 2016, Section 5, from experiments): not proven."""
-    _check_delta(delta)
+    check_open_unit("delta", delta)
     t = np.maximum(np.asarray(t, dtype=float), 1.0)
     return np.log((1.0 + np.log(t)) / delta)
 
@@ -301,7 +297,7 @@ def glr_threshold_proven(
     sequential tests by Kaufmann & Koolen (2021), "Mixture martingales revisited with
     applications to sequential tests and confidence intervals", JMLR 22(246).
     """
-    _check_delta(delta)
+    check_open_unit("delta", delta)
     union = wrong_pairs(formations, goal)
     return np.log(union / delta) + mixture_cost(n1, k1) + mixture_cost(n2, k2)
 

@@ -45,7 +45,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 from scipy import special
 
-from cornerfarm.common.errors import InvalidInputError
+from cornerfarm.common.stats.bounds import check_game_pairs
 
 STAKES = np.exp(np.linspace(math.log(1 / 64), math.log(0.95), 32))
 """The bets' stakes lambda, log-spaced 1/64-0.95 (each weighs 1/32). The best stake for
@@ -114,10 +114,7 @@ class GameBets:
         if len(rows) == 0:
             return
         na, ka, nb, kb = (np.asarray(v, dtype=np.float64) for v in (na, ka, nb, kb))
-        if (na <= 0).any() or (nb <= 0).any() or (ka < 0).any() or (kb < 0).any():
-            raise InvalidInputError("a game pair needs n >= 1 and 0 <= k <= n in both games")
-        if (ka > na).any() or (kb > nb).any():
-            raise InvalidInputError("a game's counts must satisfy 0 <= k <= n")
+        check_game_pairs(na, ka, nb, kb, least=1)
         scale = SCALE_SDS * self._spread(rows, pair, na, nb)  # fixed before the pair is seen
         d = ka / na - kb / nb
         bet = np.clip(d / scale, -1.0, 1.0)[:, None] * STAKES[None, :]

@@ -47,6 +47,7 @@ from typing import Any
 import numpy as np
 
 from cornerfarm.common.errors import InvalidInputError
+from cornerfarm.common.stats.bounds import check_open_unit
 from cornerfarm.common.stats.odds import PairEvidence
 
 Game = tuple[str | None, int, int]
@@ -108,8 +109,7 @@ class OddWorker:
 
 def threshold(alpha: float, pairings: int, workers: int, expected: int) -> float:
     """log(2 P max(K, W) / alpha): the log evidence that flags a worker (the theorem)."""
-    if not 0.0 < alpha < 1.0:
-        raise InvalidInputError(f"alpha must be strictly between 0 and 1, got {alpha!r}")
+    check_open_unit("alpha", alpha)
     if pairings < 1 or expected < 1:
         raise InvalidInputError("the check needs at least one pairing and one worker")
     return math.log(2.0 * pairings * max(expected, workers) / alpha)

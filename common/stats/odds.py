@@ -35,6 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 from scipy import special
 
 from cornerfarm.common.errors import InvalidInputError
+from cornerfarm.common.stats.bounds import check_game_pairs, check_open_unit
 from cornerfarm.common.stats.policy import Goal, wrong_pairs
 
 LOG_ODDS_GRID = np.exp(np.linspace(math.log(0.05), math.log(4.0), 64))
@@ -103,8 +104,7 @@ def odds_threshold(delta: float, formations: int, goal: Goal) -> float:
     gives delta: P(b is ever retired) <= delta. A cluster is decided when exactly one
     formation is not retired (`judge.Board.finished`), and that one is then b.
     """
-    if not 0.0 < delta < 1.0:
-        raise InvalidInputError(f"delta must be strictly between 0 and 1, got {delta!r}")
+    check_open_unit("delta", delta)
     return math.log(wrong_pairs(formations, goal) / delta)
 
 
@@ -137,15 +137,7 @@ def table_llr(na: ArrayLike, ka: ArrayLike, nb: ArrayLike, kb: ArrayLike) -> Flo
     na, ka, nb, kb = (np.atleast_1d(np.asarray(v, dtype=np.int64)) for v in (na, ka, nb, kb))
     if not (na.shape == ka.shape == nb.shape == kb.shape):
         raise InvalidInputError("a table needs n and k of both formations, of one length each")
-    if (
-        (na < 0).any()
-        or (nb < 0).any()
-        or (ka < 0).any()
-        or (kb < 0).any()
-        or (ka > na).any()
-        or (kb > nb).any()
-    ):
-        raise InvalidInputError("a game's counts must satisfy 0 <= k <= n")
+    check_game_pairs(na, ka, nb, kb, least=0)
     small = (na <= LOOKUP_KICKS) & (nb <= LOOKUP_KICKS)
     if small.all() and na.size and (na == na[0]).all() and (nb == nb[0]).all():
         return _lookup(int(na[0]), int(nb[0]))[ka + kb, ka]  # games of one size

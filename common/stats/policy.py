@@ -13,6 +13,7 @@ from enum import StrEnum
 from typing import TypeVar
 
 from cornerfarm.common.errors import InvalidInputError
+from cornerfarm.common.stats.bounds import check_at_least_one, check_open_unit
 
 
 class Rule(StrEnum):
@@ -217,8 +218,7 @@ class DecisionPolicy:
             raise InvalidInputError(
                 f"prior must be two positive numbers (a, b), got {self.prior!r}"
             )
-        if not 0.0 < self.mass < 1.0:
-            raise InvalidInputError(f"mass must be strictly between 0 and 1, got {self.mass!r}")
+        check_open_unit("mass", self.mass)
         check_rope(self.rope)
         if self.rule == Rule.PAPER and min(a, b) < 1.0:
             raise InvalidInputError(
@@ -243,13 +243,7 @@ class DecisionPolicy:
                     else "the paper rule's posteriors count corner kicks: leave unit out"
                 )
             )
-        if not 0.0 < self.delta < 1.0:
-            raise InvalidInputError(f"delta must be strictly between 0 and 1, got {self.delta!r}")
-        if self.block_games < 1:
-            raise InvalidInputError(f"block_games must be at least 1, got {self.block_games!r}")
-        if self.max_games < 1:
-            raise InvalidInputError(f"max_games must be at least 1, got {self.max_games!r}")
-        if not 0.0 < self.top_two_beta < 1.0:
-            raise InvalidInputError(
-                f"top_two_beta must be strictly between 0 and 1, got {self.top_two_beta!r}"
-            )
+        check_open_unit("delta", self.delta)
+        check_at_least_one("block_games", self.block_games)
+        check_at_least_one("max_games", self.max_games)
+        check_open_unit("top_two_beta", self.top_two_beta)

@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-from cornerfarm.common.campaign.model import Backend
+from cornerfarm.common.campaign.model import Backend, Campaign
 from cornerfarm.common.messages import Job
 
 
@@ -38,6 +38,11 @@ class GameBackend(Protocol):
 
     def missing(self, params: dict[str, Any]) -> list[str]:
         """What this machine lacks to run games with these settings; empty when ready."""
+        ...
+
+    def auto_slots(self, campaign: Campaign | None) -> int:
+        """How many of its games this machine plays at once for `--slots auto` (the worker
+        takes the fewest over its backends); logs what the figure comes from."""
         ...
 
     def pins(self, job: Job) -> dict[str, str]:

@@ -6,6 +6,8 @@ validation on the real farm. Seeded by the job, so a job replays identically.
 
 from __future__ import annotations
 
+import logging
+import os
 import time
 from pathlib import Path
 from typing import Any
@@ -14,12 +16,14 @@ import numpy as np
 
 from cornerfarm.common import __version__
 from cornerfarm.common.campaign import pins
-from cornerfarm.common.campaign.model import Backend
+from cornerfarm.common.campaign.model import Backend, Campaign
 from cornerfarm.common.campaign.synthetic_spec import SYNTHETIC_FAILURES
 from cornerfarm.common.errors import BackendError, GameFailedError
 from cornerfarm.common.messages import Job
 from cornerfarm.common.stats.draws import game_successes
 from cornerfarm.worker.backends.base import GameOutcome
+
+log = logging.getLogger(__name__)
 
 
 def _dispersion(params: dict[str, Any]) -> float:
@@ -39,6 +43,12 @@ class SyntheticBackend:
 
     def missing(self, params: dict[str, Any]) -> list[str]:
         return []
+
+    def auto_slots(self, campaign: Campaign | None) -> int:
+        """One game per core: a synthetic game is a draw and an optional sleep."""
+        slots = os.cpu_count() or 1
+        log.info("worker: --slots auto: %d for synthetic games (one per core)", slots)
+        return slots
 
     def pins(self, job: Job) -> dict[str, str]:
         """What its games are played with: this game model."""

@@ -18,7 +18,7 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
-from cornerfarm.common.campaign.model import Backend
+from cornerfarm.common.campaign.model import Backend, Campaign
 from cornerfarm.common.errors import BackendError, ConfigError, InvalidInputError
 from cornerfarm.common.messages import Job
 from cornerfarm.worker.backends.base import GameOutcome
@@ -29,7 +29,8 @@ from cornerfarm.worker.rcss.outcomes import OUTCOMES
 from cornerfarm.worker.rcss.pins import game_pins
 from cornerfarm.worker.rcss.server import server_version
 from cornerfarm.worker.rcss.settings import Params, TeamSpec, check_spec  # noqa: F401 (API)
-from cornerfarm.worker.rcss.teams import PLACEHOLDERS, expand, program_problem
+from cornerfarm.worker.rcss.slots import campaign_slots
+from cornerfarm.worker.rcss.teams import PLACEHOLDERS, expand, program_problem, unset_variable
 
 
 class RcssBackend:
@@ -55,6 +56,10 @@ class RcssBackend:
         if binary not in self._versions:
             self._versions[binary] = f"rcssserver {server_version(binary, env)}"
         return self._versions[binary]
+
+    def auto_slots(self, campaign: Campaign | None) -> int:
+        """Measured from a probe game of the campaign's (worker/rcss/slots.py)."""
+        return campaign_slots(campaign)
 
     def missing(self, params: dict[str, Any]) -> list[str]:
         """What this machine lacks: the server (that it runs) and the default launch programs."""
@@ -155,8 +160,8 @@ def _template_problems(where: str, template: str, vars_: dict[str, str], env: di
 def _formation_problems(where: str, team: TeamSpec, need_home: bool) -> list[str]:
     for key in ("formation_dir", "formation_file", "base_formation_dir"):
         value = getattr(team, key)
-        if value is not None and "$" in str(value):
-            return [f"{where}.{key}: {value}: an environment variable in it is not set"]
+        if value is not None and (problem := unset_variable(f"{where}.{key}: {value}", value)):
+            return [problem]
     if team.formation_dir is not None:
         root = team.formation_dir
         if not root.is_dir():

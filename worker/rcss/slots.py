@@ -16,16 +16,23 @@ game, 220 for two, 230 for three).
 
 from __future__ import annotations
 
+import logging
 import math
 import os
+import tempfile
 import time
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import msgspec
 
+from cornerfarm.common.campaign.model import Backend
+
 if TYPE_CHECKING:
+    from cornerfarm.common.campaign.model import Campaign
     from cornerfarm.common.messages import Job
+
+log = logging.getLogger(__name__)
 
 CORES_PER_GAME = 1.2
 """Cores one corner-kick-only game of two helios-base teams, trainer included, keeps busy."""
@@ -70,3 +77,24 @@ def measured_slots(job: Job, workdir: Path) -> tuple[int, float]:
     wall = time.monotonic() - started
     cpu = game_cpu_s(outcome.provenance)
     return slots_for(available_cores(), cpu, wall), cpu / wall if wall > 0 else 0.0
+
+
+def campaign_slots(campaign: Campaign | None) -> int:
+    """`--slots auto` for real games: measured from a probe game of the campaign's when
+    it is a real-games campaign, else the ratio above."""
+    if campaign is None or campaign.backend != Backend.RCSS:
+        slots = auto_slots()
+        log.info("worker: --slots auto: %d (cores / 1.2; give --campaign to measure)", slots)
+        return slots
+    from cornerfarm.common.campaign.jobs import probe_jobs
+
+    job = msgspec.structs.replace(probe_jobs(campaign)[0], attempt=1)
+    with tempfile.TemporaryDirectory(prefix="cornerfarm-slots-") as tmp:
+        slots, cores = measured_slots(job, Path(tmp))
+    log.info(
+        "worker: --slots auto: %d (a probe game kept %.2f cores busy; %d cores here)",
+        slots,
+        cores,
+        available_cores(),
+    )
+    return slots

@@ -30,11 +30,18 @@ CLOCK_TICKS = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 """Units of the CPU times in /proc/PID/stat."""
 
 
+def unset_variable(where: str, value: object) -> str | None:
+    """Why `value` cannot be used: a `$VARIABLE` in it was left unexpanded (not set)."""
+    if "$" in str(value):
+        return f"{where}: an environment variable in it is not set"
+    return None
+
+
 def program_problem(argv: list[str], env: Mapping[str, str] | None = None) -> str | None:
     """Why the program of `argv` cannot be started here, or None when it can."""
     program = argv[0]
-    if "$" in program:
-        return f"{program!r}: an environment variable in it is not set"
+    if (problem := unset_variable(repr(program), program)) is not None:
+        return problem
     search = (env or os.environ).get("PATH", os.defpath)
     if os.sep in program:
         path = Path(program)
