@@ -15,6 +15,9 @@ equal share that blocks give. Randomness comes only from the generator passed in
 balanced: each next game to the active formation with the fewest games so far (folded
 and in flight), the first by name among equals: the equal games that the odds rule
 pairs, without waiting for a round to come back.
+
+`next_games` is the one entry: the coordinator's planner asks it for one cluster, the
+simulator for all its runs at once.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from cornerfarm.common.errors import InvalidInputError
 from cornerfarm.common.stats.bounds import check_at_least_one, check_open_unit
+from cornerfarm.common.stats.policy import Allocation
 
 CHALLENGER_REDRAWS = 64
 """Fresh draws tried for a challenger before taking the runner-up of the last draw."""
@@ -39,6 +43,49 @@ def opponent_turn(game: ArrayLike, opponents: int) -> NDArray[np.intp]:
     if opponents < 1:
         raise InvalidInputError(f"a formation needs an opponent to play, got {opponents}")
     return np.asarray(game, dtype=np.intp) % opponents
+
+
+def next_games(
+    allocation: Allocation,
+    games: ArrayLike,
+    a: ArrayLike,
+    b: ArrayLike,
+    active: ArrayLike,
+    count: ArrayLike,
+    beta: float,
+    rng: np.random.Generator,
+) -> NDArray[np.intp]:
+    """(runs, max count): the formation of each of the next `count[r]` games of run r, in
+    issue order; -1 past a run's count.
+
+    All arrays are (runs, K) over the formations in name order: `games` so far (folded
+    and in flight), the Beta posterior `a`, `b`, and `active`, those still in. Blocks give
+    the active formations one game each in turn (a round is `block_games` times their
+    number); Top-Two draws from `rng` with leader probability `beta`; balanced fills the
+    fewest games first.
+    """
+    active = np.array(active, dtype=bool, ndmin=2)
+    count = np.broadcast_to(np.asarray(count, dtype=np.int64), active.shape[:1])
+    if (count < 0).any():
+        raise InvalidInputError(f"count must be non-negative, got {count.min()!r}")
+    size = int(count.max(initial=0))
+    if size and not active[count > 0].any(axis=1).all():
+        raise InvalidInputError(f"{allocation} needs at least one active formation per run")
+    if allocation == Allocation.BLOCKS:
+        order = np.argsort(~active, axis=1, kind="stable")  # the active ones first, by name
+        turn = np.arange(size)[None, :] % np.maximum(active.sum(axis=1), 1)[:, None]
+        picks = np.take_along_axis(order, turn, axis=1)
+    elif allocation == Allocation.BALANCED:
+        picks = balanced_picks(games, active, size)
+    elif (active.sum(axis=1) <= 1).all() or size == 0:  # nothing to draw between
+        picks = np.repeat(np.argmax(active, axis=1)[:, None], size, axis=1)
+    else:
+        a = np.array(a, dtype=float, ndmin=2)
+        b = np.array(b, dtype=float, ndmin=2)
+        rows = np.repeat(np.arange(active.shape[0]), size)
+        picks = top_two_many(a[rows], b[rows], active[rows], beta, rng)
+        picks = picks.reshape(active.shape[0], size)
+    return np.where(np.arange(size)[None, :] < count[:, None], picks, -1).astype(np.intp)
 
 
 def blocks_schedule(active: Sequence[str], block_games: int) -> tuple[str, ...]:

@@ -19,7 +19,7 @@ import numpy as np
 
 from cornerfarm.common.errors import InvalidInputError
 from cornerfarm.common.stats import judge
-from cornerfarm.common.stats.allocation import balanced_picks, blocks_schedule, top_two_draws
+from cornerfarm.common.stats.allocation import next_games
 from cornerfarm.common.stats.association import (
     Association,
     AssociationReason,
@@ -150,19 +150,20 @@ def plan_cluster(
 
     schedule: tuple[str, ...] = ()
     if reason is None and may_decide and not lone:
-        if policy.allocation == Allocation.BLOCKS:
-            schedule = blocks_schedule(active, policy.block_games)[:remaining]
-        elif policy.allocation == Allocation.TOP_TWO:
-            count = min(capacity, remaining)
-            a = [policy.prior[0] + arms[f].k for f in active]
-            b = [policy.prior[1] + arms[f].n - arms[f].k for f in active]
-            picks = top_two_draws(a, b, [True] * len(active), policy.top_two_beta, rng, count)
-            schedule = tuple(active[i] for i in picks)
-        elif policy.allocation == Allocation.BALANCED:
-            count = min(capacity, remaining)
-            games = [[arms[f].games + in_flight.get(f, 0) for f in active]]
-            picks = balanced_picks(games, [[True] * len(active)], count)[0]
-            schedule = tuple(active[i] for i in picks)
+        count = min(capacity, remaining)
+        if policy.allocation == Allocation.BLOCKS:  # a whole round, whatever the capacity
+            count = min(policy.block_games * len(active), remaining)
+        picks = next_games(
+            policy.allocation,
+            [[arms[f].games + in_flight.get(f, 0) for f in active]],
+            [[policy.prior[0] + arms[f].k for f in active]],
+            [[policy.prior[1] + arms[f].n - arms[f].k for f in active]],
+            [[True] * len(active)],
+            count,
+            policy.top_two_beta,
+            rng,
+        )[0]
+        schedule = tuple(active[i] for i in picks)
 
     posts = {
         f: BetaPosterior.of(policy.prior, arms[f].games, arms[f].n, arms[f].k, policy.mass)

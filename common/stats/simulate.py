@@ -37,7 +37,7 @@ from numpy.typing import NDArray
 
 from cornerfarm.common.errors import InvalidInputError
 from cornerfarm.common.stats import judge
-from cornerfarm.common.stats.allocation import balanced_picks, opponent_turn, top_two_many
+from cornerfarm.common.stats.allocation import next_games, opponent_turn
 from cornerfarm.common.stats.draws import game_rates
 from cornerfarm.common.stats.game_odds import GameBets
 from cornerfarm.common.stats.odds import PairEvidence
@@ -163,23 +163,17 @@ def _plays(
 ) -> NDArray[np.int64]:
     """(runs, K) samples (of `unit` kicks) each formation plays in this step."""
     grown = n.sum(axis=1) // growth if growth else np.zeros(n.shape[0], dtype=np.int64)
-    if policy.allocation == Allocation.BLOCKS:
-        per = np.maximum(per_step, grown // np.maximum(active.sum(axis=1), 1))
-        return np.where(active, per[:, None], 0).astype(np.int64)
     count = np.maximum(per_step, grown)
-    size = int(count.max())
-    if policy.allocation == Allocation.BALANCED:
-        picks = balanced_picks(n // unit, active, size)
-    else:
-        pa, pb = policy.prior
-        a = np.repeat(pa + k, size, axis=0)
-        b = np.repeat(pb + n - k, size, axis=0)
-        picks = top_two_many(a, b, np.repeat(active, size, axis=0), policy.top_two_beta, rng)
-        picks = picks.reshape(n.shape[0], size)
-    keep = np.arange(size)[None, :] < count[:, None]
+    if policy.allocation == Allocation.BLOCKS:  # a round: `per` games each
+        in_play = np.maximum(active.sum(axis=1), 1)
+        count = np.maximum(per_step, grown // in_play) * in_play
+    pa, pb = policy.prior
+    picks = next_games(
+        policy.allocation, n // unit, pa + k, pb + n - k, active, count, policy.top_two_beta, rng
+    )
     plays = np.zeros(n.shape, dtype=np.int64)
     for arm in range(n.shape[1]):
-        plays[:, arm] = np.sum((picks == arm) & keep, axis=1)
+        plays[:, arm] = np.sum(picks == arm, axis=1)
     return plays
 
 
