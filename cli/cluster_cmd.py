@@ -1,20 +1,15 @@
-"""`cornerfarm cluster` (logs -> clusters file) and `cornerfarm select` (opponent -> formation)."""
+"""`cornerfarm cluster`: game logs to a clusters file (distances, hierarchical clustering)."""
 
 from __future__ import annotations
 
 import argparse
-import contextlib
-import json
 import os
 import sys
 from pathlib import Path
 
 from cornerfarm.cli import argtypes, exitcodes
-from cornerfarm.cli.busopts import add_bus_options, client_bus
 from cornerfarm.cli.paths import plot_directory, replaceable
-from cornerfarm.common.bus import open_session
-from cornerfarm.common.errors import ConfigError, InvalidInputError, SelectionError, UsageError
-from cornerfarm.common.keys import Keys
+from cornerfarm.common.errors import ConfigError, InvalidInputError, UsageError
 from cornerfarm.common.opponents.clustering import (
     DEFAULT_METHOD,
     DEFAULT_THRESHOLD,
@@ -31,11 +26,6 @@ from cornerfarm.common.opponents.distributions import LOG_SUFFIXES, Collection, 
 from cornerfarm.common.opponents.partition import Partition, default_partition
 from cornerfarm.common.opponents.positions import LARGE_SET, LARGE_SET_SUPPORT, SUPPORT_POINTS
 from cornerfarm.common.yamlsource import load_with_lines
-from cornerfarm.selector.data import read_db, select
-from cornerfarm.selector.live import LivePlacement, LivePlacer, watch
-from cornerfarm.selector.placement import formation_path
-
-PRINT_CHOICES = ("text", "formation", "formation-dir", "json")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -98,37 +88,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     cluster.set_defaults(func=run_cluster)
 
-    select = subparsers.add_parser(
-        "select",
-        help="the formation to use against an opponent",
-        description="A known opponent gets its cluster's formation; an unknown one is "
-        "placed in the nearest cluster from a game log it played.",
-    )
-    select.add_argument("--db", required=True, type=Path, help="the campaign database")
-    select.add_argument("--team", default=None, help="the opponent's team name")
-    select.add_argument("--log", type=Path, default=None, help="a game log the opponent played")
-    select.add_argument(
-        "--us", default=None, help="our team name, to tell the opponent in --log or --live"
-    )
-    select.add_argument(
-        "--live",
-        default=None,
-        metavar="HOST:PORT",
-        help="watch a running rcssserver as a monitor (its player port) and place the "
-        "opponent after every corner kick it defends; also published on the bus with "
-        "--connect (PREFIX/select/live/TEAM)",
-    )
-    add_bus_options(select, connect_required=False)
-    select.add_argument(
-        "--print",
-        dest="output",
-        choices=PRINT_CHOICES,
-        default="text",
-        help="text (default); formation: its name only; formation-dir: its formation "
-        "directory or file as the campaign gives it; json: everything",
-    )
-    select.set_defaults(func=run_select)
-
 
 def _nothing_to_cluster(logs: list[Path], collection: Collection) -> str:
     """Why no team has a distribution: no log found, none readable, or no corner in them."""
@@ -185,13 +144,17 @@ def run_cluster(args: argparse.Namespace) -> int:
         write_distance_csv(staged[matrix_path], clustering.names, clustering.matrix)
         written = [args.out, matrix_path]
         if args.plot is not None:
-            from cornerfarm.coordinator.plots import clusters as cluster_plots
+            from cornerfarm.cli.figures import save_all
+            from cornerfarm.common.opponents import figures
 
-            written += [
-                cluster_plots.plot_dendrogram(clustering, args.plot / "dendrogram.png"),
-                cluster_plots.plot_heatmap(clustering, args.plot / "distances.png"),
-                cluster_plots.plot_partition(partition, args.plot / "partition.png"),
-            ]
+            written += save_all(
+                {
+                    "dendrogram": figures.dendrogram_figure(clustering),
+                    "distances": figures.heatmap_figure(clustering),
+                    "partition": figures.partition_figure(partition),
+                },
+                args.plot,
+            )
         for path, part in staged.items():
             os.replace(part, path)
     finally:
@@ -234,78 +197,3 @@ def _partition(path: Path) -> Partition:
     if not isinstance(data, dict) or "partition" not in data:
         raise ConfigError(f"{lines.where(())}: expected a mapping with a 'partition' key")
     return Partition.from_dict(data["partition"], f"{lines.where(('partition',))}")
-
-
-def run_select(args: argparse.Namespace) -> int:
-    if args.log is not None and args.live is not None:
-        raise UsageError("give --log GAME.rcg (after a match) or --live HOST:PORT (during one)")
-    if args.log is not None and args.log.is_dir():
-        raise UsageError(f"--log {args.log} is a directory; give one game log the opponent played")
-    if args.live is not None:
-        return run_live(args)
-    if args.team is None and args.log is None:
-        print(
-            "cornerfarm select: give --team NAME, --log GAME.rcg or --live HOST:PORT",
-            file=sys.stderr,
-        )
-        return exitcodes.USAGE
-    selection = select(args.db, team=args.team, log=args.log, us=args.us)
-    if args.output == "formation":
-        print(selection.formation)
-    elif args.output == "formation-dir":
-        path = selection.formation_path
-        if path is None:
-            raise SelectionError(
-                f"formation {selection.formation!r} has no formation_dir or formation_file "
-                "in the campaign; use --print formation"
-            )
-        print(path)
-    elif args.output == "json":
-        print(json.dumps(selection.to_dict(), indent=2))
-    else:
-        print(selection.describe())
-    return exitcodes.OK
-
-
-def run_live(args: argparse.Namespace) -> int:
-    host, sep, port = args.live.rpartition(":")
-    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        print(f"cornerfarm select: --live takes HOST:PORT, got {args.live!r}", file=sys.stderr)
-        return exitcodes.USAGE
-    if args.us is None and args.team is None:
-        print(
-            "cornerfarm select: --live needs --us OURS (or --team THEIRS): at the "
-            "opponent's corners our own team defends, and would be placed too",
-            file=sys.stderr,
-        )
-        return exitcodes.USAGE
-    data = read_db(args.db)
-    if args.output == "formation-dir":
-        lacking = [name for name, spec in data.formations.items() if not formation_path(spec)]
-        if lacking:  # said now, not at the first corner of the match
-            raise SelectionError(
-                f"formation(s) {', '.join(map(repr, sorted(lacking)))} have no formation_dir "
-                "or formation_file in the campaign; use --print formation"
-            )
-    placer = LivePlacer(data, team=args.team, us=args.us)
-    keys = Keys(args.prefix)
-    with contextlib.ExitStack() as stack:
-        session = stack.enter_context(open_session(client_bus(args))) if args.connect else None
-
-        def announce(placement: LivePlacement) -> None:
-            body = placement.to_dict()
-            if args.output == "json":
-                print(json.dumps(body), flush=True)
-            elif args.output == "formation":
-                print(placement.selection.formation, flush=True)
-            elif args.output == "formation-dir":  # every formation has one (checked)
-                print(placement.selection.formation_path, flush=True)
-            else:
-                print(placement.describe(), flush=True)
-            if session is not None:
-                session.put(keys.select_live(placement.selection.team), json.dumps(body))
-
-        print(f"watching {host}:{port} (Ctrl-C to stop)", file=sys.stderr, flush=True)
-        placed = watch(host, int(port), placer, announce)
-    print(f"match over: {placed} placement(s)", file=sys.stderr)
-    return exitcodes.OK

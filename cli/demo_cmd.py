@@ -151,9 +151,9 @@ def cmd_demo(args: argparse.Namespace) -> int:
         f"with {args.workers} workers; database: {args.db}"
     )
     if args.plot:
-        from cornerfarm.coordinator.plots.posteriors import plot_posteriors
+        from cornerfarm.cli.figures import posterior_plots
 
-        for path in plot_posteriors(store, args.plot, campaign.decision.mass):
+        for path in posterior_plots(store, args.plot):
             print(path)
     store.close()
     return exitcodes.OK

@@ -21,28 +21,25 @@ from cornerfarm.common.errors import (
     UsageError,
 )
 
-SUBCOMMAND_MODULES = (
-    "cornerfarm.cli.validate_cmd",
-    "cornerfarm.cli.farm_cmd",
-    "cornerfarm.cli.watch_cmd",
-    "cornerfarm.cli.demo_cmd",
-    "cornerfarm.cli.cluster_cmd",
-    "cornerfarm.cli.exclude_cmd",
-    "cornerfarm.cli.pins_cmd",
-    "cornerfarm.cli.acl_cmd",
+COMMANDS = (
+    "validate",
+    "coordinator",
+    "worker",
+    "monitor",
+    "table",
+    "plot",
+    "demo",
+    "cluster",
+    "select",
+    "exclude-worker",
+    "pins",
+    "acl",
 )
-"""Each module has `register(subparsers)`; it adds its subcommands with a `func` default."""
-MODULE_OF = {
-    "validate": "cornerfarm.cli.validate_cmd",
-    **dict.fromkeys(("coordinator", "worker"), "cornerfarm.cli.farm_cmd"),
-    **dict.fromkeys(("monitor", "table", "plot"), "cornerfarm.cli.watch_cmd"),
-    "demo": "cornerfarm.cli.demo_cmd",
-    **dict.fromkeys(("cluster", "select"), "cornerfarm.cli.cluster_cmd"),
-    "exclude-worker": "cornerfarm.cli.exclude_cmd",
-    "pins": "cornerfarm.cli.pins_cmd",
-    "acl": "cornerfarm.cli.acl_cmd",
-}
-"""Which module a subcommand lives in: a worker starting up imports only its own (no scipy)."""
+"""The subcommands, in the order `--help` lists them."""
+MODULE_OF = {command: f"cornerfarm.cli.{command.replace('-', '_')}_cmd" for command in COMMANDS}
+"""Each subcommand's module (`cli/COMMAND_cmd.py`, with its `register(subparsers)`): a
+worker starting up imports only its own (no scipy)."""
+SUBCOMMAND_MODULES = tuple(MODULE_OF.values())
 
 
 def _modules_for(argv: Sequence[str]) -> tuple[str, ...]:

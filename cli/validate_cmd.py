@@ -213,9 +213,10 @@ def run(args: argparse.Namespace) -> int:
             args.json.write_text(json.dumps(body, indent=2) + "\n")
             print(f"wrote {args.json}", file=sys.stderr)
         if args.plot:
-            from cornerfarm.coordinator.plots.validation import plot_validation
+            from cornerfarm.cli.figures import save
+            from cornerfarm.common.stats.figures import validation_figure
 
-            plot_validation(report, args.plot)
+            save(validation_figure(report), args.plot)
             print(f"wrote {args.plot}", file=sys.stderr)
     except OSError as exc:
         raise CornerfarmError(f"cannot write {exc.filename}: {exc.strerror}") from exc

@@ -42,14 +42,17 @@ def settings_of(store: Store) -> OddWorkerSettings:
 
 def pairings_of(store: Store) -> int:
     """How many pairings the campaign has (what the check's union bound counts)."""
-    return max(1, len(store.formations()) * len(store.opponents()))
+    return max(1, len(store.teams.formations()) * len(store.teams.opponents()))
 
 
 def check(store: Store) -> list[OddWorker]:
     """The workers flagged now on the database's games (what `table --json` shows)."""
     settings = settings_of(store)
     return flagged(
-        games_of(store, store.clusters()), settings.alpha, settings.workers, pairings_of(store)
+        games_of(store, store.teams.clusters()),
+        settings.alpha,
+        settings.workers,
+        pairings_of(store),
     )
 
 

@@ -16,13 +16,14 @@ import time
 from collections.abc import Iterable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any, TypeVar
 
 from cornerfarm.common import sqlite
-from cornerfarm.common.campaign.fingerprint import changes, fingerprint_body, legacy_digest
 from cornerfarm.common.campaign.model import Campaign
 from cornerfarm.common.errors import StoreError
 from cornerfarm.common.stats.association import Association, AssociationReason
+from cornerfarm.common.stats.policy import DEFAULT_MASS, DEFAULT_PRIOR
+from cornerfarm.coordinator import opening
 from cornerfarm.coordinator.jobtable import JobTable
 from cornerfarm.coordinator.pintable import PinTable
 from cornerfarm.coordinator.schema import (  # noqa: F401 (the store's API)
@@ -43,6 +44,12 @@ from cornerfarm.coordinator.schema import (  # noqa: F401 (the store's API)
     write_campaign,
     write_fingerprint,
 )
+from cornerfarm.coordinator.teamtable import TeamTable
+
+if TYPE_CHECKING:
+    from cornerfarm.common.stats.beta import BetaPosterior
+
+Key = TypeVar("Key", bound=tuple[str, ...])
 
 log = logging.getLogger(__name__)
 
@@ -63,88 +70,34 @@ class Store:
         """The jobs and their counts (`coordinator/jobtable.py`)."""
         self.pins = PinTable(conn)
         """What results must have been played with (`coordinator/pintable.py`)."""
+        self.teams = TeamTable(conn, path)
+        """The campaign's formations and opponents (`coordinator/teamtable.py`)."""
 
     # -- opening ---------------------------------------------------------------------
     @classmethod
     def create_or_resume(cls, path: Path, campaign: Campaign) -> Store:
         """Open the campaign's database, creating it; refuse one of another campaign."""
-        path.parent.mkdir(parents=True, exist_ok=True)
-        try:
-            conn = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
-            conn.execute("PRAGMA journal_mode=WAL")
-            conn.execute("PRAGMA synchronous=FULL")
-            conn.execute("PRAGMA busy_timeout=5000")
-            conn.executescript(SCHEMA)
-        except sqlite3.DatabaseError as exc:
-            raise StoreError(f"{path}: cannot open as a campaign database: {exc}") from exc
-        store = cls(conn, path)
+        store = cls(opening.writable(path), path)
         existing = store.meta("fingerprint")
         if existing is None:
             store._initialise(campaign)
         else:
             store.resumed = True
-            if existing != campaign.fingerprint and not store._legacy_match(existing, campaign):
-                raise StoreError(store._refusal(existing, campaign))
+            opening.check_campaign(store.conn, path, existing, campaign)
             store._upgrade(campaign)
-        conn.executescript(INDEXES)
+        store.conn.executescript(INDEXES)
         return store
-
-    def _legacy_match(self, existing: str, campaign: Campaign) -> bool:
-        """A schema-1 database carries the older, narrower fingerprint."""
-        return self.meta("fingerprint_body") is None and existing == legacy_digest(campaign)
-
-    def _refusal(self, existing: str, campaign: Campaign) -> str:
-        """Why this database is not this campaign's: each changed key, or the names."""
-        stored = self.meta("fingerprint_body")
-        if stored is not None and self.meta("campaign") == campaign.name:
-            changed = changes(json.loads(stored), fingerprint_body(campaign))
-            return (
-                f"{self.path} holds campaign {campaign.name!r} with other settings; resuming "
-                "it would mix games of two campaigns. Changed since it was created:\n  "
-                + "\n  ".join(changed)
-                + "\nPut the settings back, or use another store path for the new campaign."
-            )
-        return (
-            f"{self.path} holds campaign {self.meta('campaign')!r} "
-            f"(fingerprint {existing}), not this campaign {campaign.name!r} "
-            f"(fingerprint {campaign.fingerprint}): use another store path or remove it"
-        )
 
     @classmethod
     def read_only(cls, path: Path) -> Store:
         """Open for reading while a coordinator may be writing."""
-        if not Path(path).exists():
-            raise StoreError(f"{path}: no such campaign database")
-        try:
-            conn = sqlite3.connect(f"file:{path}?mode=ro", uri=True, check_same_thread=False)
-            conn.execute("PRAGMA busy_timeout=5000")
-            conn.execute("SELECT value FROM meta WHERE key = 'fingerprint'").fetchone()
-            read_as_current(conn)
-        except sqlite3.DatabaseError as exc:
-            raise StoreError(f"{path}: not a campaign database: {exc}") from exc
-        return cls(conn, Path(path))
+        return cls(opening.read_only(path), Path(path))
 
     @classmethod
     def for_maintenance(cls, path: Path) -> Store:
         """Open an existing database to change it without its campaign file (a command
         such as `exclude-worker`); its schema must be this cornerfarm's."""
-        if not Path(path).is_file():
-            raise StoreError(f"{path}: no such campaign database")
-        try:
-            conn = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
-            conn.execute("PRAGMA synchronous=FULL")
-            conn.execute("PRAGMA busy_timeout=5000")
-            found = conn.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone()
-        except sqlite3.DatabaseError as exc:
-            raise StoreError(f"{path}: not a campaign database: {exc}") from exc
-        if found is None or found[0] != str(SCHEMA_VERSION):
-            conn.close()
-            raise StoreError(
-                f"{path} has database schema {None if found is None else found[0]!r}, this "
-                f"cornerfarm writes {SCHEMA_VERSION}: resume it once with `cornerfarm "
-                "coordinator` (which upgrades it), or use the cornerfarm that wrote it"
-            )
-        return cls(conn, Path(path))
+        return cls(opening.for_maintenance(path), Path(path))
 
     def _upgrade(self, campaign: Campaign) -> None:
         """Refuse a database of a newer cornerfarm; upgrade one of an older schema."""
@@ -253,6 +206,34 @@ class Store:
             else self.conn.execute(sql + " ORDER BY f.position")
         )
         return {(c, f): (g, n, k) for c, f, g, n, k in rows}
+
+    def prior(self) -> tuple[float, float]:
+        """The campaign's Beta prior (the default for a database from before it was kept)."""
+        raw = self.meta("prior")
+        a, b = json.loads(raw) if raw else DEFAULT_PRIOR
+        return float(a), float(b)
+
+    def beta_posteriors(
+        self, cluster: str | None = None, mass: float | None = None
+    ) -> dict[tuple[str, str], BetaPosterior]:
+        """(cluster, formation) -> its posterior under the campaign's prior, HDIs of the
+        campaign's mass (or `mass`): what the table, the progress and the plots show."""
+        return self._beta(self.posteriors(cluster), mass)
+
+    def team_posteriors(
+        self, mass: float | None = None
+    ) -> dict[tuple[str, str, str], BetaPosterior]:
+        """(cluster, opponent, formation) -> the posterior of that team's own games."""
+        return self._beta(self.per_team_sums(), mass)
+
+    def _beta(
+        self, counts: dict[Key, tuple[int, int, int]], mass: float | None
+    ) -> dict[Key, BetaPosterior]:
+        from cornerfarm.common.stats.beta import BetaPosterior  # scipy, for the HDI
+
+        mass = float(self.meta("mass") or DEFAULT_MASS) if mass is None else mass
+        prior = self.prior()
+        return {key: BetaPosterior.of(prior, g, n, k, mass) for key, (g, n, k) in counts.items()}
 
     def series(self, cluster: str) -> dict[str, tuple[tuple[int, int], ...]]:
         """formation -> the (n, k) of its games in issue order, up to the first one not
@@ -440,7 +421,7 @@ class Store:
             self.conn.execute("SELECT COALESCE(SUM(count), 0) FROM rejections").fetchone()[0]
         )
 
-    # -- the campaign as stored ------------------------------------------------------
+    # -- reading -----------------------------------------------------------------------
     @contextmanager
     def snapshot(self) -> Iterator[None]:
         """Reads inside see one state of every table (a read transaction under WAL): a
@@ -450,68 +431,3 @@ class Store:
             yield
         finally:
             self.conn.execute("ROLLBACK")
-
-    def formation_specs(self) -> dict[str, dict[str, Any]]:
-        """formation -> its campaign entry."""
-        rows = self.conn.execute("SELECT name, spec FROM formations ORDER BY position")
-        return {
-            name: self.parsed(spec, f"formations[{name!r}].spec", dict) or {} for name, spec in rows
-        }
-
-    def opponent_rows(self) -> list[OpponentRow]:
-        """Every team of the campaign, played or not, by name."""
-        rows = self.conn.execute(
-            "SELECT name, cluster, played, distribution, corners, positions FROM opponents"
-            " ORDER BY name"
-        )
-        return [self._opponent(*row) for row in rows]
-
-    def _opponent(
-        self, name: str, cluster: str, played: int, distribution: str | None,
-        corners: int | None, positions: str | None,
-    ) -> OpponentRow:  # fmt: skip
-        where = f"opponents[{name!r}]"
-        values = None
-        if distribution is not None:
-            values = tuple(float(v) for v in self.parsed(distribution, where, list))
-        points: tuple[tuple[float, float], ...] = ()
-        error = 0.0
-        if positions is not None:
-            data = self.parsed(positions, f"{where}.positions", dict)
-            try:
-                points = tuple((float(x), float(y)) for x, y in data["points"])
-                error = float(data["error"])
-            except (KeyError, TypeError, ValueError) as exc:
-                raise StoreError(
-                    f"{self.path}: {where}.positions: expected points and error"
-                ) from exc
-        return OpponentRow(name, cluster, bool(played), values, corners, points, error)
-
-    def parsed(self, text: str, where: str, kind: type) -> Any:
-        """A JSON column's value, or StoreError naming the database and the column."""
-        try:
-            value = json.loads(text)
-        except (TypeError, json.JSONDecodeError) as exc:
-            raise StoreError(f"{self.path}: {where} is not valid JSON: {exc}") from exc
-        if not isinstance(value, kind):
-            raise StoreError(f"{self.path}: {where}: expected a JSON {kind.__name__}")
-        return value
-
-    def formations(self) -> list[str]:
-        return [
-            name for (name,) in self.conn.execute("SELECT name FROM formations ORDER BY position")
-        ]
-
-    def opponents(self) -> list[tuple[str, str]]:
-        return list(
-            self.conn.execute(
-                "SELECT name, cluster FROM opponents WHERE played = 1 ORDER BY position"
-            )
-        )
-
-    def clusters(self) -> list[str]:
-        rows = self.conn.execute(
-            "SELECT cluster, MIN(position) p FROM opponents WHERE played = 1"
-            " GROUP BY cluster ORDER BY p"
-        )
-        return [r[0] for r in rows]

@@ -13,7 +13,6 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 from cornerfarm.common.errors import InvalidInputError, StoreError
-from cornerfarm.common.stats.policy import DEFAULT_PRIOR
 from cornerfarm.coordinator.store import Store
 
 if TYPE_CHECKING:
@@ -42,11 +41,6 @@ PER_TEAM_COLUMNS = (
 )
 
 
-def _prior(store: Store) -> tuple[float, float]:
-    raw = store.meta("prior")
-    return tuple(json.loads(raw)) if raw else DEFAULT_PRIOR  # type: ignore[return-value]
-
-
 def association_table(
     store: Store, mass: float = 0.95, odd: Sequence[OddWorker] | None = None
 ) -> dict[str, Any]:
@@ -55,10 +49,9 @@ def association_table(
     excluded, and the workers the odd-worker check flags (`odd`: the coordinator's
     flags; None: checked on the database now)."""
     finished = {row.cluster: row for row in store.association()}
-    prior = _prior(store)
-    posteriors = store.posteriors()
+    posteriors = store.beta_posteriors(mass=mass)
     rows: list[dict[str, Any]] = []
-    for cluster in store.clusters():
+    for cluster in store.teams.clusters():
         if cluster in finished:
             r = finished[cluster]
             rows.append(
@@ -75,11 +68,7 @@ def association_table(
                 }
             )
             continue
-        arms = {
-            f: _summary(prior, counts, mass)
-            for (c, f), counts in posteriors.items()
-            if c == cluster
-        }
+        arms = {f: posterior for (c, f), posterior in posteriors.items() if c == cluster}
         games = sum(p.games for p in arms.values())
         if games == 0:  # no evidence: no leader (the prior would pick one by name)
             rows.append(
@@ -133,17 +122,12 @@ def per_team_table(store: Store, mass: float = 0.95) -> dict[str, Any]:
     the pooled ones are `common/stats/pooling.py`'s (the pooling strength in `kappa`).
     A team is listed when its own best, or its pooled choice, is not its cluster's.
     """
-    prior = _prior(store)
     selected = {row["cluster"]: row["formation"] for row in association_table(store, mass)["rows"]}
-    sums = store.per_team_sums()
+    posteriors = store.team_posteriors(mass)
     kappa, pooled = pooled_estimates(store)
     rows: list[dict[str, Any]] = []
-    for team, cluster in store.opponents():
-        arms = {
-            f: _summary(prior, counts, mass)
-            for (c, o, f), counts in sums.items()
-            if o == team and c == cluster
-        }
+    for team, cluster in store.teams.opponents():
+        arms = {f: p for (c, o, f), p in posteriors.items() if o == team and c == cluster}
         if not arms or cluster not in selected:
             continue
         best = max(arms, key=lambda f, arms=arms: arms[f].mean)
@@ -152,7 +136,7 @@ def per_team_table(store: Store, mass: float = 0.95) -> dict[str, Any]:
         choice = min(mine_pooled, key=lambda f: (-mine_pooled[f], f))
         if best == chosen and choice == chosen:
             continue
-        mine = arms.get(chosen) or _summary(prior, (0, 0, 0), mass)
+        mine = arms.get(chosen) or _no_games(store, mass)
         theirs = arms[best]
         rows.append(
             {
@@ -182,7 +166,7 @@ def pooled_estimates(store: Store) -> tuple[float | None, dict[tuple[str, str], 
     (team, formation) estimate. What `table --per-team` and the Selector both read."""
     from cornerfarm.common.stats.pooling import pool  # scipy only when a table is built
 
-    clusters = dict(store.opponents())
+    clusters = dict(store.teams.opponents())
     team_counts = {
         (o, f): (n, k) for (c, o, f), (_, n, k) in store.per_team_sums().items()
         if clusters.get(o) == c
@@ -192,24 +176,21 @@ def pooled_estimates(store: Store) -> tuple[float | None, dict[tuple[str, str], 
         return None, {}
     cluster_counts = {key: (n, k) for key, (_, n, k) in store.posteriors().items()}
     try:
-        return pool(_prior(store), played, cluster_counts, team_counts)
+        return pool(store.prior(), played, cluster_counts, team_counts)
     except InvalidInputError as exc:
         raise StoreError(f"{store.path}: the ledger and the posteriors disagree: {exc}") from exc
 
 
 def _odd(store: Store) -> list[OddWorker]:
-    from cornerfarm.coordinator.oddwatch import check  # scipy: see _summary
+    from cornerfarm.coordinator.oddwatch import check  # scipy only when a table is built
 
     return check(store)
 
 
-def _summary(
-    prior: tuple[float, float], counts: tuple[int, int, int], mass: float
-) -> BetaPosterior:
-    # scipy (for the HDI) only when a table is built: a worker imports this module's FORMATS.
-    from cornerfarm.common.stats.beta import BetaPosterior
+def _no_games(store: Store, mass: float) -> BetaPosterior:
+    from cornerfarm.common.stats.beta import BetaPosterior  # scipy only when a table is built
 
-    return BetaPosterior.of(prior, *counts, mass)
+    return BetaPosterior.of(store.prior(), 0, 0, 0, mass)
 
 
 def render(table: dict[str, Any], fmt: str, columns: Sequence[str] = COLUMNS) -> str:

@@ -31,6 +31,7 @@ from cornerfarm.common.stats.association import Association
 from cornerfarm.common.stats.pooling import TeamEstimate
 from cornerfarm.coordinator.store import Store
 from cornerfarm.coordinator.table import pooled_estimates
+from cornerfarm.coordinator.teamtable import parsed
 from cornerfarm.selector.placement import Member, Selection, place
 
 
@@ -81,12 +82,12 @@ def _read(store: Store) -> SelectorData:
     path = store.path
     members = tuple(
         Member(o.name, o.cluster, o.distribution, o.corners, o.positions, o.position_error)
-        for o in store.opponent_rows()
+        for o in store.teams.opponent_rows()
     )
     partition = default_partition()
     raw = store.meta("partition")
     if raw:
-        data = store.parsed(raw, "meta['partition']", dict)
+        data = parsed(store.path, raw, "meta['partition']", dict)
         try:
             partition = Partition.from_dict(data, f"{path}: meta['partition']")
         except ConfigError as exc:
@@ -109,7 +110,7 @@ def _read(store: Store) -> SelectorData:
     return SelectorData(
         members,
         tuple(store.association()),
-        store.formation_specs(),
+        store.teams.formation_specs(),
         partition,
         threshold,
         distance,

@@ -144,7 +144,7 @@ def test_a_real_program_failing_mid_game_fails_the_game_and_leaves_nothing(
 def test_slots_auto_measures_a_probe_game_of_the_campaign(
     tmp_path: Path, caplog: pytest.LogCaptureFixture
 ) -> None:
-    from cornerfarm.cli.farm_cmd import resolve_slots
+    from cornerfarm.cli.worker_cmd import resolve_slots
     from cornerfarm.common.campaign.loader import load_campaign
 
     campaign = load_campaign(campaign_file(tmp_path, free_port()))

@@ -1,13 +1,12 @@
 """Pictures of the clustering: dendrogram, distance heat map, and the partition itself.
 
-Figures are made with matplotlib's object API (no pyplot, no global backend), drawn by
-Agg straight to files, so these work on a head-less farm and in threads.
+Figures are made with matplotlib's object API (no pyplot, no global backend), so these
+work on a head-less farm and in threads; `cli/figures.py` writes them.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
 from matplotlib.axes import Axes
@@ -27,12 +26,11 @@ from cornerfarm.common.opponents.partition import (
     Partition,
 )
 
-DPI = 120
 CORNER_BALL = (PITCH_HALF_LENGTH - 1.0, -(PITCH_HALF_WIDTH - 1.0))
 """Where the referee puts the ball for a corner kick in the canonical frame."""
 
 
-def plot_dendrogram(clustering: Clustering, path: str | Path) -> Path:
+def dendrogram_figure(clustering: Clustering) -> Figure:
     """The merge tree with the threshold drawn across it; leaves coloured by cluster."""
     cs = clustering.clusters
     fig = Figure(figsize=(max(6.0, 0.35 * len(clustering.names) + 2), 4.5))
@@ -60,10 +58,10 @@ def plot_dendrogram(clustering: Clustering, path: str | Path) -> Path:
         )
         ax.set_ylabel(f"{cs.method} linkage distance ({UNITS[cs.distance]})")
     ax.set_title(f"{len(clustering.names)} teams, {len(cs.clusters)} clusters")
-    return _save(fig, path)
+    return fig
 
 
-def plot_heatmap(clustering: Clustering, path: str | Path) -> Path:
+def heatmap_figure(clustering: Clustering) -> Figure:
     """The distance matrix, teams in dendrogram order, cluster borders outlined."""
     order = (
         leaves_list(clustering.linkage).tolist()
@@ -96,15 +94,14 @@ def plot_heatmap(clustering: Clustering, path: str | Path) -> Path:
             )
             start = k
     ax.set_title("distance between teams' defending distributions")
-    return _save(fig, path)
+    return fig
 
 
-def plot_partition(
+def partition_figure(
     partition: Partition,
-    path: str | Path,
     distribution: Sequence[float] | None = None,
     title: str | None = None,
-) -> Path:
+) -> Figure:
     """The blocks over the attacking half, with their names (and counts when given)."""
     fig = Figure(figsize=(8.0, 7.2))
     ax = fig.subplots()
@@ -146,7 +143,7 @@ def plot_partition(
     ax.set_xlabel("x (m): the attacker plays towards +x")
     ax.set_ylabel("y (m)")
     ax.set_title(title or f"{partition.size} blocks: {len(partition.blocks)} rectangles + rest")
-    return _save(fig, path)
+    return fig
 
 
 def _draw_half_pitch(ax: Axes) -> None:
@@ -171,11 +168,3 @@ def _draw_half_pitch(ax: Axes) -> None:
     )
     ax.add_patch(Rectangle((hl, -7.01), 1.5, 14.02, **line))
     ax.add_patch(Circle((0, 0), 9.15, **line))
-
-
-def _save(fig: Figure, path: str | Path) -> Path:
-    out = Path(path)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    fig.tight_layout()
-    fig.savefig(out, dpi=DPI)
-    return out

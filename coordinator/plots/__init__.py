@@ -1,1 +1,0 @@
-"""Pictures of a campaign: posteriors, clustering and the system validation (matplotlib)."""
