@@ -13,7 +13,7 @@ from collections.abc import Iterable, Mapping
 from typing import Any
 
 from cornerfarm.common.campaign import pins
-from cornerfarm.common.campaign.backends import BackendSpec, unknown_kind
+from cornerfarm.common.campaign.spec import BackendSpec, unknown_kind
 from cornerfarm.common.errors import ConfigError
 
 PLACEHOLDERS = (

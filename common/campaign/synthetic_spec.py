@@ -12,8 +12,8 @@ from collections.abc import Iterable, Mapping
 from typing import Any
 
 from cornerfarm.common.campaign import pins
-from cornerfarm.common.campaign.backends import BackendSpec, unknown_kind
 from cornerfarm.common.campaign.rcss_spec import TEAM_KEYS
+from cornerfarm.common.campaign.spec import BackendSpec, unknown_kind
 
 SYNTHETIC_FAILURES = ("captured", "missed", "other")
 """A synthetic corner that is not a success ends as the first of these not in success."""

@@ -59,7 +59,7 @@ class RcssBackend:
 
     def auto_slots(self, campaign: Campaign | None) -> int:
         """Measured from a probe game of the campaign's (worker/rcss/slots.py)."""
-        return campaign_slots(campaign)
+        return campaign_slots(campaign, self.play)
 
     def missing(self, params: dict[str, Any]) -> list[str]:
         """What this machine lacks: the server (that it runs) and the default launch programs."""

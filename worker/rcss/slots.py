@@ -29,8 +29,14 @@ import msgspec
 from cornerfarm.common.campaign.model import Backend
 
 if TYPE_CHECKING:
+    from collections.abc import Callable
+
     from cornerfarm.common.campaign.model import Campaign
     from cornerfarm.common.messages import Job
+    from cornerfarm.worker.backends.base import GameOutcome
+
+    Play = Callable[[Job, Path], GameOutcome]
+    """A real game's play: the backend's `play`."""
 
 log = logging.getLogger(__name__)
 
@@ -65,21 +71,21 @@ def slots_for(cores: int, cpu_s: float, wall_s: float) -> int:
     return auto_slots(cores, max(cpu_s / wall_s, 0.05))
 
 
-def measured_slots(job: Job, workdir: Path) -> tuple[int, float]:
-    """(slots, cores one game used) from a probe game of `job`, PROBE_CORNERS corner
-    kicks long: the server's, the players', the coaches' and the trainer's CPU."""
-    from cornerfarm.worker.rcss.backend import RcssBackend
+def measured_slots(job: Job, workdir: Path, play: Play) -> tuple[int, float]:
+    """(slots, cores one game used) from a probe game of `job` played by `play`,
+    PROBE_CORNERS corner kicks long: the server's, the players', the coaches' and the
+    trainer's CPU."""
     from cornerfarm.worker.rcss.cpu import game_cpu_s
 
     probe = msgspec.structs.replace(job, corner_kicks=PROBE_CORNERS, job_id="slots-probe")
     started = time.monotonic()
-    outcome = RcssBackend().play(probe, workdir)
+    outcome = play(probe, workdir)
     wall = time.monotonic() - started
     cpu = game_cpu_s(outcome.provenance)
     return slots_for(available_cores(), cpu, wall), cpu / wall if wall > 0 else 0.0
 
 
-def campaign_slots(campaign: Campaign | None) -> int:
+def campaign_slots(campaign: Campaign | None, play: Play) -> int:
     """`--slots auto` for real games: measured from a probe game of the campaign's when
     it is a real-games campaign, else the ratio above."""
     if campaign is None or campaign.backend != Backend.RCSS:
@@ -90,7 +96,7 @@ def campaign_slots(campaign: Campaign | None) -> int:
 
     job = msgspec.structs.replace(probe_jobs(campaign)[0], attempt=1)
     with tempfile.TemporaryDirectory(prefix="cornerfarm-slots-") as tmp:
-        slots, cores = measured_slots(job, Path(tmp))
+        slots, cores = measured_slots(job, Path(tmp), play)
     log.info(
         "worker: --slots auto: %d (a probe game kept %.2f cores busy; %d cores here)",
         slots,
