@@ -15,17 +15,22 @@ if TYPE_CHECKING:
     from cornerfarm.common.campaign.model import Campaign
 
 
-def add_bus_options(p: argparse.ArgumentParser, connect_required: bool) -> None:
+def add_endpoint_option(
+    p: argparse.ArgumentParser, flag: str, help: str, required: bool = False
+) -> None:
+    """A repeatable Zenoh endpoint option (`--connect`, `--listen`), checked as it is read."""
     p.add_argument(
-        "--connect",
+        flag,
         action="append",
         default=None,
         type=argtypes.endpoint,
         metavar="ENDPOINT",
-        required=connect_required,
-        help="router endpoint, e.g. tcp/10.0.0.5:7447 (repeatable)",
+        required=required,
+        help=help,
     )
-    p.add_argument("--prefix", default="cornerfarm", help="key prefix of the farm")
+
+
+def add_zenoh_config_option(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--zenoh-config",
         type=Path,
@@ -33,6 +38,14 @@ def add_bus_options(p: argparse.ArgumentParser, connect_required: bool) -> None:
         metavar="FILE",
         help="a Zenoh JSON5 config file (TLS, user/password, ...)",
     )
+
+
+def add_bus_options(p: argparse.ArgumentParser, connect_required: bool) -> None:
+    add_endpoint_option(
+        p, "--connect", "router endpoint, e.g. tcp/10.0.0.5:7447 (repeatable)", connect_required
+    )
+    p.add_argument("--prefix", default="cornerfarm", help="key prefix of the farm")
+    add_zenoh_config_option(p)
     p.add_argument(
         "--cfg",
         action="append",

@@ -7,8 +7,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from cornerfarm.cli import argtypes, exitcodes
-from cornerfarm.cli.busopts import coordinator_bus
+from cornerfarm.cli import exitcodes
+from cornerfarm.cli.busopts import add_endpoint_option, add_zenoh_config_option, coordinator_bus
 from cornerfarm.coordinator.table import FORMATS, render
 
 if TYPE_CHECKING:
@@ -24,23 +24,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     p.add_argument("campaign", type=Path, help="campaign YAML file")
     p.add_argument("--db", type=Path, default=None, help="campaign database (default: store.path)")
-    p.add_argument(
-        "--listen",
-        action="append",
-        default=None,
-        type=argtypes.endpoint,
-        metavar="ENDPOINT",
-        help="listen on this endpoint as a router (default: bus.listen)",
-    )
-    p.add_argument(
-        "--connect",
-        action="append",
-        default=None,
-        type=argtypes.endpoint,
-        metavar="ENDPOINT",
-        help="join existing routers as a client instead of being one",
-    )
-    p.add_argument("--zenoh-config", type=Path, default=None, metavar="FILE")
+    add_endpoint_option(p, "--listen", "listen on this endpoint as a router (default: bus.listen)")
+    add_endpoint_option(p, "--connect", "join existing routers as a client instead of being one")
+    add_zenoh_config_option(p)
     p.add_argument(
         "--serve",
         action="store_true",

@@ -99,6 +99,17 @@ def log_level(args: argparse.Namespace) -> int:
     return max(logging.DEBUG, min(logging.ERROR, base - 10 * more + 10 * less))
 
 
+EXIT_CODE_OF: tuple[tuple[type[CornerfarmError], int], ...] = (
+    (BusError, exitcodes.CONNECT),
+    (SelectionError, exitcodes.NOT_FOUND),
+    (StoreError, exitcodes.STORE),
+    (Interrupted, exitcodes.INTERRUPTED),
+    (UsageError, exitcodes.USAGE),
+    (CornerfarmError, exitcodes.FAILURE),
+)
+"""Each error kind's exit code, the first that matches (docs/farm.md#exit-codes)."""
+
+
 def os_problem(exc: OSError) -> str:
     """One line for a file the command could not use: what, which, why."""
     where = f" {exc.filename}" if exc.filename else ""
@@ -118,24 +129,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         for problem in exc.problems:
             print(f"cornerfarm: {problem}", file=sys.stderr)
         return exitcodes.CONFIG
-    except BusError as exc:
-        print(f"cornerfarm: {exc}", file=sys.stderr)
-        return exitcodes.CONNECT
-    except SelectionError as exc:
-        print(f"cornerfarm: {exc}", file=sys.stderr)
-        return exitcodes.NOT_FOUND
-    except StoreError as exc:
-        print(f"cornerfarm: {exc}", file=sys.stderr)
-        return exitcodes.STORE
-    except Interrupted as exc:
-        print(f"cornerfarm: {exc}", file=sys.stderr)
-        return exitcodes.INTERRUPTED
-    except UsageError as exc:
-        print(f"cornerfarm: {exc}", file=sys.stderr)
-        return exitcodes.USAGE
     except CornerfarmError as exc:
         print(f"cornerfarm: {exc}", file=sys.stderr)
-        return exitcodes.FAILURE
+        return next(code for kind, code in EXIT_CODE_OF if isinstance(exc, kind))
     except KeyboardInterrupt:
         print("cornerfarm: interrupted", file=sys.stderr)
         return exitcodes.INTERRUPTED

@@ -18,14 +18,20 @@ BUSY_TIMEOUT_MS = 5000
 """How long a connection waits for another's lock before it fails."""
 
 
+def _writer(path: Path | str) -> sqlite3.Connection:
+    """A connection whose every commit is on disk when it returns."""
+    conn = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
+    conn.execute("PRAGMA synchronous=FULL")
+    conn.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
+    return conn
+
+
 def writable(path: Path) -> sqlite3.Connection:
     """The coordinator's connection: WAL, every commit synchronous, the tables made."""
     path.parent.mkdir(parents=True, exist_ok=True)
     try:
-        conn = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
+        conn = _writer(path)
         conn.execute("PRAGMA journal_mode=WAL")
-        conn.execute("PRAGMA synchronous=FULL")
-        conn.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
         conn.executescript(SCHEMA)
     except sqlite3.DatabaseError as exc:
         raise StoreError(f"{path}: cannot open as a campaign database: {exc}") from exc
@@ -51,9 +57,7 @@ def for_maintenance(path: Path) -> sqlite3.Connection:
     if not Path(path).is_file():
         raise StoreError(f"{path}: no such campaign database")
     try:
-        conn = sqlite3.connect(path, isolation_level=None, check_same_thread=False)
-        conn.execute("PRAGMA synchronous=FULL")
-        conn.execute(f"PRAGMA busy_timeout={BUSY_TIMEOUT_MS}")
+        conn = _writer(path)
         found = conn.execute("SELECT value FROM meta WHERE key = 'schema'").fetchone()
     except sqlite3.DatabaseError as exc:
         raise StoreError(f"{path}: not a campaign database: {exc}") from exc

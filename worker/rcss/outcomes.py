@@ -84,7 +84,7 @@ class Rules:
     """Cycles after the first defender touch before calling it captured (deflected goals)."""
     capture_distance: float = math.inf
     """After a defender touch, call it captured at once when the ball is this far (m) from
-    the goal's centre, grace or not (off by default: `benchmarks/bench_grace.py`)."""
+    the goal's centre, grace or not (off by default: `benchmarks/bench_capture.py`)."""
     kick_timeout: int = 200
     """Cycles from staging to the kick before the corner is staged again."""
     play_timeout: int = 150
