@@ -9,6 +9,8 @@ from rich.panel import Panel
 from rich.table import Table
 from rich.text import Text
 
+from cornerfarm.common.situations import PLURALS, SITUATIONS, split_key
+
 STATUS_STYLE = {"best": "bold green", "active": "yellow", "retired": "dim"}
 
 
@@ -58,7 +60,13 @@ def render(
         odd = summary.get("odd_workers") or []
         if odd:
             parts.append(Text(f"odd workers: {', '.join(odd)} (see the workers table)", "red"))
-    for name in sorted(clusters):
+    ordered = sorted(clusters, key=situation_order)
+    several = len({split_key(name)[0] for name in ordered}) > 1
+    situation = None
+    for name in ordered:
+        if several and split_key(name)[0] != situation:
+            situation = split_key(name)[0]
+            parts.append(Text(PLURALS[situation], style="bold underline"))
         parts.append(
             _cluster_line(clusters[name]) if fold_clusters else _cluster_table(clusters[name])
         )
@@ -124,6 +132,16 @@ def _workers_line(workers: dict[str, dict[str, Any]]) -> Text:
     )
 
 
+def situation_order(key: str) -> tuple[int, str]:
+    """Clusters grouped by set play (in `Situation` order), by name within each."""
+    situation, name = split_key(key)
+    return (SITUATIONS.index(situation), name)
+
+
+def _title(cluster: dict[str, Any]) -> str:
+    return f"cluster {split_key(str(cluster.get('cluster')))[1]}"
+
+
 def _cluster_line(cluster: dict[str, Any]) -> Text:
     association = cluster.get("association")
     formations = cluster.get("formations", [])
@@ -137,7 +155,7 @@ def _cluster_line(cluster: dict[str, Any]) -> Text:
         state = f"running, {games} games, leader {lead['formation']} {lead.get('mean', 0):.3f}"
     else:
         state = "no games yet"
-    return Text(f"cluster {cluster.get('cluster')}: {state}")
+    return Text(f"{_title(cluster)}: {state}")
 
 
 def _cluster_table(cluster: dict[str, Any]) -> Panel:
@@ -162,7 +180,7 @@ def _cluster_table(cluster: dict[str, Any]) -> Panel:
         or "none yet"
     )
     association = cluster.get("association")
-    title = f"cluster {cluster.get('cluster')}"
+    title = _title(cluster)
     if association:
         # The games it was decided on: rows may show more (games in flight then, and
         # validation games), so the header says when, not how many now.

@@ -13,7 +13,8 @@ from cornerfarm.cli.busopts import add_bus_options, client_bus
 from cornerfarm.common.bus import open_session
 from cornerfarm.common.errors import SelectionError, UsageError
 from cornerfarm.common.keys import Keys
-from cornerfarm.selector.data import read_db, select
+from cornerfarm.common.situations import SITUATIONS, Situation
+from cornerfarm.selector.data import read_db, select, studied_situations
 from cornerfarm.selector.live import LivePlacement, LivePlacer, watch
 from cornerfarm.selector.placement import formation_path
 
@@ -25,11 +26,20 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         "select",
         help="the formation to use against an opponent",
         description="A known opponent gets its cluster's formation; an unknown one is "
-        "placed in the nearest cluster from a game log it played.",
+        "placed in the nearest cluster from a game log it played. In a campaign of several "
+        "set plays, --team prints the whole strategy (a formation per set play) unless "
+        "--situation names one.",
     )
     select.add_argument("--db", required=True, type=Path, help="the campaign database")
     select.add_argument("--team", default=None, help="the opponent's team name")
     select.add_argument("--log", type=Path, default=None, help="a game log the opponent played")
+    select.add_argument(
+        "--situation",
+        choices=SITUATIONS,
+        default=None,
+        help="the set play to answer for (default: every set play of the campaign with "
+        "--team; corner kicks otherwise)",
+    )
     select.add_argument(
         "--us", default=None, help="our team name, to tell the opponent in --log or --live"
     )
@@ -38,8 +48,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         default=None,
         metavar="HOST:PORT",
         help="watch a running rcssserver as a monitor (its player port) and place the "
-        "opponent after every corner kick it defends; also published on the bus with "
-        "--connect (PREFIX/select/live/TEAM)",
+        "opponent after every set play it defends (corners, and the others the campaign "
+        "studies); also published on the bus with --connect (PREFIX/select/live/TEAM)",
     )
     add_bus_options(select, connect_required=False)
     select.add_argument(
@@ -66,7 +76,16 @@ def run_select(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return exitcodes.USAGE
-    selection = select(args.db, team=args.team, log=args.log, us=args.us)
+    situations = (
+        [Situation(args.situation)]
+        if args.situation is not None
+        else studied_situations(args.db)
+        if args.log is None
+        else [Situation.CORNER_KICK]
+    )
+    if len(situations) > 1:
+        return _print_strategy(args, situations)
+    selection = select(args.db, team=args.team, log=args.log, us=args.us, situation=situations[0])
     if args.output == "formation":
         print(selection.formation)
     elif args.output == "formation-dir":
@@ -84,6 +103,22 @@ def run_select(args: argparse.Namespace) -> int:
     return exitcodes.OK
 
 
+def _print_strategy(args: argparse.Namespace, situations: list[Situation]) -> int:
+    """A known team's formation for every set play of the campaign."""
+    selections = [select(args.db, team=args.team, situation=s) for s in situations]
+    if args.output == "json":
+        print(json.dumps([sel.to_dict() for sel in selections], indent=2))
+        return exitcodes.OK
+    for situation, sel in zip(situations, selections, strict=True):
+        if args.output == "formation":
+            print(f"{situation} {sel.formation}")
+        elif args.output == "formation-dir":
+            print(f"{situation} {sel.formation_path or '-'}")
+        else:
+            print(f"== {situation}\n{sel.describe()}")
+    return exitcodes.OK
+
+
 def run_live(args: argparse.Namespace) -> int:
     host, sep, port = args.live.rpartition(":")
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
@@ -96,7 +131,11 @@ def run_live(args: argparse.Namespace) -> int:
             file=sys.stderr,
         )
         return exitcodes.USAGE
-    data = read_db(args.db)
+    watched = (
+        [Situation(args.situation)] if args.situation is not None else studied_situations(args.db)
+    )
+    everything = {s: read_db(args.db, s) for s in watched}
+    data = next(iter(everything.values()))
     if args.output == "formation-dir":
         lacking = [name for name, spec in data.formations.items() if not formation_path(spec)]
         if lacking:  # said now, not at the first corner of the match
@@ -104,7 +143,7 @@ def run_live(args: argparse.Namespace) -> int:
                 f"formation(s) {', '.join(map(repr, sorted(lacking)))} have no formation_dir "
                 "or formation_file in the campaign; use --print formation"
             )
-    placer = LivePlacer(data, team=args.team, us=args.us)
+    placer = LivePlacer(everything, team=args.team, us=args.us)
     keys = Keys(args.prefix)
     with contextlib.ExitStack() as stack:
         session = stack.enter_context(open_session(client_bus(args))) if args.connect else None

@@ -14,11 +14,24 @@ from cornerfarm.cli.paths import replaceable
 from cornerfarm.common.bus import BusConfig, ask_until_answered, open_session
 from cornerfarm.common.errors import BusError, UsageError
 from cornerfarm.common.keys import Keys
-from cornerfarm.coordinator.table import FORMATS, PER_TEAM_COLUMNS, is_rendered, render
+from cornerfarm.coordinator.table import (
+    FORMATS,
+    PER_TEAM_COLUMNS,
+    STRATEGY_COLUMNS,
+    is_rendered,
+    render,
+)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("table", help="the association table (cluster -> formation)")
+    p = subparsers.add_parser(
+        "table",
+        help="the association table (cluster -> formation)",
+        description="The association table: per cluster (and set play), the formation "
+        "chosen, its posterior mean and HDI, and the games behind it; or, with --per-team, "
+        "the teams whose own best differs; or, with --strategy, each team's formation "
+        "for every set play.",
+    )
     add_bus_options(p, connect_required=False)
     p.add_argument("--db", type=Path, default=None, help="read from a campaign database")
     p.add_argument("--format", choices=FORMATS, default="text")
@@ -27,6 +40,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         action="store_true",
         help="teams whose own best formation differs from their cluster's",
     )
+    p.add_argument(
+        "--strategy",
+        action="store_true",
+        help="per opponent team, the formation for each set play, with its evidence",
+    )
+    p.add_argument("--team", default=None, help="with --strategy: this team's rows only")
     p.add_argument("--out", type=Path, default=None, help="write to a file instead of stdout")
     p.add_argument(
         "--force", action="store_true", help="replace --out even if table did not write it"
@@ -36,38 +55,41 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def cmd_table(args: argparse.Namespace) -> int:
     from cornerfarm.coordinator.store import Store
-    from cornerfarm.coordinator.table import association_table, per_team_table
 
     if args.db is None and not args.connect:
         print("cornerfarm table: give --db PATH or --connect ENDPOINT", file=sys.stderr)
         return exitcodes.USAGE
+    if args.per_team and args.strategy:
+        raise UsageError("give --per-team or --strategy, not both")
+    if args.team is not None and not args.strategy:
+        raise UsageError("--team selects rows of the strategy table: give --strategy too")
     if args.out is not None:
         replaceable(args.out, _a_table, args.force, "--out")
     if args.db is not None:
         store = Store.read_only(args.db)
         try:
             mass = json.loads(store.meta("mass") or "0.95")
-            table = per_team_table(store, mass) if args.per_team else association_table(store, mass)
+            table = _read(store, mass, args)
             folded = sum(games for games, _, _ in store.posteriors().values())
         finally:
             store.close()
     else:
-        if args.per_team:
-            raise UsageError("--per-team reads the ledger: use --db PATH, not --connect")
+        for flag, given in (("--per-team", args.per_team), ("--strategy", args.strategy)):
+            if given:
+                raise UsageError(f"{flag} reads the ledger: use --db PATH, not --connect")
         table = fetch_table(client_bus(args), args.prefix)
         folded = None
-    text = (
-        render(table, args.format, PER_TEAM_COLUMNS)
-        if args.per_team
-        else render(table, args.format)
-    )
+    columns = PER_TEAM_COLUMNS if args.per_team else STRATEGY_COLUMNS if args.strategy else None
+    text = render(table, args.format, columns)
     if args.out:
         args.out.write_text(text)
     else:
         print(text, end="")
     if not table["rows"]:
         what = (
-            "no game folded yet"
+            f"no team {args.team!r} is played in this campaign"
+            if args.team is not None
+            else "no game folded yet"
             if folded == 0
             else "no team's own best differs from its cluster's"
             if args.per_team
@@ -76,6 +98,17 @@ def cmd_table(args: argparse.Namespace) -> int:
         print(f"cornerfarm table: empty: {what}", file=sys.stderr)
         return exitcodes.NOT_FOUND
     return exitcodes.OK
+
+
+def _read(store: Any, mass: float, args: argparse.Namespace) -> dict[str, Any]:
+    from cornerfarm.coordinator.strategy import strategy_table
+    from cornerfarm.coordinator.table import association_table, per_team_table
+
+    if args.per_team:
+        return per_team_table(store, mass)
+    if args.strategy:
+        return strategy_table(store, mass, args.team)
+    return association_table(store, mass)
 
 
 MAX_TABLE_BYTES = 64 * 1024 * 1024

@@ -18,6 +18,7 @@ import msgspec
 from msgspec import Meta
 
 from cornerfarm.common.errors import DecodeError
+from cornerfarm.common.situations import HALF_LENGTH, HALF_WIDTH, Situation
 
 SCHEMA = 1
 MAX_MESSAGE_BYTES = 1 << 20
@@ -62,6 +63,11 @@ result is folded only with the token of the attempt in force."""
 NO_TOKEN = "0" * LEASE_TOKEN_HEX
 """The token of a job that was never leased (a worker's start-up probes, comparisons, a
 game slot's copy of its job): no lease has it, so no result carrying it is folded."""
+MAX_SPOTS = 16
+"""Ball places of one job's set plays."""
+Along = Annotated[float, Meta(ge=-HALF_LENGTH, le=HALF_LENGTH)]
+Across = Annotated[float, Meta(ge=-HALF_WIDTH, le=HALF_WIDTH)]
+Spots = Annotated[list[tuple[Along, Across]], Meta(max_length=MAX_SPOTS)]
 Entries = Annotated[list[dict[str, Any]], Meta(max_length=MAX_CARRIED_RESULTS)]
 """Result or Ack maps inside another message: each is decoded on its own, so that one
 bad entry is refused alone."""
@@ -136,7 +142,8 @@ class _OfAGame(_Message):
 
 
 class Job(_OfAGame, tag="job"):
-    """One corner-kick-only game: `formation` of ours against `opponent` of `cluster`."""
+    """One set-play-only game: `formation` of ours against `opponent` of `cluster`, every
+    set play a `situation` (corner kicks unless it says otherwise)."""
 
     seed: Seed
     corner_kicks: Annotated[int, Meta(ge=1, le=MAX_CORNER_KICKS)]
@@ -153,6 +160,10 @@ class Job(_OfAGame, tag="job"):
     lease_token: LeaseToken = NO_TOKEN
     """This attempt's secret, sent to the worker it is leased to and to nobody else: its
     Result carries it back. Never logged, published or shown."""
+    situation: Situation = Situation.CORNER_KICK
+    spots: Spots = []
+    """Where its set plays are staged, attackers' frame, in turn (none: the referee's
+    corners). Kept on the pitch here; which half and area the campaign loader checks."""
 
 
 class JobBatch(_Message, tag="job-batch"):
@@ -239,6 +250,10 @@ class SelectQuery(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     attacking towards +x, the corner on the y < 0 side), or its block distribution."""
 
     team: Name
+    situation: Situation = Situation.CORNER_KICK
+    """The set play whose formation is asked for; for one other than corners, `corners`
+    holds the defenders at such set plays, relative to the ball (attackers' frame, the
+    ball on the y <= 0 side: `common/opponents/distributions.py`)."""
     corners: Annotated[list[Corner], Meta(max_length=MAX_OBSERVED_CORNERS)] = []
     distribution: Annotated[list[Annotated[float, Meta(ge=0.0, le=11.0)]], Meta(max_length=64)] = []
 

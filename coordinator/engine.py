@@ -78,7 +78,7 @@ class Engine:
         """Who may still play, and with what (pins, shut-out and excluded workers)."""
         self.odd = OddWatch(
             campaign.odd_workers,
-            len(campaign.formations) * len(campaign.opponents),
+            campaign.pairing_count,
             dirty=set(campaign.clusters),
         )
         self.leases = LeaseBook(
@@ -144,7 +144,7 @@ class Engine:
     def replan(self, cluster: str, now: float) -> ClusterPlan:
         """Ask the planner what the cluster needs now; persist decisions and new jobs."""
         self.last_replan[cluster] = now
-        formations = [f.name for f in self.campaign.formations]
+        formations = [f.name for f in self.campaign.formations_of(cluster)]
         counts = self.store.posteriors(cluster)
         rule = self.campaign.decision.rule
         series = self.store.series(cluster) if rule in (Rule.ODDS, Rule.GLR) else {}
@@ -249,7 +249,7 @@ class Engine:
         fixed = self.campaign.games.seed_policy == SeedPolicy.FIXED
         pending = 0
         for opponent in self.campaign.opponents_of(cluster):
-            for formation in (f.name for f in self.campaign.formations):
+            for formation in (f.name for f in self.campaign.formations_of(cluster)):
                 pairing = (formation, opponent.name)
                 games = folded.get((cluster, opponent.name, formation), (0, 0, 0))[0]
                 flight = flying.get(pairing, 0)
@@ -269,7 +269,8 @@ class Engine:
 
     def _blocked(self, cluster: str) -> set[str]:
         """Formations whose every pairing in the cluster failed too often."""
-        return {f.name for f in self.campaign.formations if not self._playable(cluster, f.name)}
+        ours = self.campaign.formations_of(cluster)
+        return {f.name for f in ours if not self._playable(cluster, f.name)}
 
     def _playable(self, cluster: str, formation: str) -> list[str]:
         """The cluster's opponents this formation's games do not fail against."""

@@ -98,12 +98,12 @@ class ResultDesk:
             return refuse("cluster, formation or opponent do not match the job")
         if not result.ok:  # a stopped game of a job still needed fails like any other
             return self._failed(job, result.reason or "game failed", now)
-        games = self.campaign.games
+        success = self.campaign.situation_of(job.cluster).success
         checked = checked_provenance(
             result,
-            games.corner_kicks,
-            games.success,
-            spec_of(self.campaign.backend).outcomes(games.success),
+            self.campaign.games.corner_kicks,
+            success,
+            spec_of(self.campaign.backend).outcomes(success),
         )
         if isinstance(checked, Refusal):
             # The lease holder's own result for the attempt in force, and impossible: the

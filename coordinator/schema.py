@@ -15,7 +15,7 @@ from typing import Any
 from cornerfarm.common.campaign.fingerprint import fingerprint_body
 from cornerfarm.common.campaign.model import Campaign
 
-SCHEMA_VERSION = 5
+SCHEMA_VERSION = 6
 """1: a job dropped when its cluster finished was state 'failed' with last_error
 'cluster finished', and the fingerprint covered names and corner kicks only; 2: such a
 job is 'cancelled', and meta 'fingerprint_body' holds every decisive setting
@@ -26,8 +26,12 @@ opponent has its compressed `positions` (JSON {"points", "error"}) and meta 'dis
 says which distance placed teams (absent: 'blocks'); 5: a leased job holds its attempt's
 secret `token`, a ledger row whether it is `excluded` (its worker's results taken out of
 the posteriors), and the tables `pins` (what results must have been played with) and
-`excluded_workers`. An older database is upgraded in place when a coordinator resumes it
-with the campaign that made it (`upgrade`, `Store._upgrade`)."""
+`excluded_workers`; 6: the table `pairings` holds every played opponent's cluster key
+in every situation the campaign studies (`common/situations.py`; corner kicks' keys are
+the bare cluster names), `situation_members` the clusters file's teams of each set play
+other than corners (cluster, defence), meta 'situation_clusterings' those clusterings'
+settings. An older database is upgraded in place when a coordinator resumes it with the
+campaign that made it (`upgrade`, `Store._upgrade`)."""
 
 SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT);
@@ -65,6 +69,11 @@ CREATE TABLE IF NOT EXISTS pins (
     item TEXT PRIMARY KEY, value TEXT NOT NULL, worker TEXT, job_id TEXT, at REAL);
 CREATE TABLE IF NOT EXISTS excluded_workers (
     worker TEXT PRIMARY KEY, games INTEGER, reason TEXT, at REAL);
+CREATE TABLE IF NOT EXISTS pairings (
+    opponent TEXT, cluster TEXT, seq INTEGER, PRIMARY KEY (opponent, cluster));
+CREATE TABLE IF NOT EXISTS situation_members (
+    name TEXT, situation TEXT, cluster TEXT, corners INTEGER, positions TEXT,
+    PRIMARY KEY (name, situation));
 """
 
 INDEXES = "CREATE INDEX IF NOT EXISTS jobs_turn ON jobs (state, turn, seq);"
@@ -217,8 +226,17 @@ def upgrade(conn: sqlite3.Connection, found: int) -> list[str]:
         done.append("schema 3 -> 4: opponents can hold their defenders' positions")
     if found < 5:
         done += _upgrade_to_5(conn)
+    if found < 6:
+        conn.execute(FILL_PAIRINGS)
+        done.append("schema 5 -> 6: every opponent's cluster kept per situation (corners)")
     set_meta(conn, "schema", str(SCHEMA_VERSION))
     return done
+
+
+FILL_PAIRINGS = (
+    "INSERT OR IGNORE INTO pairings SELECT name, cluster, position FROM opponents WHERE played = 1"
+)
+"""A corner-only database's pairings: each played opponent in its one cluster."""
 
 
 def _upgrade_to_5(conn: sqlite3.Connection) -> list[str]:
@@ -255,7 +273,12 @@ def read_as_current(conn: sqlite3.Connection) -> None:
     if "token" not in jobs:
         lacking = ", NULL AS turn" if "turn" not in jobs else ""
         conn.execute(f"CREATE TEMP VIEW jobs AS SELECT *{lacking}, NULL AS token FROM main.jobs")
-    for table in ("pins", "excluded_workers"):
+    if not columns("pairings"):
+        conn.execute(
+            "CREATE TEMP VIEW pairings AS SELECT name AS opponent, cluster, position AS seq"
+            " FROM main.opponents WHERE played = 1"
+        )
+    for table in ("pins", "excluded_workers", "situation_members"):
         if not columns(table):
             body = SCHEMA.split(f"CREATE TABLE IF NOT EXISTS {table} (", 1)[1].split(");", 1)[0]
             conn.execute(f"CREATE TEMP TABLE {table} ({body})")
@@ -305,5 +328,23 @@ def write_campaign(conn: sqlite3.Connection, campaign: Campaign, created: float)
     if campaign.distance is not None:
         set_meta(conn, "distance", campaign.distance)
     for cluster in campaign.clusters:
-        for f in campaign.formations:
+        for f in campaign.formations_of(cluster):
             conn.execute("INSERT INTO posteriors VALUES (?, ?, 0, 0, 0)", (cluster, f.name))
+        for o in campaign.opponents_of(cluster):
+            seq = conn.execute("SELECT COUNT(*) FROM pairings").fetchone()[0]
+            conn.execute("INSERT INTO pairings VALUES (?, ?, ?)", (o.name, cluster, seq))
+    write_situation_members(conn, campaign)
+
+
+def write_situation_members(conn: sqlite3.Connection, campaign: Campaign) -> None:
+    """The clusters file's teams of every set play other than corners, for the Selector."""
+    for situation, members in campaign.situation_members.items():
+        for o in members:
+            positions = {"points": [list(p) for p in o.positions], "error": o.position_error}
+            conn.execute(
+                "INSERT INTO situation_members VALUES (?, ?, ?, ?, ?)",
+                (o.name, str(situation), o.cluster, o.corners, json.dumps(positions)),
+            )
+    if campaign.situation_clusterings:
+        body = {str(s): c for s, c in campaign.situation_clusterings.items()}
+        set_meta(conn, "situation_clusterings", json.dumps(body))

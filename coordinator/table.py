@@ -13,6 +13,7 @@ from collections.abc import Sequence
 from typing import TYPE_CHECKING, Any
 
 from cornerfarm.common.errors import InvalidInputError, StoreError
+from cornerfarm.common.situations import Situation, pairing_cluster, split_key
 from cornerfarm.coordinator.store import Store
 
 if TYPE_CHECKING:
@@ -22,6 +23,20 @@ if TYPE_CHECKING:
 
 FORMATS = ("text", "csv", "json", "markdown")
 COLUMNS = ("cluster", "formation", "mean", "hdi_lo", "hdi_hi", "ratio", "games", "status", "reason")
+SITUATION_COLUMNS = ("situation", *COLUMNS)
+"""A campaign of set plays other than corners: each row says which."""
+STRATEGY_COLUMNS = (
+    "team",
+    "situation",
+    "cluster",
+    "formation",
+    "mean",
+    "hdi_lo",
+    "hdi_hi",
+    "games",
+    "team_games",
+    "status",
+)
 PER_TEAM_COLUMNS = (
     "team",
     "cluster",
@@ -52,11 +67,13 @@ def association_table(
     posteriors = store.beta_posteriors(mass=mass)
     rows: list[dict[str, Any]] = []
     for cluster in store.teams.clusters():
+        situation, name = split_key(cluster)
         if cluster in finished:
             r = finished[cluster]
             rows.append(
                 {
-                    "cluster": cluster,
+                    "situation": situation.value,
+                    "cluster": name,
                     "formation": r.formation,
                     "mean": r.mean,
                     "hdi_lo": r.hdi[0],
@@ -73,7 +90,8 @@ def association_table(
         if games == 0:  # no evidence: no leader (the prior would pick one by name)
             rows.append(
                 {
-                    "cluster": cluster,
+                    "situation": situation.value,
+                    "cluster": name,
                     "formation": None,
                     "mean": None,
                     "hdi_lo": None,
@@ -90,7 +108,8 @@ def association_table(
         second = arms[order[1]].mean if len(order) > 1 else 0.0
         rows.append(
             {
-                "cluster": cluster,
+                "situation": situation.value,
+                "cluster": name,
                 "formation": order[0],
                 "mean": leader.mean,
                 "hdi_lo": leader.hdi[0],
@@ -103,6 +122,7 @@ def association_table(
         )
     return {
         "campaign": store.meta("campaign"),
+        "situations": list(dict.fromkeys(r["situation"] for r in rows)),
         "rows": rows,
         "flagged": [
             {"cluster": c, "formation": f, "opponent": o, "reason": r}
@@ -122,9 +142,12 @@ def per_team_table(store: Store, mass: float = 0.95) -> dict[str, Any]:
     the pooled ones are `common/stats/pooling.py`'s (the pooling strength in `kappa`).
     A team is listed when its own best, or its pooled choice, is not its cluster's.
     """
-    selected = {row["cluster"]: row["formation"] for row in association_table(store, mass)["rows"]}
+    selected = {
+        pairing_cluster(row["situation"], row["cluster"]): row["formation"]
+        for row in association_table(store, mass)["rows"]
+    }
     posteriors = store.team_posteriors(mass)
-    kappa, pooled = pooled_estimates(store)
+    pooling = {s: pooled_estimates(store, s) for s in store.teams.situations()}
     rows: list[dict[str, Any]] = []
     for team, cluster in store.teams.opponents():
         arms = {f: p for (c, o, f), p in posteriors.items() if o == team and c == cluster}
@@ -132,6 +155,7 @@ def per_team_table(store: Store, mass: float = 0.95) -> dict[str, Any]:
             continue
         best = max(arms, key=lambda f, arms=arms: arms[f].mean)
         chosen = selected[cluster]
+        pooled = pooling[split_key(cluster)[0]][1]
         mine_pooled = {f: e.mean for (t, f), e in pooled.items() if t == team}
         choice = min(mine_pooled, key=lambda f: (-mine_pooled[f], f))
         if best == chosen and choice == chosen:
@@ -157,16 +181,21 @@ def per_team_table(store: Store, mass: float = 0.95) -> dict[str, Any]:
                 "pooled_choice": choice,
             }
         )
-    return {"campaign": store.meta("campaign"), "kappa": kappa, "rows": rows}
+    kappa = next(iter(pooling.values()))[0] if pooling else None
+    kappas = {str(s): k for s, (k, _) in pooling.items()}
+    return {"campaign": store.meta("campaign"), "kappa": kappa, "kappas": kappas, "rows": rows}
 
 
-def pooled_estimates(store: Store) -> tuple[float | None, dict[tuple[str, str], TeamEstimate]]:
-    """Each played team's own games pooled with its cluster's (`pooling.pool`): the
-    pooling strength kappa (None when no team has games of its own) and every
-    (team, formation) estimate. What `table --per-team` and the Selector both read."""
+def pooled_estimates(
+    store: Store, situation: Situation = Situation.CORNER_KICK
+) -> tuple[float | None, dict[tuple[str, str], TeamEstimate]]:
+    """Each played team's own games in `situation` pooled with its cluster's there
+    (`pooling.pool`): the pooling strength kappa (None when no team has games of its
+    own) and every (team, formation) estimate. What `table --per-team` and the Selector
+    both read."""
     from cornerfarm.common.stats.pooling import pool  # scipy only when a table is built
 
-    clusters = dict(store.teams.opponents())
+    clusters = {t: c for t, c in store.teams.opponents() if split_key(c)[0] == situation}
     team_counts = {
         (o, f): (n, k) for (c, o, f), (_, n, k) in store.per_team_sums().items()
         if clusters.get(o) == c
@@ -193,9 +222,17 @@ def _no_games(store: Store, mass: float) -> BetaPosterior:
     return BetaPosterior.of(store.prior(), 0, 0, 0, mass)
 
 
-def render(table: dict[str, Any], fmt: str, columns: Sequence[str] = COLUMNS) -> str:
-    """The table in one of FORMATS."""
+def columns_of(table: dict[str, Any]) -> Sequence[str]:
+    """An association table's columns: with the situation when it holds set plays other
+    than corner kicks."""
+    corners = [Situation.CORNER_KICK.value]
+    return COLUMNS if table.get("situations", corners) in (corners, []) else SITUATION_COLUMNS
+
+
+def render(table: dict[str, Any], fmt: str, columns: Sequence[str] | None = None) -> str:
+    """The table in one of FORMATS (columns: the association table's, `columns_of`)."""
     rows = table["rows"]
+    columns = columns_of(table) if columns is None else columns
     if fmt == "json":
         return json.dumps(table, indent=2)
     if fmt == "csv":
@@ -223,7 +260,7 @@ def is_rendered(text: str) -> bool:
     """Whether `text` is a table that `render` wrote, in any format and either column set,
     so that an output path is replaced only when it holds one."""
     first = text.split("\n", 1)[0]
-    for columns in (COLUMNS, PER_TEAM_COLUMNS):
+    for columns in (COLUMNS, SITUATION_COLUMNS, PER_TEAM_COLUMNS, STRATEGY_COLUMNS):
         markdown = "| " + " | ".join(columns) + " |"
         if first in (",".join(columns), markdown) or first.split() == list(columns):
             return True

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Any
 
 from cornerfarm.common.errors import StoreError
+from cornerfarm.common.situations import Situation, pairing_cluster, split_key
 from cornerfarm.coordinator.schema import OpponentRow
 
 
@@ -64,18 +65,36 @@ class TeamTable:
         ]
 
     def opponents(self) -> list[tuple[str, str]]:
-        return list(
-            self.conn.execute(
-                "SELECT name, cluster FROM opponents WHERE played = 1 ORDER BY position"
-            )
+        """(opponent, cluster key) of every pairing cluster a played opponent sits in:
+        one per situation (`common/situations.py`)."""
+        return list(self.conn.execute("SELECT opponent, cluster FROM pairings ORDER BY seq"))
+
+    def situation_members(self, situation: Situation) -> list[OpponentRow]:
+        """The clusters file's teams of a set play other than corners, with their cluster
+        keys there and their defences (played or not)."""
+        played = {name for name, _ in self.opponents()}
+        rows = self.conn.execute(
+            "SELECT name, cluster, corners, positions FROM situation_members"
+            " WHERE situation = ? ORDER BY name",
+            (str(situation),),
         )
+        return [
+            self._opponent(
+                name, pairing_cluster(situation, cluster), name in played, None, corners, positions
+            )
+            for name, cluster, corners, positions in rows
+        ]
+
+    def situations(self) -> list[Situation]:
+        """The set plays the campaign studies, in its order (corner kicks for a database
+        that names no pairing)."""
+        return list(dict.fromkeys(split_key(c)[0] for c in self.clusters())) or [
+            Situation.CORNER_KICK
+        ]
 
     def clusters(self) -> list[str]:
-        rows = self.conn.execute(
-            "SELECT cluster, MIN(position) p FROM opponents WHERE played = 1"
-            " GROUP BY cluster ORDER BY p"
-        )
-        return [r[0] for r in rows]
+        """The cluster keys, situation by situation, in the campaign's order."""
+        return list(dict.fromkeys(cluster for _, cluster in self.opponents()))
 
 
 def parsed(path: Path, text: str, where: str, kind: type) -> Any:

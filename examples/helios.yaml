@@ -1,16 +1,15 @@
-# Real corner-kick-only games: rcssserver with helios-base teams on both sides.
-#
-# Each worker needs rcssserver and a helios-base build (sample_player, sample_coach,
-# player.conf, coach.conf). Point it at them with environment variables, e.g.
-#   export CORNERFARM_RCSSSERVER=/opt/rcss/bin/rcssserver
-#   export CORNERFARM_HELIOS_DIR=/opt/helios-base/build/bin
-#   export CORNERFARM_FORMATIONS=/data/corner-formations   # F1, F2, F3 below
-#   export CORNERFARM_OPPONENTS=/data/corner-defences      # ZoneA, ManA, ... below
+# Real corner-kick-only games: rcssserver with helios-base teams on both sides, and the
+# set-play formations shipped with cornerfarm (examples/formations/, laid over
+# helios-base's own formations-dt directory). Nothing else is needed:
+#   export CORNERFARM_RCSSSERVER=/opt/rcss/bin/rcssserver     # or rcssserver on PATH
+#   export CORNERFARM_HELIOS_DIR=/opt/helios-base/build/bin   # sample_player, formations-dt
 # then: cornerfarm coordinator examples/helios.yaml
 #       cornerfarm worker --connect tcp/COORDINATOR:7447 --backend rcss --slots auto
+# ${CORNERFARM_SHIPPED} is each worker's own copy of the shipped formation files.
 campaign: helios-corners
 seed: 1
-description: Three attacking set-ups against zonal, man-marking and high-line defences.
+description: Three corner set-ups (near post, far post, edge of the box) against zonal,
+  man-marking and high-line defences, all helios-base players.
 
 backend:
   name: rcss
@@ -25,6 +24,8 @@ backend:
     coach: >-
       {helios}/sample_coach --coach-config {helios}/coach.conf
       -h {host} -p {olcoach_port} -t {team}
+    # Every team is helios-base's formation directory with one file of ours laid over it.
+    base_formation_dir: ${CORNERFARM_HELIOS_DIR}/formations-dt
     move_players_home: true             # kick after 15-25 cycles instead of 60-95
     corner_side: alternate              # alternate | top | bottom
     game_log: false                     # true: keep game.rcg.gz in the job's directory
@@ -41,23 +42,18 @@ decision: {rule: paper, allocation: blocks, block_games: 10, max_games: 600}
 bus: {listen: ["tcp/0.0.0.0:7447"]}
 store: {path: helios.db}
 
-# Our team: a helios-base formation directory (all 14 files), or one formation file
-# laid over a base directory (here the corner set-up of kickin-our-formation.conf).
-# Paths expand $VARS on each worker, so every machine can keep the files elsewhere.
+# Our team: one corner file (helios-base reads kickin-our-formation.conf at our corner
+# kicks), or a whole formation directory (formation_dir: DIR with all 14 files).
 formations:
-  - {name: F1, team: Attack, formation_dir: "${CORNERFARM_FORMATIONS}/F1"}
-  - {name: F2, team: Attack, formation_dir: "${CORNERFARM_FORMATIONS}/F2"}
-  - name: F3
-    team: Attack
-    formation_file: ${CORNERFARM_FORMATIONS}/F3/kickin-our-formation.conf
-    base_formation_dir: ${CORNERFARM_HELIOS_DIR}/formations-dt
+  - {name: Near, team: Attack, formation_file: "${CORNERFARM_SHIPPED}/corner/near.conf"}
+  - {name: Far, team: Attack, formation_file: "${CORNERFARM_SHIPPED}/corner/far.conf"}
+  - {name: Edge, team: Attack, formation_file: "${CORNERFARM_SHIPPED}/corner/edge.conf"}
 
-# Opponents: the same helios-base players with a defending set-up of their own
-# (setplay-opp-formation.conf is what helios-base uses to defend a corner).
+# Opponents: the same helios-base players with a defending file of their own
+# (setplay-opp-formation.conf is what helios-base uses to defend a corner); Helios keeps
+# helios-base's own.
 opponents:
-  - {name: ZoneA, cluster: zonal, formation_dir: "${CORNERFARM_OPPONENTS}/ZoneA"}
-  - {name: ZoneB, cluster: zonal, formation_dir: "${CORNERFARM_OPPONENTS}/ZoneB"}
-  - {name: ManA, cluster: man-marking, formation_dir: "${CORNERFARM_OPPONENTS}/ManA"}
-  - {name: ManB, cluster: man-marking, formation_dir: "${CORNERFARM_OPPONENTS}/ManB"}
-  - {name: HighA, cluster: high-line, formation_dir: "${CORNERFARM_OPPONENTS}/HighA"}
-  - {name: HighB, cluster: high-line, formation_dir: "${CORNERFARM_OPPONENTS}/HighB"}
+  - {name: Zonal, cluster: zonal, formation_file: "${CORNERFARM_SHIPPED}/defence/zonal.conf"}
+  - {name: Helios, cluster: zonal, formation_dir: "${CORNERFARM_HELIOS_DIR}/formations-dt"}
+  - {name: Man, cluster: man-marking, formation_file: "${CORNERFARM_SHIPPED}/defence/man.conf"}
+  - {name: High, cluster: high-line, formation_file: "${CORNERFARM_SHIPPED}/defence/high.conf"}

@@ -5,6 +5,7 @@ or a bus query turned into an observed defence, and the answer from the pure cor
 
 from __future__ import annotations
 
+import json
 import sqlite3
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -27,8 +28,10 @@ from cornerfarm.common.opponents.distributions import (
 )
 from cornerfarm.common.opponents.partition import Partition, default_partition
 from cornerfarm.common.opponents.positions import SUPPORT_POINTS
+from cornerfarm.common.situations import PLURALS, Situation, split_key
 from cornerfarm.common.stats.association import Association
 from cornerfarm.common.stats.pooling import TeamEstimate
+from cornerfarm.coordinator.schema import OpponentRow
 from cornerfarm.coordinator.store import Store
 from cornerfarm.coordinator.table import pooled_estimates
 from cornerfarm.coordinator.teamtable import parsed
@@ -50,6 +53,8 @@ class SelectorData:
     estimates: Mapping[tuple[str, str], TeamEstimate] = field(default_factory=dict)
     """Known teams' pooled estimates (`pooling.pool`)."""
     pooling_strength: float | None = None
+    situation: Situation = Situation.CORNER_KICK
+    """The set play these members, clusters and formations are of."""
 
     @property
     def support(self) -> int | None:
@@ -62,14 +67,20 @@ class SelectorData:
         return TeamMetric(self.distance, self.partition)
 
 
-def read_db(db_path: str | Path) -> SelectorData:
-    """What the Selector needs of a campaign database, read through the store (read-only)
-    in one snapshot: a coordinator folding meanwhile commits either before or after it,
-    so the posteriors and the ledger always agree."""
+def read_db(db_path: str | Path, situation: Situation = Situation.CORNER_KICK) -> SelectorData:
+    """What the Selector needs of a campaign database to answer for one set play, read
+    through the store (read-only) in one snapshot: a coordinator folding meanwhile
+    commits either before or after it, so the posteriors and the ledger always agree."""
     store = Store.read_only(Path(db_path))
     try:
         with store.snapshot():
-            return _read(store)
+            studied = store.teams.situations()
+            if situation != Situation.CORNER_KICK and situation not in studied:
+                raise SelectionError(
+                    f"{db_path}: the campaign studies no {situation}; it studies "
+                    f"{', '.join(studied) or 'nothing yet'}"
+                )
+            return _read(store, situation)
     except sqlite3.Error as exc:
         raise StoreError(
             f"{db_path}: not a campaign database the Selector can read: {exc}"
@@ -78,14 +89,44 @@ def read_db(db_path: str | Path) -> SelectorData:
         store.close()
 
 
-def _read(store: Store) -> SelectorData:
+def studied_situations(db_path: str | Path) -> list[Situation]:
+    """The set plays a campaign database holds, in the campaign's order."""
+    store = Store.read_only(Path(db_path))
+    try:
+        return store.teams.situations()
+    finally:
+        store.close()
+
+
+def _read(store: Store, situation: Situation) -> SelectorData:
     path = store.path
+    if situation == Situation.CORNER_KICK:
+        rows = store.teams.opponent_rows()
+        settings = {
+            "partition": store.meta("partition"),
+            "threshold": store.meta("threshold"),
+            "distance": store.meta("distance"),
+        }
+    else:  # the clusters file's teams of this set play, and the played ones
+        rows = store.teams.situation_members(situation)
+        named = {r.name for r in rows}
+        rows += [
+            OpponentRow(name, key, True)
+            for name, key in store.teams.opponents()
+            if split_key(key)[0] == situation and name not in named
+        ]
+        raw = store.meta("situation_clusterings")
+        held = parsed(path, raw, "meta['situation_clusterings']", dict) if raw else {}
+        mine = held.get(str(situation), {})
+        settings = {k: None if mine.get(k) is None else json.dumps(mine[k]) for k in
+                    ("partition", "threshold")}  # fmt: skip
+        settings["distance"] = mine.get("distance")
     members = tuple(
         Member(o.name, o.cluster, o.distribution, o.corners, o.positions, o.position_error)
-        for o in store.teams.opponent_rows()
+        for o in rows
     )
     partition = default_partition()
-    raw = store.meta("partition")
+    raw = settings["partition"]
     if raw:
         data = parsed(store.path, raw, "meta['partition']", dict)
         try:
@@ -93,29 +134,30 @@ def _read(store: Store) -> SelectorData:
         except ConfigError as exc:
             raise StoreError(f"{path}: the stored partition is not valid: {exc}") from exc
     threshold = None
-    raw = store.meta("threshold")
+    raw = settings["threshold"]
     if raw is not None:
         try:
             threshold = float(raw)
         except ValueError as exc:
             raise StoreError(f"{path}: meta['threshold'] is not a number: {raw!r}") from exc
     distance = LEGACY_DISTANCE
-    raw = store.meta("distance")
+    raw = settings["distance"]
     if raw:
         try:
             distance = Distance(raw)
         except ValueError as exc:
             raise StoreError(f"{path}: meta['distance'] is unknown: {raw!r}") from exc
-    kappa, estimates = pooled_estimates(store)
+    kappa, estimates = pooled_estimates(store, situation)
     return SelectorData(
         members,
-        tuple(store.association()),
+        tuple(a for a in store.association() if split_key(a.cluster)[0] == situation),
         store.teams.formation_specs(),
         partition,
         threshold,
         distance,
         estimates,
         kappa,
+        situation,
     )
 
 
@@ -125,19 +167,21 @@ def select(
     log: str | Path | None = None,
     *,
     us: str | None = None,
+    situation: Situation = Situation.CORNER_KICK,
 ) -> Selection:
-    """The formation to use against `team`, or against the opponent playing in `log`.
+    """The formation to use against `team`, or against the opponent playing in `log`, at
+    the set play `situation`.
 
     With a log and no team, the opponent is the log's one team with defended corner
     kicks that is not `us`. Raises SelectionError when the opponent cannot be placed.
     """
-    data = read_db(db_path)
+    data = read_db(db_path, situation)
     known = {m.name for m in data.members}
     if team is not None and (log is None or team in known):
         return _place_known(team, data)
     if log is None:
         raise SelectionError("name the opponent (team) or give a game log it played (log)")
-    collection = collect([log], data.partition, data.support)
+    collection = collect([log], data.partition, data.support, situation)
     if collection.problems:
         raise LogFormatError(collection.problems[0].message)
     observed = {t.name: t for t in collection.teams}
@@ -147,15 +191,15 @@ def select(
         if len(theirs) != 1:
             found = ", ".join(theirs) or "none"
             raise SelectionError(
-                f"{log}: cannot tell the opponent: teams defending corner kicks other than "
-                f"ours: {found}; name it with --team (or ours with --us)"
+                f"{log}: cannot tell the opponent: teams defending {_plays(situation)} other "
+                f"than ours: {found}; name it with --team (or ours with --us)"
             )
         team = theirs[0]
         if team in known:
             return _place_known(team, data)
     if team not in observed:
         reason = (
-            "defends no corner kick in it"
+            f"defends no {_plays(situation)[:-1]} in it"
             if team in everyone
             else f"does not play in it (teams: {', '.join(everyone) or 'none'})"
         )
@@ -169,6 +213,10 @@ def select(
         data.metric,
         data.threshold,
     )
+
+
+def _plays(situation: Situation) -> str:
+    return PLURALS[situation]
 
 
 def _place_known(team: str, data: SelectorData) -> Selection:
@@ -186,7 +234,7 @@ def _place_known(team: str, data: SelectorData) -> Selection:
 def select_query(db_path: str | Path, query: SelectQuery) -> Selection:
     """The bus Selector: a team by name, else placed by the defence the query carries
     (its defenders' positions at one or more corners, or its block distribution)."""
-    data = read_db(db_path)
+    data = read_db(db_path, query.situation)
     if query.team in {m.name for m in data.members} or not (query.corners or query.distribution):
         return _place_known(query.team, data)
     return place(

@@ -1,8 +1,9 @@
 """The Selector during a match: a monitor client of rcssserver that places the opponent
-after every corner kick it defends.
+after every corner kick (and every other set play the campaign studies) it defends.
 
-`LivePlacer` is the pure part: each corner adds to its defending team's corners, and the
-team is placed again from all of them (a campaign opponent by name, as `place` does).
+`LivePlacer` is the pure part: each set play adds to its defending team's set plays of
+that kind, and the team is placed again, for that set play, from all of them (a
+campaign opponent by name, as `place` does): one cluster per situation.
 `watch` is the I/O: it speaks the monitor protocol over UDP (`common/opponents/monitor.py`)
 and hands each corner, as soon as it is kicked, to the placer.
 """
@@ -14,7 +15,7 @@ import logging
 import socket
 import threading
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 
 from cornerfarm.common.errors import BusError, CornerfarmError, SelectionError
@@ -27,6 +28,7 @@ from cornerfarm.common.opponents.distributions import (
 from cornerfarm.common.opponents.monitor import DISPBYE, DISPINIT, MonitorEvents
 from cornerfarm.common.opponents.positions import SUPPORT_POINTS
 from cornerfarm.common.opponents.rcglog import LogEvent, PlayModeChange
+from cornerfarm.common.situations import PLURALS, Situation
 from cornerfarm.selector.data import SelectorData
 from cornerfarm.selector.placement import Selection, place
 
@@ -61,8 +63,10 @@ class LivePlacement:
             + (" (beyond the clustering threshold)" if s.beyond_threshold else "")
         )
         sure = f", posterior mean {s.mean:.3f}" if s.mean is not None else ""
+        situation = self.corner.situation
+        play = "corner" if situation == Situation.CORNER_KICK else PLURALS[situation][:-1]
         return (
-            f"cycle {self.corner.time}: {s.team} defended corner {self.corners_seen}; "
+            f"cycle {self.corner.time}: {s.team} defended {play} {self.corners_seen}; "
             f"cluster {where}; formation {s.formation}{sure}"
         )
 
@@ -77,12 +81,22 @@ class LivePlacement:
 class LivePlacer:
     """Corners in, placements out; see the module docstring."""
 
-    def __init__(self, data: SelectorData, team: str | None = None, us: str | None = None):
-        self.data = data
+    def __init__(
+        self,
+        data: SelectorData | Mapping[Situation, SelectorData],
+        team: str | None = None,
+        us: str | None = None,
+    ):
+        """`data`: the Selector's data of each set play watched (one: corner kicks)."""
+        self.data = {data.situation: data} if isinstance(data, SelectorData) else dict(data)
         self.team = team
         self.us = us
-        self.seen: dict[str, list[DefendedCorner]] = {}
-        self.known = {m.name for m in data.members}
+        self.seen: dict[tuple[str, Situation], list[DefendedCorner]] = {}
+        self.known = {s: {m.name for m in d.members} for s, d in self.data.items()}
+
+    @property
+    def situations(self) -> tuple[Situation, ...]:
+        return tuple(self.data)
 
     def watched(self, defender: str) -> bool:
         return (self.team is None or defender == self.team) and defender != self.us
@@ -92,17 +106,19 @@ class LivePlacer:
         placed (a team the Selector cannot place is logged, and watched on)."""
         if not self.watched(corner.defender) or not corner.positions:
             return None
+        if corner.situation not in self.data:
+            return None
         if not on_the_pitch(corner.positions):
             log.warning("live: %s's corner at cycle %d has a position that is not a number; "
                         "skipped", corner.defender, corner.time)  # fmt: skip
             return None
-        corners = self.seen.setdefault(corner.defender, [])
+        corners = self.seen.setdefault((corner.defender, corner.situation), [])
         corners.append(corner)
         name = corner.defender
-        d = self.data
+        d = self.data[corner.situation]
         try:
             observed = None
-            if name not in self.known:
+            if name not in self.known[corner.situation]:
                 support = d.support or SUPPORT_POINTS
                 observed = team_from_corners(name, corners, d.partition, support)
             selection = place(
@@ -146,7 +162,9 @@ def watch(
         log.info("live: watching the match on %s:%d as a monitor", host, port)
         try:
             events = _events(sock, server, (host, port), quiet_s, stop, arrivals)
-            for corner in defended_corners(events, skip_unreadable=True):
+            for corner in defended_corners(
+                events, skip_unreadable=True, situation=placer.situations
+            ):
                 placement = placer.corner(corner, arrivals[-1])
                 if placement is not None:
                     placed += 1

@@ -24,6 +24,7 @@ from typing import Any
 from cornerfarm.common.errors import InvalidInputError, SelectionError
 from cornerfarm.common.opponents.distance import Distance, TeamMetric
 from cornerfarm.common.opponents.distributions import TeamDistribution
+from cornerfarm.common.situations import Situation, split_key
 from cornerfarm.common.stats.association import Association
 from cornerfarm.common.stats.pooling import TeamEstimate
 from cornerfarm.coordinator.store import ASSOCIATION_STATUS
@@ -127,6 +128,7 @@ class Selection:
     def to_dict(self) -> dict[str, Any]:
         return {
             "team": self.team,
+            "situation": split_key(self.cluster)[0].value,
             "cluster": self.cluster,
             "placed_by": str(self.placed_by),
             "distance": self.distance,
@@ -149,8 +151,11 @@ class Selection:
     def describe(self) -> str:
         """The human text of `cornerfarm select`."""
         lines = [f"opponent   {self.team}"]
+        situation, cluster = split_key(self.cluster)
+        if situation != Situation.CORNER_KICK:
+            lines.append(f"set play   {situation}")
         if self.placed_by is Placement.KNOWN:
-            lines.append(f"cluster    {self.cluster} (known team)")
+            lines.append(f"cluster    {cluster} (known team)")
         else:
             others = ", ".join(f"{c} {d:.2f} m" for c, d in self.candidates[1:]) or "none"
             lines.append(

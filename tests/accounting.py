@@ -19,7 +19,7 @@ from pathlib import Path
 
 from cornerfarm.coordinator.store import Store
 
-PLAYED = re.compile(r"worker (\S+): game (j\d+) \([^)]*\): (\d+) of (\d+) corner kicks succeeded")
+PLAYED = re.compile(r"worker (\S+): game (j\d+) \([^)]*\): (\d+) of (\d+) [a-z -]+ succeeded")
 
 
 @dataclass(frozen=True)

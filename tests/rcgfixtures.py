@@ -32,6 +32,10 @@ class StagedCorner:
     setup_frames: int = 3
     disabled: Sequence[int] = field(default_factory=tuple)
     """Uniform numbers of defenders to write as not on the field (state 0)."""
+    mode: str = "corner_kick"
+    """The set play (its play mode without the side): free_kick, kick_in, ..."""
+    ball: tuple[float, float] = BALL_CORNER
+    """Where the ball is, canonical frame."""
 
 
 def to_server(point: tuple[float, float], kicking: str, far_side: bool) -> tuple[float, float]:
@@ -68,8 +72,8 @@ def _records(corners: Sequence[StagedCorner], left: str, right: str) -> list[tup
     for corner in corners:
         t += 1
         defending = "r" if corner.kicking == "l" else "l"
-        ball = to_server(BALL_CORNER, corner.kicking, corner.far_side)
-        out.append(("mode", t, f"corner_kick_{corner.kicking}"))
+        ball = to_server(corner.ball, corner.kicking, corner.far_side)
+        out.append(("mode", t, f"{corner.mode}_{corner.kicking}"))
         for step in range(corner.setup_frames, -1, -1):
             players = []
             for unum, spot in enumerate(ATTACKERS, start=1):

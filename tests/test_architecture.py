@@ -21,7 +21,7 @@ STATS_ALSO = {"os", "io", "pathlib", "shutil", "threading", "multiprocessing", "
 """common/stats/ is mathematics only: not even files or threads."""
 
 COMMON_LAYERS = (
-    ("cornerfarm.common", "cornerfarm.common.errors"),
+    ("cornerfarm.common", "cornerfarm.common.errors", "cornerfarm.common.situations"),
     (
         "cornerfarm.common.messages",
         "cornerfarm.common.keys",
@@ -74,7 +74,8 @@ def _broken(module: str, imported: str) -> str | None:
         if mine is not None and theirs is not None and theirs > mine:
             return (
                 f"common's order: {imported} sits above {module} "
-                "(errors, then messages/keys/yamlsource/sqlite, stats, opponents, campaign, "
+                "(errors/situations, then messages/keys/yamlsource/sqlite, stats, opponents, "
+                "campaign, "
                 "bus/roster/progress)"
             )
     if _within(module, "cornerfarm.common.stats") and top in STATS_ALSO:

@@ -257,7 +257,8 @@ def test_a_success_that_is_not_an_outcome_of_real_games_is_named(tmp_path: Path)
     with pytest.raises(ConfigError) as info:
         load_campaign(write(tmp_path, text))
     assert any(
-        "key 'games.success[0]': 'goals' is not an outcome of backend rcss: one of captured," in p
+        "key 'games.success[0]': 'goals' is not an outcome of backend rcss: one of box_possession,"
+        in p
         for p in info.value.problems
     ), info.value.problems
 

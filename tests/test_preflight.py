@@ -22,16 +22,13 @@ def test_probe_jobs_cover_every_formation_and_opponent() -> None:
 
 
 def test_rcss_without_its_programs_names_each_one(monkeypatch: pytest.MonkeyPatch) -> None:
-    for name in (
-        "CORNERFARM_RCSSSERVER",
-        "CORNERFARM_HELIOS_DIR",
-        "CORNERFARM_FORMATIONS",
-        "CORNERFARM_OPPONENTS",
-    ):
+    for name in ("CORNERFARM_RCSSSERVER", "CORNERFARM_HELIOS_DIR"):
         monkeypatch.delenv(name, raising=False)
     monkeypatch.setenv("PATH", "/nonexistent")
     with pytest.raises(BackendError) as info:
         preflight(["rcss"], load_campaign(example_path("helios.yaml")))
     text = str(info.value)
     assert "rcssserver" in text and "CORNERFARM_RCSSSERVER" in text
-    assert "formation F1" in text and "opponent ZoneA" in text
+    assert "formation Near" in text and "opponent Zonal" in text
+    # each unset variable is named, with what to do
+    assert "environment variable CORNERFARM_HELIOS_DIR is not set (export it)" in text

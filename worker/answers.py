@@ -12,6 +12,7 @@ import time
 from typing import Any
 
 from cornerfarm.common import messages
+from cornerfarm.common.situations import PLURALS
 from cornerfarm.worker.stops import STOPPED_REASON
 
 log = logging.getLogger("cornerfarm.worker.node")
@@ -52,8 +53,8 @@ def result_of_answer(
     seconds = time.monotonic() - started
     if ok:
         log.info(
-            "worker %s: game %s: %d of %d corner kicks succeeded, %.1f s",
-            worker, game, result.k, result.n, seconds,
+            "worker %s: game %s: %d of %d %s succeeded, %.1f s",
+            worker, game, result.k, result.n, PLURALS[job.situation], seconds,
         )  # fmt: skip
     else:
         log.warning("worker %s: game %s failed after %.1f s: %s", worker, game, seconds,

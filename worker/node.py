@@ -33,6 +33,7 @@ from cornerfarm.common.campaign.model import Backend, Campaign
 from cornerfarm.common.errors import DecodeError, InvalidInputError
 from cornerfarm.common.keys import Keys
 from cornerfarm.common.messages import WorkerState
+from cornerfarm.common.situations import PLURALS
 from cornerfarm.worker.answers import note_ack, result_of_answer
 from cornerfarm.worker.events import WorkerEvent
 from cornerfarm.worker.exchange import Exchange, decoded_entries, fitting, refusal_of
@@ -374,13 +375,14 @@ class WorkerNode:
             job = self.backlog.popleft()
             self.slots.dispatch(slot, job, self.workdir / f"{job.job_id}-a{job.attempt}")
             log.info(
-                "worker %s: slot %d plays %s attempt %d (%s vs %s)",
+                "worker %s: slot %d plays %s attempt %d (%s vs %s, %s)",
                 self.id,
                 slot.index,
                 job.job_id,
                 job.attempt,
                 job.formation,
                 job.opponent,
+                PLURALS[job.situation],
             )
 
     def _wait(self, timeout: float) -> None:

@@ -57,6 +57,15 @@ def fingerprint_body(campaign: Campaign) -> dict[str, Any]:
         body[f"opponents.{o.name}"] = o.spec
         if o.true_rates:
             body[f"opponents.{o.name}.true_rates"] = o.true_rates
+        if o.clusters:
+            body[f"opponents.{o.name}.clusters"] = o.clusters
+        if o.situation_rates:
+            body[f"opponents.{o.name}.true_rates"] = o.situation_rates
+    for f in campaign.formations:
+        if f.situations:
+            body[f"formations.{f.name}.situations"] = list(f.situations)
+    if not campaign.corners_only or campaign.situations[0].success != campaign.games.success:
+        body["situations"] = [dataclasses.asdict(s) for s in campaign.situations]
     if campaign.decision.rule != "glr":  # the threshold decides nothing under the paper rule
         del body["decision.threshold"]
     # Through JSON once, so that tuples, enums and lists compare as the store keeps them.

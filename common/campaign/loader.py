@@ -14,24 +14,21 @@ from typing import Any
 import msgspec
 
 from cornerfarm.common import messages as wire
-from cornerfarm.common.campaign import pins
+from cornerfarm.common.campaign import pins, situated
 from cornerfarm.common.campaign.backends import spec_of
 from cornerfarm.common.campaign.fingerprint import digest, fingerprint_body
 from cornerfarm.common.campaign.jobs import probe_jobs
 from cornerfarm.common.campaign.model import (
-    DEFAULT_ODD_ALPHA,
-    DEFAULT_ODD_WORKERS,
-    DEFAULT_PER_TEAM_MIN_GAMES,
     TOP_KEYS,
     Backend,
     Campaign,
     Formation,
-    OddWorkerSettings,
     Opponent,
 )
 from cornerfarm.common.campaign.sections import SectionReader
 from cornerfarm.common.errors import ConfigError, DecodeError
-from cornerfarm.common.opponents.clusters_file import load_clusters
+from cornerfarm.common.opponents.clusters_file import load_all_clusters
+from cornerfarm.common.situations import Situation
 from cornerfarm.common.stats.policy import DecisionPolicy, Rule, Unit
 from cornerfarm.common.yamlsource import KeyPath, load_with_lines
 
@@ -64,12 +61,13 @@ class _Reader(SectionReader):
         seed = self.typed(top, "seed", int, 1, ())
         if not -(2**63) <= seed < 2**63:
             self.problem(("seed",), f"must fit in 64 bits, got {seed}")
-        formations = self.formations(top.get("formations"))
-        formation_names = [f.name for f in formations]
-        backend, params = self.backend(top.get("backend"))
-        opponents = self.opponents(top.get("opponents"), formation_names, backend)
-        decision = self.decision(top.get("decision"))
         games = self.games(top.get("games"))
+        self.studied = situated.read_situations(self, top.get("situations"), games.success)
+        formations = self.formations(top.get("formations"))
+        backend, params = self.backend(top.get("backend"))
+        opponents = self.opponents(top.get("opponents"), formations, backend)
+        situated.formations_fit(self, formations, opponents, self.studied)
+        decision = self.decision(top.get("decision"))
         bus = self.bus(top.get("bus"))
         store = self.mapping(top.get("store"), ("store",))
         self.unknown_keys(store, {"path"}, ("store",))
@@ -77,16 +75,21 @@ class _Reader(SectionReader):
         if not store_path.is_absolute():
             store_path = self.source.parent / store_path
         per_team, per_team_min = self.per_team(top.get("per_team"))
-        clusters = self.clusters_from(top.get("clusters_from"))
+        clusterings = self.clusters_from(top.get("clusters_from"))
+        clusters = None if clusterings is None else clusterings.get(Situation.CORNER_KICK)
         opponents, members = self.apply_clusters(opponents, clusters)
+        opponents, by_situation = situated.apply_situation_clusters(
+            self, opponents, clusterings, self.studied, top.get("clusters_from")
+        )
         spec = None if backend is None else spec_of(backend)
         if spec is not None:
             self.backend_specs(spec.check, params, formations, opponents)
-        known = None if spec is None else spec.outcomes(games.success)
-        for i, outcome in enumerate(games.success):
-            if known is not None and outcome not in known:
-                self.problem(("games", "success", i), f"{outcome!r} is not an outcome of "
-                             f"backend {backend}: one of {', '.join(sorted(known))}")  # fmt: skip
+        for at, success in self.successes(games.success):
+            known = None if spec is None else spec.outcomes(success)
+            for i, outcome in enumerate(success):
+                if known is not None and outcome not in known:
+                    self.problem((*at, i), f"{outcome!r} is not an outcome of backend "
+                                 f"{backend}: one of {', '.join(sorted(known))}")  # fmt: skip
         decision = self.unit_for(decision, top.get("decision"), backend, params)
         pinned = self.pins(top.get("pins"), backend, formations, opponents)
         odd = self.odd_workers(top.get("odd_workers"))
@@ -114,11 +117,24 @@ class _Reader(SectionReader):
             source=self.source,
             pins=pinned,
             odd_workers=odd,
+            situations=self.studied,
+            situation_members={s: m for s, (m, _) in by_situation.items()},
+            situation_clusterings={s: c for s, (_, c) in by_situation.items()},
         )
         self.jobs_travel(campaign)
         if self.problems:
             raise ConfigError(self.problems)
         return _with_fingerprint(campaign)
+
+    def successes(self, success: tuple[str, ...]) -> list[tuple[KeyPath, tuple[str, ...]]]:
+        """Each list of success outcomes the file gives, with its key."""
+        out: list[tuple[KeyPath, tuple[str, ...]]] = [(("games", "success"), success)]
+        raw = self.top.get("situations")
+        for i, plan in enumerate(self.studied):
+            given = isinstance(raw, list) and i < len(raw) and isinstance(raw[i], dict)
+            if given and "success" in raw[i]:
+                out.append((("situations", i, "success"), plan.success))
+        return out
 
     def jobs_travel(self, campaign: Campaign) -> None:
         """Every job of the campaign keeps the wire's bounds (a job that cannot travel
@@ -147,11 +163,13 @@ class _Reader(SectionReader):
             if fname in {f.name for f in out}:
                 self.problem((*key, i, "name"), f"formation {fname!r} is listed twice")
                 continue
-            out.append(Formation(name=fname, spec=dict(entry)))
+            plays = situated.formation_situations(self, entry, (*key, i), self.studied)
+            spec = {k: v for k, v in entry.items() if k != "situations"}
+            out.append(Formation(name=fname, spec=spec, situations=plays))
         return out
 
     def opponents(
-        self, data: Any, formations: list[str], backend: Backend | None
+        self, data: Any, formations: list[Formation], backend: Backend | None
     ) -> list[Opponent]:
         key: KeyPath = ("opponents",)
         if not isinstance(data, list) or not data:
@@ -175,9 +193,29 @@ class _Reader(SectionReader):
             if cluster in ("", None) and "clusters_from" not in self.top:
                 self.problem((*at, "cluster"), f"opponent {oname!r} needs a cluster")
                 continue
-            rates = self.true_rates(entry, at, formations, backend)
-            spec = {k: v for k, v in entry.items() if k != "true_rates"}
-            out.append(Opponent(name=oname, cluster=str(cluster), spec=spec, true_rates=rates))
+            situated.cluster_name_problem(self, str(cluster), (*at, "cluster"))
+            clusters = situated.opponent_clusters(self, entry, at, self.studied)
+            flat, per = situated.split_rates(self, entry.get("true_rates"), at, self.studied)
+            rates: dict[str, float] = {}
+            if not per:
+                names = [f.name for f in formations]
+                rates = self.true_rates(entry, flat, at, names, backend)
+            by_situation = {}
+            for s in per:
+                playing = [f.name for f in formations if f.plays(s)]
+                where = (*at, "true_rates", str(s))
+                by_situation[s] = self.true_rates(entry, per[s], where, playing, backend, True)
+            spec = {k: v for k, v in entry.items() if k not in ("true_rates", "clusters")}
+            out.append(
+                Opponent(
+                    name=oname,
+                    cluster=str(cluster),
+                    spec=spec,
+                    true_rates=rates,
+                    clusters=clusters,
+                    situation_rates=by_situation,
+                )
+            )
         return out
 
     def pins(
@@ -234,31 +272,6 @@ class _Reader(SectionReader):
                          "that assumption")  # fmt: skip
         return decision
 
-    def odd_workers(self, data: Any) -> OddWorkerSettings:
-        key: KeyPath = ("odd_workers",)
-        entry = self.mapping(data, key)
-        self.unknown_keys(entry, {"alpha", "workers"}, key)
-        alpha = self.typed(entry, "alpha", (int, float), DEFAULT_ODD_ALPHA, key)
-        if not 0.0 < alpha < 1.0:
-            self.problem((*key, "alpha"), f"must be strictly between 0 and 1, got {alpha!r}")
-        workers = self.typed(entry, "workers", int, DEFAULT_ODD_WORKERS, key)
-        if not 1 <= workers <= wire.MAX_SLOTS:
-            self.problem((*key, "workers"), f"must be 1 to {wire.MAX_SLOTS}, got {workers!r}")
-        return OddWorkerSettings(alpha=alpha, workers=workers)
-
-    def per_team(self, data: Any) -> tuple[bool, int]:
-        key: KeyPath = ("per_team",)
-        if data is None or data is False:
-            return False, 0
-        if data is True:
-            return True, DEFAULT_PER_TEAM_MIN_GAMES
-        entry = self.mapping(data, key)
-        self.unknown_keys(entry, {"min_games"}, key)
-        games = self.typed(entry, "min_games", int, DEFAULT_PER_TEAM_MIN_GAMES, key)
-        if games < 1:
-            self.problem((*key, "min_games"), f"must be at least 1, got {games}")
-        return True, games
-
     def clusters_from(self, data: Any) -> Any:
         if data is None:
             return None
@@ -267,7 +280,7 @@ class _Reader(SectionReader):
             return None
         path = Path(data) if Path(data).is_absolute() else self.source.parent / data
         try:
-            return load_clusters(path)
+            return load_all_clusters(path)
         except ConfigError as exc:
             self.problems.extend(exc.problems)
             return None
@@ -300,15 +313,13 @@ class _Reader(SectionReader):
                     f"in {found.name!r} in the clusters file",
                 )
             out.append(
-                Opponent(
-                    opponent.name,
-                    opponent.cluster or found.name,
-                    opponent.spec,
-                    opponent.true_rates,
-                    tuple(team.distribution),
-                    team.corners,
-                    team.positions,
-                    team.position_error,
+                dataclasses.replace(
+                    opponent,
+                    cluster=opponent.cluster or found.name,
+                    distribution=tuple(team.distribution),
+                    corners=team.corners,
+                    positions=team.positions,
+                    position_error=team.position_error,
                 )
             )
         members = [
@@ -346,19 +357,27 @@ class _Reader(SectionReader):
                 self.problem(("opponents", i), problem)
 
     def true_rates(
-        self, entry: dict[str, Any], at: KeyPath, formations: list[str], backend: Backend | None
+        self,
+        entry: dict[str, Any],
+        raw: Any,
+        at: KeyPath,
+        formations: list[str],
+        backend: Backend | None,
+        nested: bool = False,
     ) -> dict[str, float]:
-        rates = self.mapping(entry.get("true_rates"), (*at, "true_rates"))
+        """{formation: rate}; `at` is the opponent's key, or (nested) the rates' own."""
+        where: KeyPath = at if nested else (*at, "true_rates")
+        rates = self.mapping(raw, where)
         out: dict[str, float] = {}
         for fname, rate in rates.items():
             if fname not in formations:
                 self.problem(
-                    (*at, "true_rates", fname),
-                    f"no formation named {fname!r}; formations: {', '.join(formations)}",
+                    (*where, fname),
+                    f"no formation named {fname!r} here; formations: {', '.join(formations)}",
                 )
             elif isinstance(rate, bool) or not isinstance(rate, int | float) or not 0 <= rate <= 1:
                 self.problem(
-                    (*at, "true_rates", fname),
+                    (*where, fname),
                     f"a success rate must be a number in [0, 1], got {rate!r}",
                 )
             else:
@@ -366,7 +385,7 @@ class _Reader(SectionReader):
         if backend is not None and spec_of(backend).needs_true_rates:
             for fname in formations:
                 if fname not in rates and "true_rates" in entry:
-                    self.problem((*at, "true_rates"), f"missing the rate of formation {fname!r}")
+                    self.problem(where, f"missing the rate of formation {fname!r}")
             if "true_rates" not in entry:
                 self.problem(
                     (*at, "true_rates"),

@@ -10,6 +10,7 @@ from enum import StrEnum
 from pathlib import Path
 from typing import Any
 
+from cornerfarm.common.situations import Situation, Spot, pairing_cluster, split_key
 from cornerfarm.common.stats.policy import DecisionPolicy
 
 DEFAULT_CORNER_KICKS = 37
@@ -74,6 +75,7 @@ TOP_KEYS = {
     "description",
     "pins",
     "odd_workers",
+    "situations",
 }
 DECISION_KEYS = {
     "check_order",
@@ -111,6 +113,11 @@ class Formation:
 
     name: str
     spec: dict[str, Any]
+    situations: tuple[Situation, ...] = ()
+    """The set plays it is played in (empty: every one of the campaign)."""
+
+    def plays(self, situation: Situation) -> bool:
+        return not self.situations or situation in self.situations
 
 
 @dataclass(frozen=True)
@@ -126,6 +133,27 @@ class Opponent:
     positions: tuple[tuple[float, float], ...] = ()
     """Its defenders' compressed positions, from the clusters file (for the Selector)."""
     position_error: float = 0.0
+    clusters: dict[Situation, str] = field(default_factory=dict)
+    """Its cluster in a situation, where it is not `cluster` (one per situation)."""
+    situation_rates: dict[Situation, dict[str, float]] = field(default_factory=dict)
+    """(synthetic) true rates in a situation, where they are not `true_rates`."""
+
+    def cluster_in(self, situation: Situation) -> str:
+        return self.clusters.get(situation, self.cluster)
+
+    def rates_in(self, situation: Situation) -> dict[str, float]:
+        return self.situation_rates.get(situation, self.true_rates)
+
+
+@dataclass(frozen=True)
+class SituationPlan:
+    """One set play a campaign studies: where it is staged and what counts as success."""
+
+    situation: Situation
+    spots: tuple[Spot, ...] = ()
+    """Ball places, attackers' frame (attacking x = +52.5), cycled set play by set play;
+    none for corner kicks (the referee's corners)."""
+    success: tuple[str, ...] = DEFAULT_SUCCESS
 
 
 @dataclass(frozen=True)
@@ -190,14 +218,47 @@ class Campaign:
     (`common/campaign/pins.py`); items not named here are pinned by the first result
     folded that reports them. Not part of the fingerprint: pins may be added later."""
     odd_workers: OddWorkerSettings = field(default_factory=OddWorkerSettings)
+    situations: tuple[SituationPlan, ...] = (SituationPlan(Situation.CORNER_KICK),)
+    situation_members: dict[Situation, tuple[Opponent, ...]] = field(default_factory=dict)
+    """Set plays other than corners clustered in the clusters file: every team of that
+    clustering (played or not) with its cluster and defence there, for the Selector."""
+    situation_clusterings: dict[Situation, dict[str, Any]] = field(default_factory=dict)
+    """Their clusterings' threshold, distance and support (the Selector places by them)."""
 
     @property
     def clusters(self) -> tuple[str, ...]:
-        """Cluster names in the order they first appear among the opponents."""
-        return tuple(dict.fromkeys(o.cluster for o in self.opponents))
+        """The pairings' cluster keys (`common/situations.py`): situation by situation,
+        each's clusters in the order they first appear among the opponents."""
+        return tuple(
+            dict.fromkeys(
+                pairing_cluster(s.situation, o.cluster_in(s.situation))
+                for s in self.situations
+                for o in self.opponents
+            )
+        )
+
+    @property
+    def corners_only(self) -> bool:
+        return [s.situation for s in self.situations] == [Situation.CORNER_KICK]
+
+    @property
+    def pairing_count(self) -> int:
+        """(cluster key, formation, opponent) triples: what the campaign can play."""
+        return sum(len(self.formations_of(c)) * len(self.opponents_of(c)) for c in self.clusters)
+
+    def situation_of(self, cluster: str) -> SituationPlan:
+        """The set play a cluster key belongs to."""
+        situation, _ = split_key(cluster)
+        return next(s for s in self.situations if s.situation == situation)
 
     def opponents_of(self, cluster: str) -> tuple[Opponent, ...]:
-        return tuple(o for o in self.opponents if o.cluster == cluster)
+        situation, name = split_key(cluster)
+        return tuple(o for o in self.opponents if o.cluster_in(situation) == name)
+
+    def formations_of(self, cluster: str) -> tuple[Formation, ...]:
+        """The formations that compete in a cluster key's situation."""
+        situation, _ = split_key(cluster)
+        return tuple(f for f in self.formations if f.plays(situation))
 
     def formation(self, name: str) -> Formation:
         return next(f for f in self.formations if f.name == name)

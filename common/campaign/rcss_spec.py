@@ -96,9 +96,19 @@ RULE_KEYS = {
     "shot_min_speed",
     "shot_max_x",
 }
-OUTCOMES = ("goal", "shot_on_target", "captured", "out", "foul", "offside", "timeout")
-"""What a real corner ends as (the trainer's `Outcome`s): the names `games.success` may
-use with this backend, and the only ones a result's outcome counts may hold."""
+OUTCOMES = (
+    "goal",
+    "shot_on_target",
+    "captured",
+    "out",
+    "foul",
+    "offside",
+    "timeout",
+    "box_possession",
+)
+"""What a real set play ends as (the trainer's `Outcome`s): the names `games.success` may
+use with this backend, and the only ones a result's outcome counts may hold
+(box_possession: kick-ins only, `worker/rcss/outcomes.py`)."""
 CORNER_SIDES = {"alternate": (-1, 1), "top": (-1,), "bottom": (1,)}
 
 

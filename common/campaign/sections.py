@@ -1,5 +1,6 @@
-"""The settings sections of a campaign file (decision, games, backend, bus), each read
-into its frozen settings with every problem named; `loader` reads the rest."""
+"""The settings sections of a campaign file (decision, games, backend, bus, per_team,
+odd_workers), each read into its frozen settings with every problem named; `loader`
+reads the rest."""
 
 from __future__ import annotations
 
@@ -15,6 +16,9 @@ from cornerfarm.common.campaign.model import (
     DEFAULT_CORNER_KICKS,
     DEFAULT_ENDPOINT,
     DEFAULT_JOB_LEASE_S,
+    DEFAULT_ODD_ALPHA,
+    DEFAULT_ODD_WORKERS,
+    DEFAULT_PER_TEAM_MIN_GAMES,
     DEFAULT_PREFIX,
     DEFAULT_RETRY_LIMIT,
     DEFAULT_SUCCESS,
@@ -24,6 +28,7 @@ from cornerfarm.common.campaign.model import (
     BusMode,
     BusSettings,
     GamesSettings,
+    OddWorkerSettings,
     SeedPolicy,
 )
 from cornerfarm.common.errors import InvalidInputError
@@ -223,3 +228,28 @@ class SectionReader(ProblemReader):
                     ("bus", name, i), f"expected an endpoint like 'tcp/HOST:PORT', got {endpoint!r}"
                 )
         return value
+
+    def odd_workers(self, data: Any) -> OddWorkerSettings:
+        key: KeyPath = ("odd_workers",)
+        entry = self.mapping(data, key)
+        self.unknown_keys(entry, {"alpha", "workers"}, key)
+        alpha = self.typed(entry, "alpha", (int, float), DEFAULT_ODD_ALPHA, key)
+        if not 0.0 < alpha < 1.0:
+            self.problem((*key, "alpha"), f"must be strictly between 0 and 1, got {alpha!r}")
+        workers = self.typed(entry, "workers", int, DEFAULT_ODD_WORKERS, key)
+        if not 1 <= workers <= wire.MAX_SLOTS:
+            self.problem((*key, "workers"), f"must be 1 to {wire.MAX_SLOTS}, got {workers!r}")
+        return OddWorkerSettings(alpha=alpha, workers=workers)
+
+    def per_team(self, data: Any) -> tuple[bool, int]:
+        key: KeyPath = ("per_team",)
+        if data is None or data is False:
+            return False, 0
+        if data is True:
+            return True, DEFAULT_PER_TEAM_MIN_GAMES
+        entry = self.mapping(data, key)
+        self.unknown_keys(entry, {"min_games"}, key)
+        games = self.typed(entry, "min_games", int, DEFAULT_PER_TEAM_MIN_GAMES, key)
+        if games < 1:
+            self.problem((*key, "min_games"), f"must be at least 1, got {games}")
+        return True, games

@@ -1,6 +1,9 @@
 """The clusters file: the Clusterer's output, and what a campaign reads with `clusters_from:`.
 
-YAML, one team a line, distributions and positions at full float precision. It always
+YAML, one team a line, distributions and positions at full float precision. A file of
+corner kicks alone is one clustering at its top level (as it always was); a file of
+several set plays holds `situations: {SITUATION: clustering, ...}`, one clustering per
+set play (`common/situations.py`), so a team sits in one cluster per situation. It always
 carries the partition and the distance with its support size, so a Selector can place a
 team from a new log the same way. Reading it reports
 every problem with the file, the line and the key. No scipy here: a worker or a
@@ -10,6 +13,7 @@ campaign that reads a clusters file does not pay for the clustering.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import StrEnum
 from pathlib import Path
@@ -25,6 +29,7 @@ from cornerfarm.common.opponents.distributions import (
     Unplaced,
 )
 from cornerfarm.common.opponents.partition import Partition, default_partition
+from cornerfarm.common.situations import SITUATIONS, Situation
 from cornerfarm.common.yamlsource import KeyPath, ProblemReader, load_with_lines
 
 METHODS = ("complete", "average", "single", "weighted")
@@ -135,10 +140,19 @@ _Dumper.add_representer(
 )
 
 
-def dump_clusters(cluster_set: ClusterSet, path: str | Path) -> None:
-    """Write the clusters file (YAML, distributions at full float precision)."""
+def dump_clusters(
+    cluster_set: ClusterSet | Mapping[Situation, ClusterSet], path: str | Path
+) -> None:
+    """Write the clusters file (YAML, distributions at full float precision): one
+    clustering, or one per set play (corner kicks alone are written as one)."""
+    if isinstance(cluster_set, ClusterSet):
+        body = clusters_to_dict(cluster_set)
+    elif list(cluster_set) == [Situation.CORNER_KICK]:
+        body = clusters_to_dict(cluster_set[Situation.CORNER_KICK])
+    else:
+        body = {"situations": {str(s): clusters_to_dict(c) for s, c in cluster_set.items()}}
     text = yaml.dump(
-        clusters_to_dict(cluster_set),
+        body,
         Dumper=_Dumper,
         sort_keys=False,
         default_flow_style=False,
@@ -147,19 +161,61 @@ def dump_clusters(cluster_set: ClusterSet, path: str | Path) -> None:
     Path(path).write_text(text, encoding="utf-8")
 
 
-def load_clusters(path: str | Path) -> ClusterSet:
-    """Read and validate a clusters file; ConfigError lists every problem with file and key."""
+def load_clusters(path: str | Path, situation: Situation = Situation.CORNER_KICK) -> ClusterSet:
+    """Read and validate a clusters file's clustering of `situation` (corner kicks by
+    default); ConfigError lists every problem with file and key, or says which set plays
+    the file holds when it lacks this one."""
+    found = load_all_clusters(path)
+    if situation not in found:
+        held = ", ".join(found)
+        raise ConfigError(
+            f"{path}: no clustering of {situation} in it (it holds {held}); cluster the "
+            f"logs with `cornerfarm cluster --situation {situation}`"
+        )
+    return found[situation]
+
+
+def load_all_clusters(path: str | Path) -> dict[Situation, ClusterSet]:
+    """Every clustering of a clusters file, by set play."""
     source = Path(path)
     data, lines = load_with_lines(source, defer_twice=True)
-    return _Reader(source, lines).cluster_set(data)
+    if not (isinstance(data, dict) and "situations" in data):
+        return {Situation.CORNER_KICK: _Reader(source, lines).cluster_set(data)}
+    if set(data) != {"situations"} or not isinstance(data["situations"], dict):
+        raise ConfigError(
+            f"{lines.where(('situations',))}: expected only situations: {{SITUATION: "
+            "clustering, ...}}"
+        )
+    out: dict[Situation, ClusterSet] = {}
+    problems: list[str] = []
+    for name, body in data["situations"].items():
+        if name not in SITUATIONS:
+            problems.append(f"{lines.where(('situations', name))}: no situation {name!r}; "
+                            f"situations: {', '.join(SITUATIONS)}")  # fmt: skip
+            continue
+        reader = _Reader(source, lines)
+        reader.base = ("situations", name)
+        try:
+            out[Situation(name)] = reader.cluster_set(body)
+        except ConfigError as exc:
+            problems.extend(exc.problems)
+    if problems:
+        raise ConfigError(list(dict.fromkeys(problems)))  # each reader saw the file's twice
+    return out
 
 
 class _Reader(ProblemReader):
     support = 0
+    base: KeyPath = ()
+    """Where the clustering sits in the file (under `situations:` for one of several)."""
+
+    def problem(self, key: KeyPath, text: str) -> None:
+        super().problem((*self.base, *key), text)
 
     def cluster_set(self, data: Any) -> ClusterSet:
         if not isinstance(data, dict):
-            raise ConfigError(f"{self.source}: expected a mapping with 'clusters'")
+            where = self.lines.where(self.base) if self.base else str(self.source)
+            raise ConfigError(f"{where}: expected a mapping with 'clusters'")
         self.unknown_keys(data, CLUSTER_KEYS, ())
         threshold = data.get("threshold", DEFAULT_THRESHOLD)
         if not _number(threshold) or threshold < 0:

@@ -7,6 +7,15 @@ changes to anything else first (a foul, a re-staged corner) was never taken and 
 skipped. Positions are turned into the canonical corner frame of `partition`: the
 attacker plays towards +x and the corner is on the y < 0 side.
 
+Other set plays (`common/situations.py`: free_kick_l/r, indirect_free_kick_l/r,
+kick_in_l/r) are read the same way, with positions relative to the ball: in the
+attackers' frame (attacking +x), mirrored so that the ball is on the y <= 0 side, the
+ball's place subtracted. A defence that shifts with the ball is then one defence
+wherever the kick is taken; the goalkeeper, who stays on its line wherever the ball is,
+is left out. Only set plays in the attacking half (ball x > 0 in that
+frame) count: those are the ones a campaign stages; a goalkeeper's free kick in its own
+area is no defence of a free kick.
+
 A team's distribution is the mean, over all the corner kicks it defended in all the
 logs read, of its block counts; it sums to 11. A corner defended by n != 11 players
 (a red card, a player lost) counts each player 11 / n times, so that all corners weigh
@@ -35,6 +44,7 @@ from cornerfarm.common.opponents.rcglog import (
     TeamChange,
     read_log,
 )
+from cornerfarm.common.situations import Situation
 
 log = logging.getLogger(__name__)
 
@@ -56,9 +66,12 @@ class DefendedCorner:
     defender: str
     attacker: str
     positions: tuple[tuple[float, float], ...]
-    """The defenders on the field, in the canonical corner frame."""
+    """The defenders on the field, in the canonical corner frame (relative to the ball
+    for other set plays)."""
     players: tuple[int, ...] = ()
     """Their uniform numbers, in the same order."""
+    situation: Situation = Situation.CORNER_KICK
+    """The set play defended."""
 
 
 @dataclass(frozen=True)
@@ -106,13 +119,23 @@ MAX_COORDINATE = 1000.0
 squared distances of such numbers would overflow the transport's costs."""
 
 
+def set_play_modes(situation: Situation) -> dict[str, str]:
+    """Play mode -> the side that takes the set play."""
+    return {f"{situation}_l": "l", f"{situation}_r": "r"}
+
+
 def defended_corners(
-    events: Iterable[LogEvent], skip_unreadable: bool = False
+    events: Iterable[LogEvent],
+    skip_unreadable: bool = False,
+    situation: Situation | Iterable[Situation] = Situation.CORNER_KICK,
 ) -> Iterator[DefendedCorner]:
-    """The corner kicks of one log, in order; see the module docstring for the rules.
-    A frame that cannot be read ends a log with LogFormatError naming it; with
-    `skip_unreadable` (a live match, where the next corner matters) its corner is
-    skipped with a warning instead."""
+    """The set plays of `situation` (one or several; corner kicks by default) of one
+    log, in order; see the module docstring for the rules. A frame that cannot be read
+    ends a log with LogFormatError naming it; with `skip_unreadable` (a live match,
+    where the next corner matters) its set play is skipped with a warning instead."""
+    wanted = [situation] if isinstance(situation, Situation) else list(situation)
+    modes = {m: (side, s) for s in wanted for m, side in set_play_modes(s).items()}
+    played = Situation.CORNER_KICK
     names: tuple[str | None, str | None] = (None, None)
     kicking: str | None = None
     last_frame: ShowFrame | None = None
@@ -122,17 +145,21 @@ def defended_corners(
                 last_frame = event
         elif isinstance(event, PlayModeChange):
             if kicking is not None and event.mode == KICK_TAKEN_MODE and last_frame is not None:
-                corner = _corner(last_frame, kicking, names, skip_unreadable)
+                corner = _corner(last_frame, kicking, names, skip_unreadable, played)
                 if corner is not None:
                     yield corner
-            kicking = CORNER_MODES.get(event.mode)
+            kicking, played = modes.get(event.mode, (None, played))
             last_frame = None
         elif isinstance(event, TeamChange):
             names = (event.left, event.right)
 
 
 def _corner(
-    frame: ShowFrame, kicking: str, names: tuple[str | None, str | None], skip: bool = False
+    frame: ShowFrame,
+    kicking: str,
+    names: tuple[str | None, str | None],
+    skip: bool = False,
+    situation: Situation = Situation.CORNER_KICK,
 ) -> DefendedCorner | None:
     defending = "r" if kicking == "l" else "l"
     attacker, defender = (names[0], names[1]) if kicking == "l" else (names[1], names[0])
@@ -153,6 +180,13 @@ def _corner(
     sy = sx if snapshot.ball[1] * sx <= 0 else -sx
     on_field = [p for p in snapshot.players if p.side == defending and p.on_field]
     positions = tuple((p.x * sx, p.y * sy) for p in on_field)
+    if situation != Situation.CORNER_KICK:
+        bx, by = snapshot.ball[0] * sx, snapshot.ball[1] * sy
+        if not bx > 0.0:  # not in the attacking half (NaN neither): no staged set play
+            return None
+        outfield = [i for i, p in enumerate(on_field) if not p.goalie]
+        positions = tuple((positions[i][0] - bx, positions[i][1] - by) for i in outfield)
+        on_field = [on_field[i] for i in outfield]
     players = tuple(p.unum for p in on_field)
     if not on_the_pitch(positions):
         problem = f"a defender's position is not a number on or near the pitch: {positions}"
@@ -161,7 +195,9 @@ def _corner(
         log.warning("%s:%d: corner kick with no defender on the field; skipped",
                     frame.source, frame.line)  # fmt: skip
         return None
-    return DefendedCorner(frame.source, frame.time, defender, attacker, positions, players)
+    return DefendedCorner(
+        frame.source, frame.time, defender, attacker, positions, players, situation
+    )
 
 
 def on_the_pitch(positions: Sequence[tuple[float, float]]) -> bool:
@@ -217,9 +253,13 @@ def team_from_corners(
 
 
 def collect(
-    paths: Sequence[str | Path], partition: Partition, support: int | None = None
+    paths: Sequence[str | Path],
+    partition: Partition,
+    support: int | None = None,
+    situation: Situation = Situation.CORNER_KICK,
 ) -> Collection:
-    """Read every log (directories: the logs inside) and pool each team's corners.
+    """Read every log (directories: the logs inside) and pool each team's corners (or
+    set plays of `situation`).
 
     A log that cannot be read is reported in `problems` and none of its corners is used;
     the others still are. Teams named in the logs without any defended corner kick are
@@ -236,7 +276,7 @@ def collect(
         names: set[str] = set()
         per_log: dict[str, _Tally] = {}
         try:
-            for corner in defended_corners(_named(read_log(path), names)):
+            for corner in defended_corners(_named(read_log(path), names), situation=situation):
                 per_log.setdefault(corner.defender, _Tally()).corners.append(corner)
         except LogFormatError as exc:
             problems.append(LogProblem(source, str(exc)))
@@ -254,11 +294,18 @@ def collect(
         for name, t in sorted(tallies.items())
     )
     unplaced = tuple(
-        Unplaced(name, f"{NO_CORNERS} in {count} log{'s' if count > 1 else ''}")
+        Unplaced(name, f"{none_defended(situation)} in {count} log{'s' if count > 1 else ''}")
         for name, count in sorted(seen.items())
         if name not in tallies
     )
     return Collection(teams, unplaced, tuple(problems), read)
+
+
+def none_defended(situation: Situation) -> str:
+    """What an unplaced team lacks."""
+    if situation == Situation.CORNER_KICK:
+        return NO_CORNERS
+    return f"no defended {situation} in the attacking half"
 
 
 def expand_logs(paths: Sequence[str | Path]) -> list[Path]:

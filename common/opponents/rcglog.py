@@ -33,6 +33,7 @@ GZIP_MAGIC = b"\x1f\x8b"
 TEXT_VERSIONS = ("4", "5", "6")
 """Text log versions read here (the header line is ULG4, ULG5 or ULG6)."""
 STATE_DISABLED = 0
+STATE_GOALIE = 0x8
 """A player's state word is 0 when the player is not on the field."""
 
 
@@ -79,6 +80,10 @@ class PlayerPos:
     @property
     def on_field(self) -> bool:
         return self.state != STATE_DISABLED
+
+    @property
+    def goalie(self) -> bool:
+        return bool(self.state & STATE_GOALIE)
 
 
 @dataclass(frozen=True, slots=True)

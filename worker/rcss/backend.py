@@ -105,16 +105,16 @@ class RcssBackend:
         """Everything this job would lack here (the worker's start-up check)."""
         try:
             p = cfg.resolve_params(job.params)
-            ours = cfg.resolve_team("formation", job.formation_spec, p)
-            theirs = cfg.resolve_team("opponent", job.opponent_spec, p)
+            ours = cfg.resolve_team("formation", job.formation_spec, p, job.situation)
+            theirs = cfg.resolve_team("opponent", job.opponent_spec, p, job.situation)
         except ConfigError as exc:
             return exc.problems
         return self.job_problems(job, p, ours, theirs)
 
     def play(self, job: Job, workdir: Path) -> GameOutcome:
         p = cfg.resolve_params(job.params)
-        ours = cfg.resolve_team("formation", job.formation_spec, p)
-        theirs = cfg.resolve_team("opponent", job.opponent_spec, p)
+        ours = cfg.resolve_team("formation", job.formation_spec, p, job.situation)
+        theirs = cfg.resolve_team("opponent", job.opponent_spec, p, job.situation)
         if theirs.team == ours.team:
             theirs = replace(theirs, team=f"{theirs.team[:12]}_op")
         problems = self.job_problems(job, p, ours, theirs)

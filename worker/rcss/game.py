@@ -39,6 +39,9 @@ from cornerfarm.worker.rcss.trainer import (
     wait_for_players,
 )
 
+TEAM_NAMES_CYCLES = 100
+"""Cycles a game waits for the server to name both teams before it fails."""
+TEAM_NAMES_EVERY = 10
 SETTLE_STEPS = 20
 """Cycles given to the coaches after they start, before the first corner."""
 SERVER_EXIT_S = 10.0
@@ -184,10 +187,7 @@ class Game:
             trainer.next_cycle()
             self._health_connecting()
             trainer.done()
-        trainer.send("(team_names)")
-        trainer.done()
-        trainer.next_cycle()
-        names = trainer.observer.team_names
+        names = self._team_names(trainer)
         if names.get("l") == self.ours.team and names.get("r") == self.theirs.team:
             return "l"
         if names.get("r") == self.ours.team and names.get("l") == self.theirs.team:
@@ -195,6 +195,21 @@ class Game:
         raise GameFailedError(
             f"the server reports teams {names}, expected {self.ours.team} and {self.theirs.team}"
         )
+
+    def _team_names(self, trainer: Trainer) -> dict[str, str]:
+        """Side -> team name, from the server's reply to `(team_names)`: asked again each
+        TEAM_NAMES_EVERY cycles until both sides are named or TEAM_NAMES_CYCLES pass (the
+        reply may come cycles later on a busy machine)."""
+        names = trainer.observer.team_names
+        for step in range(TEAM_NAMES_CYCLES):
+            if step % TEAM_NAMES_EVERY == 0:
+                trainer.send("(team_names)")
+            trainer.done()
+            trainer.next_cycle()
+            self._health_connecting()
+            if "l" in names and "r" in names:
+                break
+        return names
 
     def _launch(
         self,
@@ -273,9 +288,8 @@ class Game:
     # -- corners --------------------------------------------------------------------
 
     def _play(self, trainer: Trainer, side: str, dirs: dict[str, Path]) -> GameRecord:
-        rules = rules_from_server(
-            self.p.judge(self.ours.team, side), trainer.observer.server_params
-        )
+        judge = self.p.judge(self.ours.team, side, self.job.situation, self.job.success)
+        rules = rules_from_server(judge, trainer.observer.server_params)
         homes = self._homes(side, dirs) if self.p.move_players_home else None
         plan = CornerPlan(
             corners=self.job.corner_kicks,
@@ -284,6 +298,7 @@ class Game:
             homes=homes,
             max_restages=self.p.max_restages,
             taker=self.ours.team if self.p.taker_at_ball and homes is not None else None,
+            spots=tuple((float(x), float(y)) for x, y in self.job.spots),
         )
         teams = (self.ours.team, self.theirs.team)
 
@@ -356,6 +371,7 @@ class Game:
                 [v.outcome, (v.kick_step or v.end_step) - v.staged_step, v.end_step - v.staged_step]
                 for v in record.verdicts
             ],
+            "situation": str(self.job.situation),
             "move_players_home": self.p.move_players_home,
             "taker_at_ball": self.p.taker_at_ball,
             "pins": game_pins(

@@ -1,9 +1,11 @@
-"""What became of one staged corner kick, decided one cycle at a time from what the trainer saw.
+"""What became of one staged set play, decided one cycle at a time from what the trainer saw.
 
 `CornerWatch` is pure: the trainer feeds it a `Cycle` (the see_global of that cycle and
 the play modes the referee announced since the last one) and it answers None while the
-corner is still in play, or a `Verdict`: one of OUTCOMES, or RESTAGE for a corner that
-was never kicked (a foul or a drop ball before the kick), which must not count.
+set play is still on, or a `Verdict`: one of OUTCOMES, or RESTAGE for a set play that
+was never kicked (a foul or a drop ball before the kick), which must not count. Corner
+kicks, free kicks and kick-ins are judged alike; a kick-in may also end in
+BOX_POSSESSION (`Rules.box_control`).
 
 Coordinates are turned so that the attackers always attack the goal at x = +52.5.
 """
@@ -27,6 +29,9 @@ class Outcome(StrEnum):
     FOUL = "foul"
     OFFSIDE = "offside"
     TIMEOUT = "timeout"
+    BOX_POSSESSION = "box_possession"
+    """(With Rules.box_control) an attacker controlled the ball in the penalty area before
+    any defender touched it: what a kick-in can achieve."""
 
 
 OUTCOMES: tuple[str, ...] = tuple(o.value for o in Outcome)
@@ -95,6 +100,14 @@ class Rules:
     goal_half_width: float = 7.01
     ball_decay: float = 0.94
     goal_line_x: float = 52.5
+    staged_mode: str = "corner_kick"
+    """The set play staged (its play mode without the side): corner_kick, free_kick,
+    indirect_free_kick or kick_in."""
+    box_control: bool = False
+    """Judge BOX_POSSESSION: an attacker within kickable distance of the ball (touch_radius
+    / 1.5) for touch_cycles cycles, the ball in the penalty area, no defender touch yet."""
+    box_x: float = 36.0
+    box_half_width: float = 20.16
 
     def __post_init__(self) -> None:
         if self.side not in ("l", "r"):
@@ -137,6 +150,8 @@ class CornerWatch:
     touch_step: int | None = None
     shot_step: int | None = None
     _near: dict[int, int] = field(default_factory=dict)
+    _held: dict[int, int] = field(default_factory=dict)
+    box_step: int | None = None
 
     def feed(self, cycle: Cycle) -> Verdict | None:
         for mode in cycle.modes:
@@ -149,6 +164,8 @@ class CornerWatch:
             return None
         if cycle.ball is not None:
             self._watch_ball(cycle)
+        if self.box_step is not None and self.touch_step is None:
+            return self._verdict(Outcome.BOX_POSSESSION, "attacker holds it in the box", cycle.step)
         if self.touch_step is not None and cycle.step - self.touch_step >= self.rules.capture_grace:
             return self._verdict(Outcome.CAPTURED, "defender touch", cycle.step)
         if self.touch_step is not None and self._cleared(cycle.ball):
@@ -162,7 +179,7 @@ class CornerWatch:
         if self.kick_step is None:
             if mode == "play_on":
                 self.kick_step = step
-            elif mode != f"corner_kick_{att}":
+            elif mode != f"{self.rules.staged_mode}_{att}":
                 return self._verdict(RESTAGE, f"{mode} before the kick", step)
             return None
         if mode == f"goal_{att}":
@@ -189,12 +206,22 @@ class CornerWatch:
             if p.team == self.rules.attackers:
                 if p.kicked and self.shot_step is None and self._on_target(bx, by, bvx, bvy):
                     self.shot_step = cycle.step
+                if self.rules.box_control:
+                    self._box(p.unum, d, bx, by, cycle.step)
                 continue
             flagged = (p.kicked or p.tackled) and d <= self.rules.touch_radius + 3.0
             near = self._near.get(p.unum, 0) + 1 if d <= self.rules.touch_radius else 0
             self._near[p.unum] = near
             if self.touch_step is None and (flagged or near >= self.rules.touch_cycles):
                 self.touch_step = cycle.step
+
+    def _box(self, unum: int, d: float, bx: float, by: float, step: int) -> None:
+        r = self.rules
+        inside = bx >= r.box_x and abs(by) <= r.box_half_width and bx <= r.goal_line_x
+        held = inside and d <= r.touch_radius / 1.5 and self.touch_step is None
+        self._held[unum] = self._held.get(unum, 0) + 1 if held else 0
+        if self.box_step is None and self._held[unum] >= r.touch_cycles:
+            self.box_step = step
 
     def _cleared(self, ball: Ball | None) -> bool:
         if ball is None or not math.isfinite(self.rules.capture_distance):

@@ -31,7 +31,9 @@ backend.params keys (all optional):
 from __future__ import annotations
 
 import os
+from collections.abc import Iterable
 from dataclasses import dataclass, field, fields
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -48,8 +50,9 @@ from cornerfarm.common.campaign.rcss_spec import (  # noqa: F401 (the backend's 
     check_team,
 )
 from cornerfarm.common.errors import ConfigError
+from cornerfarm.common.situations import KINDS, Situation
 from cornerfarm.worker.rcss import server
-from cornerfarm.worker.rcss.outcomes import Rules
+from cornerfarm.worker.rcss.outcomes import Outcome, Rules
 
 ENV_SERVER = "CORNERFARM_RCSSSERVER"
 DEFAULT_SERVER = "rcssserver"
@@ -104,11 +107,43 @@ class Params:
     def corner_signs(self) -> tuple[int, ...]:
         return CORNER_SIDES[self.corner_side]
 
-    def judge(self, attackers: str, side: str = "l") -> Rules:
+    def judge(
+        self,
+        attackers: str,
+        side: str = "l",
+        situation: Situation = Situation.CORNER_KICK,
+        success: Iterable[str] = (),
+    ) -> Rules:
+        """How this campaign's set plays of `situation` are judged; a kick-in whose success
+        counts box_possession is judged for it."""
         known = {f.name for f in fields(Rules)}
         return Rules(
-            attackers=attackers, side=side, **{k: v for k, v in self.rules.items() if k in known}
+            attackers=attackers,
+            side=side,
+            staged_mode=str(situation),
+            box_control=Outcome.BOX_POSSESSION in set(success),
+            **{k: v for k, v in self.rules.items() if k in known},
         )
+
+
+ENV_SHIPPED = "CORNERFARM_SHIPPED"
+"""Set-play formation files shipped with cornerfarm (examples/formations/): a campaign
+says `${CORNERFARM_SHIPPED}/corner/near.conf` and each worker finds its own copy."""
+
+
+def shipped_formations() -> Path:
+    """Where this installation keeps the shipped formation files."""
+    return Path(str(resources.files("cornerfarm.examples").joinpath("formations")))
+
+
+def expand_vars(value: object) -> str:
+    """`value` with $VARIABLES expanded from the environment; CORNERFARM_SHIPPED, unless
+    set, is this installation's shipped formations."""
+    text = str(value)
+    if ENV_SHIPPED not in os.environ:
+        shipped = str(shipped_formations())
+        text = text.replace(f"${{{ENV_SHIPPED}}}", shipped).replace(f"${ENV_SHIPPED}", shipped)
+    return os.path.expandvars(text)
 
 
 def resolve_params(raw: dict[str, Any]) -> Params:
@@ -117,15 +152,21 @@ def resolve_params(raw: dict[str, Any]) -> Params:
     if problems:
         raise ConfigError(problems)
     values = dict(raw)
-    values["vars"] = {k: os.path.expandvars(str(v)) for k, v in raw.get("vars", {}).items()}
-    values["env"] = {k: os.path.expandvars(str(v)) for k, v in raw.get("env", {}).items()}
+    values["vars"] = {k: expand_vars(v) for k, v in raw.get("vars", {}).items()}
+    values["env"] = {k: expand_vars(v) for k, v in raw.get("env", {}).items()}
     values["server_options"] = {str(k): str(v) for k, v in raw.get("server_options", {}).items()}
     values["rcssserver"] = os.environ.get(ENV_SERVER) or raw.get("rcssserver", DEFAULT_SERVER)
     return Params(**values)
 
 
-def resolve_team(kind: str, raw: dict[str, Any], params: Params) -> TeamSpec:
-    """A TeamSpec from a formation/opponent entry, with the params' defaults filled in."""
+def resolve_team(
+    kind: str,
+    raw: dict[str, Any],
+    params: Params,
+    situation: Situation = Situation.CORNER_KICK,
+) -> TeamSpec:
+    """A TeamSpec from a formation/opponent entry, with the params' defaults filled in;
+    its home positions are those of the file helios-base reads in `situation`."""
     problems = check_team(kind, raw)
     if problems:
         raise ConfigError(problems)
@@ -139,7 +180,7 @@ def resolve_team(kind: str, raw: dict[str, Any], params: Params) -> TeamSpec:
 
     def path(key: str) -> Path | None:
         value = raw.get(key) or (params.base_formation_dir if key == "base_formation_dir" else "")
-        return Path(os.path.expandvars(value)).expanduser() if value else None
+        return Path(expand_vars(value)).expanduser() if value else None
 
     ours = kind == "formation"
     return TeamSpec(
@@ -152,6 +193,6 @@ def resolve_team(kind: str, raw: dict[str, Any], params: Params) -> TeamSpec:
         formation_file=path("formation_file"),
         formation_role=raw.get("formation_role", OUR_HOME_FILE if ours else THEIR_HOME_FILE),
         base_formation_dir=path("base_formation_dir"),
-        home_formation=raw.get("home_formation", OUR_HOME_FILE if ours else THEIR_HOME_FILE),
-        vars={k: os.path.expandvars(str(v)) for k, v in raw.get("vars", {}).items()},
+        home_formation=raw.get("home_formation", KINDS[situation].role(ours)),
+        vars={k: expand_vars(v) for k, v in raw.get("vars", {}).items()},
     )

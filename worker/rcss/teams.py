@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -32,9 +33,12 @@ CLOCK_TICKS = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
 
 def unset_variable(where: str, value: object) -> str | None:
     """Why `value` cannot be used: a `$VARIABLE` in it was left unexpanded (not set)."""
-    if "$" in str(value):
-        return f"{where}: an environment variable in it is not set"
-    return None
+    if "$" not in str(value):
+        return None
+    names = sorted(set(re.findall(r"\$\{?([A-Za-z_][A-Za-z0-9_]*)", str(value))))
+    if not names:
+        return f"{where}: it holds a '$' that names no environment variable"
+    return f"{where}: environment variable {', '.join(names)} is not set (export it)"
 
 
 def program_problem(argv: list[str], env: Mapping[str, str] | None = None) -> str | None:

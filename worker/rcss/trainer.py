@@ -1,4 +1,4 @@
-"""The trainer: a UDP offline coach that stages corner kicks and hands each cycle to a judge.
+"""The trainer: a UDP offline coach that stages set plays and hands each cycle to a judge.
 
 In synch mode the server sends the trainer its `see_global` and referee messages, then
 `(think)`, and waits for `(done)`: the trainer answers every cycle, after sending the
@@ -213,6 +213,9 @@ class CornerPlan:
     taker: str | None = None
     """With homes: the attacking team, whose corner taker is put at the ball (see
     `taker_spot`); None leaves it at its home to walk there."""
+    spots: tuple[Point, ...] = ()
+    """Set plays other than corners: the ball's places in the attackers' frame (attacking
+    x = +52.5), cycled set play by set play; none: the referee's corners."""
 
 
 @dataclass(frozen=True)
@@ -232,8 +235,16 @@ def corner_ball(side: str, y_sign: int, margin: float = CKICK_MARGIN) -> Point:
     return (x if side == "l" else -x, y_sign * (34.0 - margin))
 
 
+def set_play_ball(plan: CornerPlan, index: int) -> Point:
+    """Where the `index`-th set play of `plan` is staged, in the field's coordinates."""
+    if not plan.spots:
+        return corner_ball(plan.rules.side, plan.corner_sides[index % len(plan.corner_sides)])
+    x, y = plan.spots[index % len(plan.spots)]
+    return (x, y) if plan.rules.side == "l" else (-x, -y)
+
+
 def stage_commands(plan: CornerPlan, ball: Point) -> list[str]:
-    """Reset, ball to the corner, players home, then the mode (the referee clears 9.15 m)."""
+    """Reset, ball to its spot, players home, then the mode (the referee clears 9.15 m)."""
     commands = ["(recover)", p.cmd_move_ball(*ball)]
     if plan.homes is not None:
         for team, positions in plan.homes(ball).items():
@@ -243,7 +254,7 @@ def stage_commands(plan: CornerPlan, ball: Point) -> list[str]:
                     x, y = taker_spot(ball)
                 body = math.degrees(math.atan2(ball[1] - y, ball[0] - x))
                 commands.append(p.cmd_move_player(team, unum, x, y, body))
-    commands.append(p.cmd_change_mode(f"corner_kick_{plan.rules.side}"))
+    commands.append(p.cmd_change_mode(f"{plan.rules.staged_mode}_{plan.rules.side}"))
     return commands
 
 
@@ -262,8 +273,11 @@ def taker_unum(homes: Sequence[Point], ball: Point) -> int:
 
 
 def taker_spot(ball: Point) -> Point:
-    """Where the taker stands to kick: beside the ball on the touchline's side."""
-    return (ball[0], ball[1] + math.copysign(TAKER_OFFSET, ball[1]))
+    """Where the taker stands to kick: beside the ball on the touchline's side (corners
+    and kick-ins), or behind it, on the side of its own goal (free kicks)."""
+    if abs(ball[1]) >= 30.0:
+        return (ball[0], ball[1] + math.copysign(TAKER_OFFSET, ball[1]))
+    return (ball[0] - math.copysign(TAKER_OFFSET, ball[0]), ball[1])
 
 
 def rules_from_server(rules: Rules, params: dict[str, float | str]) -> Rules:
@@ -358,9 +372,8 @@ def play_corners(
 
 
 def _stage(trainer: Trainer, plan: CornerPlan, index: int, step: int) -> CornerWatch:
-    y_sign = plan.corner_sides[index % len(plan.corner_sides)]
     trainer.note(f"stage {index + 1} at step {step}")
-    for command in stage_commands(plan, corner_ball(plan.rules.side, y_sign)):
+    for command in stage_commands(plan, set_play_ball(plan, index)):
         trainer.send(command)
     return CornerWatch(plan.rules, staged_step=step)
 
@@ -385,7 +398,8 @@ def end_game(trainer: Trainer, server_exited: Callable[[], bool], timeout_s: flo
 def replay(lines: Iterable[str], rules: Rules) -> list[Verdict]:
     """Judge a recorded transcript (`< ` received, `> ` sent) as the live trainer did.
 
-    A corner starts at the cycle where the trainer sent its `(change_mode corner_kick_X)`.
+    A set play starts at the cycle where the trainer sent its `(change_mode MODE_X)`, MODE
+    being `rules.staged_mode`.
     """
     observer = Observer()
     watch: CornerWatch | None = None
@@ -400,7 +414,9 @@ def replay(lines: Iterable[str], rules: Rules) -> list[Verdict]:
                 if verdict is not None:
                     verdicts.append(verdict)
                     watch = None
-        elif line.startswith("> ") and line[2:] == p.cmd_change_mode(f"corner_kick_{rules.side}"):
+        elif line.startswith("> ") and line[2:] == p.cmd_change_mode(
+            f"{rules.staged_mode}_{rules.side}"
+        ):
             if judged_rules is None:
                 judged_rules = rules_from_server(rules, observer.server_params)
             watch = CornerWatch(judged_rules, staged_step=observer.step)
