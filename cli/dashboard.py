@@ -23,16 +23,23 @@ def _duration(seconds: float | None) -> str:
     return f"{hours}h{minutes:02d}m" if hours else f"{minutes}m{secs:02d}s"
 
 
+SILENT_AFTER_S = 2.0
+"""The coordinator publishes every second: a summary older than this is news missed."""
+
+
 def render(
     summary: dict[str, Any] | None,
     clusters: dict[str, dict[str, Any]],
     workers: dict[str, dict[str, Any]],
     size: tuple[int, int] | None = None,
+    silent_s: float | None = None,
 ) -> Group:
     """Summary line, one table per cluster, and the workers.
 
     `size` (columns, lines of the terminal): what does not fit is folded, the workers
-    table first (into one line), then each cluster (into one line)."""
+    table first (into one line), then each cluster (into one line). `silent_s`: how long
+    since the last summary arrived; past SILENT_AFTER_S the view says so, and that what
+    it shows is what the coordinator last reported."""
     columns, lines = size or (10_000, 10_000)
     summary_lines = 1 + 230 // max(columns, 40)
     cluster_lines = sum(len(c.get("formations", [])) + 4 for c in clusters.values())
@@ -44,19 +51,29 @@ def render(
         parts.append(Text("waiting for the coordinator's progress...", style="dim"))
     else:
         state = "finished" if summary.get("finished") else "running"
+        silent = silent_s is not None and silent_s > SILENT_AFTER_S and state == "running"
+        eta = summary.get("eta_s")
+        eta_text = _duration(eta) if eta is not None else "- (too little evidence)"
         parts.append(
             Text.assemble(
                 (f"campaign {summary.get('campaign')} ", "bold"),
-                (state, "green"),
+                (
+                    f"{state} (as last reported)" if silent else state,
+                    "yellow" if silent else "green",
+                ),
                 f"  games {summary.get('games_done')} done, {summary.get('running')} running, "
-                f"{summary.get('queued')} queued  |  clusters {summary.get('clusters_finished')}/"
-                f"{summary.get('clusters')}  |  workers {summary.get('workers')} "
+                f"{summary.get('queued')} queued  |  clusters {summary.get('clusters_decided', 0)}/"
+                f"{summary.get('clusters')} decided  |  workers {summary.get('workers')} "
                 f"({summary.get('slots')} slots)  |  {summary.get('games_per_hour')} games/h  |  "
-                f"ETA {_duration(summary.get('eta_s'))} "
+                f"ETA {eta_text} "
                 f"(budget {_duration(summary.get('eta_budget_s'))})"
                 f"  |  rejected {summary.get('rejected')}, re-issued {summary.get('reissued')}",
             )
         )
+        if silent:
+            parts.append(
+                Text(f"coordinator silent for {silent_s:.0f} s: stopped, or cut off?", "bold red")
+            )
         odd = summary.get("odd_workers") or []
         if odd:
             parts.append(Text(f"odd workers: {', '.join(odd)} (see the workers table)", "red"))

@@ -36,7 +36,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
         description="Start a coordinator on loopback and local workers "
         "on the paper's campaign, show live progress, print the table.",
     )
-    p.add_argument("--workers", type=argtypes.positive_int, default=4)
+    p.add_argument(
+        "--workers", type=argtypes.positive_int, default=4, help="local workers to start (4)"
+    )
     p.add_argument(
         "--campaign",
         type=Path,

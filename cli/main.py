@@ -50,8 +50,8 @@ def _modules_for(argv: Sequence[str]) -> tuple[str, ...]:
 def build_parser(modules: Sequence[str] = SUBCOMMAND_MODULES) -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(
         prog="cornerfarm",
-        description="Find by simulation which corner-kick formation works best "
-        "against which kind of opponent.",
+        description="Find by simulation which corner-kick formation (or free-kick, "
+        "kick-in formation) works best against which kind of opponent.",
     )
     parser.add_argument("--version", action="version", version=f"cornerfarm {__version__}")
     parser.add_argument(

@@ -78,6 +78,8 @@ def cmd_monitor(args: argparse.Namespace) -> int:
     keys = Keys(args.prefix)
     state = empty_state()
     seen: dict[str, float] = {}
+    heard: list[float | None] = [None]
+    """When the last summary arrived: past a second or two, the coordinator is silent."""
     lock = threading.Lock()
 
     def on_sample(sample: Any) -> None:  # on Zenoh's thread: nothing may escape
@@ -85,7 +87,9 @@ def cmd_monitor(args: argparse.Namespace) -> int:
         body = progress_body(key, sample.payload.to_bytes())
         if body is not None:
             with lock:
-                file_progress(state, key, body, keys, seen, time.monotonic())
+                filed = file_progress(state, key, body, keys, seen, time.monotonic())
+                if filed and key == keys.progress_summary:
+                    heard[0] = time.monotonic()
 
     with open_session(bus) as session:
         session.declare_subscriber(keys.progress_all, on_sample)
@@ -94,12 +98,14 @@ def cmd_monitor(args: argparse.Namespace) -> int:
                 time.sleep(0.5)
                 with lock:
                     forget_quiet(state, seen, time.monotonic())
+                    last = heard[0]
                     live.update(
                         render_dashboard(
                             state["summary"],
                             dict(state["clusters"]),
                             dict(state["workers"]),
                             (live.console.size.width, live.console.size.height),
+                            None if last is None else time.monotonic() - last,
                         )
                     )
                     finished = bool((state["summary"] or {}).get("finished"))

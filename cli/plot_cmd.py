@@ -10,8 +10,13 @@ from cornerfarm.cli.paths import plot_directory
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("plot", help="posterior densities per cluster, HDIs marked")
-    p.add_argument("--db", type=Path, required=True)
+    p = subparsers.add_parser(
+        "plot",
+        help="posterior densities per cluster, HDIs marked",
+        description="Draw each cluster's posterior densities (one curve per formation, its "
+        "HDI shaded) from a campaign database, finished or still running, as PNGs.",
+    )
+    p.add_argument("--db", type=Path, required=True, help="the campaign database to read")
     p.add_argument("--out", type=Path, required=True, help="output directory")
     p.set_defaults(func=cmd_plot)
 

@@ -34,7 +34,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     add_bus_options(p, connect_required=False)
     p.add_argument("--db", type=Path, default=None, help="read from a campaign database")
-    p.add_argument("--format", choices=FORMATS, default="text")
+    p.add_argument("--format", choices=FORMATS, default="text", help="text (default), csv, "
+                   "json or markdown")  # fmt: skip
     p.add_argument(
         "--per-team",
         action="store_true",

@@ -24,6 +24,7 @@ import zenoh
 
 from cornerfarm.cli.progress_state import empty_state, file_progress, forget_quiet, progress_body
 from cornerfarm.common.bus import BusConfig, ask_until_answered, open_session
+from cornerfarm.common.errors import UsageError
 from cornerfarm.common.keys import Keys
 
 log = logging.getLogger(__name__)
@@ -150,7 +151,13 @@ def serve(bus: BusConfig, prefix: str, host: str, port: int, stop: threading.Eve
         subscriber = session.declare_subscriber(keys.progress_all, on_sample)
         for sample in ask_until_answered(session, keys.progress_all, 5.0):
             on_sample(sample)
-        server = ThreadingHTTPServer((host, port), handler_for(progress))
+        try:
+            server = ThreadingHTTPServer((host, port), handler_for(progress))
+        except OSError as exc:
+            raise UsageError(
+                f"monitor --web cannot serve on {host}:{port}: {exc.strerror or exc} (is "
+                "another program on that port? choose another with --port, or --host)"
+            ) from None
         server.daemon_threads = True
         thread = threading.Thread(target=server.serve_forever, name="web", daemon=True)
         thread.start()

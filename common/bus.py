@@ -17,6 +17,7 @@ from typing import Any
 import zenoh
 
 from cornerfarm.common.campaign.model import BusMode
+from cornerfarm.common.campaign.sections import endpoint_problem as endpoint_problem
 from cornerfarm.common.errors import BusError, ConfigError
 
 log = logging.getLogger(__name__)
@@ -45,13 +46,6 @@ class BusConfig:
         except ValueError:
             known = ", ".join(BusMode)
             raise ConfigError(f"bus mode must be one of {known}, got {self.mode!r}") from None
-
-
-def endpoint_problem(endpoint: str) -> str | None:
-    """Why `endpoint` is not a Zenoh endpoint (it lacks its protocol), or None."""
-    if "/" not in endpoint:
-        return f"endpoint {endpoint!r} needs its protocol: e.g. tcp/{endpoint} (or tls/...)"
-    return None
 
 
 def zenoh_config(bus: BusConfig) -> zenoh.Config:

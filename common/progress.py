@@ -51,7 +51,11 @@ class Summary(_Body, kw_only=True):
     games_per_hour: Amount = 0.0
     eta_s: Amount | None = None
     eta_budget_s: Amount | None = None
+    eta_note: Annotated[str, Meta(max_length=200)] = ""
+    """Why there is no eta_s (too little evidence yet), or what it rests on."""
     clusters_finished: Count = 0
+    """Decided, and their per-team validation games (if any) folded."""
+    clusters_decided: Count = 0
     clusters: Count = 0
     odd_workers: Annotated[list[Name], Meta(max_length=MAX_WORKERS)] = []
     finished: bool = False

@@ -66,6 +66,7 @@ class Engine:
         self.store = store
         self.plans: dict[str, ClusterPlan] = {}
         self.workers = WorkerBook()
+        self.workers.seed(store.worker_sums())
         self.alive: set[str] = set()
         """Workers whose liveliness token is up (the node keeps it)."""
         self.rejections = RejectionLog()
@@ -204,9 +205,7 @@ class Engine:
                 a.reason,
                 a.games,
             )
-        elif stored is not None:
-            self._refresh_association(stored, arms)
-        else:
+        elif stored is None:
             self._schedule(cluster, plan.schedule, now)
         if stored is not None and self.campaign.per_team:
             self.validation_pending[cluster] = self._validation_games(cluster, now)
@@ -221,15 +220,6 @@ class Engine:
         if self.campaign.decision.rule != Rule.GLR or rotation == 0:
             return None
         return round_counts(series.get(formation, ()), rotation)
-
-    def _refresh_association(self, row: Association, arms: dict[str, ArmCounts]) -> None:
-        """Games folded after the decision (late or validation games) sharpen its numbers;
-        the decision itself stays."""
-        if sum(c.games for c in arms.values()) == row.games:
-            return
-        refreshed = row.refreshed(self.posteriors(arms))
-        self.associations[row.cluster] = refreshed
-        self.store.set_association(refreshed)
 
     def posteriors(self, arms: dict[str, ArmCounts]) -> dict[str, BetaPosterior]:
         policy = self.campaign.decision

@@ -121,10 +121,8 @@ class ResultDesk:
         self.store.fold(job, result.n, result.k, result.outcomes, result.worker, checked, now)
         self.odd.note_fold(job.cluster)
         self.fold_times.append(now)
-        record = self.workers.note(result.worker, now, self.keep)
-        if record is not None:  # the lease holder's: kept, unless the book was cleared
-            record.done += 1
-            record.corners += result.n
+        self.workers.note(result.worker, now, self.keep)
+        self.workers.note_fold(result.worker, result.n)
         self.touched(job.cluster)
         return Ack(result.job_id, result.attempt, AckStatus.FOLDED)
 

@@ -24,6 +24,7 @@ def summary(engine: Engine, now: float, workers: int) -> dict[str, object]:
         if c in engine.plans and c not in engine.associations
     )
     pending = states.get(JobState.QUEUED, 0) + states.get(JobState.LEASED, 0)
+    eta_games, eta_note = games_left(engine, pending)
     return topics.to_json_body(
         topics.Summary(
             campaign=engine.campaign.name,
@@ -36,12 +37,16 @@ def summary(engine: Engine, now: float, workers: int) -> dict[str, object]:
             workers=workers,
             slots=engine.workers.total_slots(),
             games_per_hour=round(rate, 1),
-            eta_s=round(3600.0 * pending / rate, 1) if rate > 0 else None,
+            eta_s=round(3600.0 * eta_games / rate, 1)
+            if rate > 0 and eta_games is not None
+            else None,
+            eta_note=eta_note if rate > 0 else "no games folded yet",
             # The worst case: every budget spent, and never less than what is queued.
             eta_budget_s=round(3600.0 * max(budget_left, pending) / rate, 1) if rate > 0 else None,
             clusters_finished=sum(
                 1 for c in engine.campaign.clusters if engine.cluster_finished(c)
             ),
+            clusters_decided=len(engine.associations),
             clusters=len(engine.campaign.clusters),
             odd_workers=sorted({flag.worker for flag in engine.odd.flags}),
             finished=engine.finished,
@@ -50,12 +55,32 @@ def summary(engine: Engine, now: float, workers: int) -> dict[str, object]:
     )
 
 
+def games_left(engine: Engine, pending: int) -> tuple[int | None, str]:
+    """Games the campaign will still play, as far as what it has decided tells (a
+    heuristic): the games queued and running, and, for each open cluster, what the
+    decided ones took on average beyond what it has spent. None, and why, before any
+    cluster is decided: then nothing tells how long a cluster takes."""
+    decided = [a.games for a in engine.associations.values()]
+    if not decided:
+        return None, "too little evidence: no cluster decided yet (worst case: eta_budget_s)"
+    typical = sum(decided) / len(decided)
+    open_ = [c for c in engine.campaign.clusters if c not in engine.associations]
+    spent = sum(max(0.0, typical - (engine.plans[c].spent if c in engine.plans else 0))
+                for c in open_)  # fmt: skip
+    validation = sum(engine.validation_pending.values())
+    return round(pending + spent + validation), (
+        f"queued and running games, and {typical:.0f} games for each open cluster (what "
+        f"the {len(decided)} decided took on average)"
+    )
+
+
 def summary_line(body: dict[str, object]) -> str:
     """The summary as the coordinator's once-a-minute log line."""
     return (
         f"campaign {body['campaign']}: {body['games_done']} games folded "
-        f"({body['games_per_hour']:.0f}/h), {body['clusters_finished']} of {body['clusters']} "
-        f"clusters finished, {body['workers']} workers up, {body['running']} games leased, "
+        f"({body['games_per_hour']:.0f}/h), {body['clusters_decided']} of {body['clusters']} "
+        f"clusters decided ({body['clusters_finished']} with their validation games), "
+        f"{body['workers']} workers up, {body['running']} games leased, "
         f"{body['queued']} queued"
     )
 
@@ -110,8 +135,8 @@ def worker_progress(engine: Engine, worker: str, alive: bool, now: float) -> dic
             state=None if record is None else record.state,
             slots=0 if record is None else record.slots,
             running=running,
-            done=0 if record is None else record.done,
-            corners=0 if record is None else record.corners,
+            done=engine.workers.folded.get(worker, (0, 0))[0],
+            corners=engine.workers.folded.get(worker, (0, 0))[1],
             last_seen_s=None if record is None else round(max(now - record.seen, 0.0), 1),
             odd=[topics.OddFlag(**flag.to_json()) for flag in engine.odd.of_worker(worker)],
             refused=engine.gate.refusal(worker),

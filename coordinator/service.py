@@ -10,7 +10,7 @@ from typing import Any
 
 from cornerfarm.common.bus import BusConfig
 from cornerfarm.common.campaign.model import Campaign
-from cornerfarm.common.errors import Interrupted
+from cornerfarm.common.errors import BusError, Interrupted
 from cornerfarm.coordinator.node import CoordinatorNode, CoordinatorOptions
 from cornerfarm.coordinator.selector_desk import Selector
 from cornerfarm.coordinator.store import Store
@@ -47,8 +47,10 @@ def run_coordinator(
     """Run until every cluster is finished (or SIGTERM/SIGINT); return the association table.
     With `serve`, keep serving the table, and the Selector if one is given (the command
     line's: `cornerfarm.selector`)."""
+    fresh = not Path(db_path).exists()
     store = open_store(campaign, db_path)
     signalled: list[int] = []
+    unused = False
     try:
         options = CoordinatorOptions(serve=serve, selector=selector if serve else None)
         node = CoordinatorNode(campaign, store, bus, options)
@@ -68,5 +70,11 @@ def run_coordinator(
                 f"ended; every folded game is in {db_path}: resumable with the same command"
             )
         return association_table(store, campaign.decision.mass)
+    except BusError:  # it never started: a database it just made holds nothing
+        unused = fresh and not store.ledger_sums()
+        raise
     finally:
         store.close()
+        if unused:
+            for suffix in ("", "-wal", "-shm", "-journal"):
+                Path(f"{db_path}{suffix}").unlink(missing_ok=True)

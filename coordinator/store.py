@@ -263,6 +263,12 @@ class Store:
         )
         return {(c, f): (g, n, k) for c, f, g, n, k in rows}
 
+    def worker_sums(self) -> dict[str, tuple[int, int]]:
+        """Worker -> (its results folded, their set plays; excluded ones too: they were
+        played and folded before they were taken out)."""
+        rows = self.conn.execute("SELECT worker, COUNT(*), SUM(n) FROM ledger GROUP BY worker")
+        return {w: (g, n or 0) for w, g, n in rows}
+
     def ledger(self) -> list[LedgerEntry]:
         rows = self.conn.execute(
             "SELECT job_id, attempt, cluster, formation, opponent, n, k, outcomes, worker,"

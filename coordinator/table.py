@@ -22,7 +22,21 @@ if TYPE_CHECKING:
     from cornerfarm.common.stats.pooling import TeamEstimate
 
 FORMATS = ("text", "csv", "json", "markdown")
-COLUMNS = ("cluster", "formation", "mean", "hdi_lo", "hdi_hi", "ratio", "games", "status", "reason")
+COLUMNS = (
+    "cluster",
+    "formation",
+    "mean",
+    "hdi_lo",
+    "hdi_hi",
+    "ratio",
+    "games",
+    "later_games",
+    "status",
+    "reason",
+)
+"""`games` is what the row's numbers stand on (for a finished cluster: the games it was
+decided on); `later_games` the games folded after the decision (late and per-team
+validation games), counted apart."""
 SITUATION_COLUMNS = ("situation", *COLUMNS)
 """A campaign of set plays other than corners: each row says which."""
 STRATEGY_COLUMNS = (
@@ -65,6 +79,9 @@ def association_table(
     flags; None: checked on the database now)."""
     finished = {row.cluster: row for row in store.association()}
     posteriors = store.beta_posteriors(mass=mass)
+    folded = {c: 0 for c in store.teams.clusters()}
+    for (c, _), p in posteriors.items():
+        folded[c] = folded.get(c, 0) + p.games
     rows: list[dict[str, Any]] = []
     for cluster in store.teams.clusters():
         situation, name = split_key(cluster)
@@ -80,6 +97,7 @@ def association_table(
                     "hdi_hi": r.hdi[1],
                     "ratio": r.ratio,
                     "games": r.games,
+                    "later_games": folded.get(cluster, 0) - r.games,
                     "status": "finished",
                     "reason": r.reason,
                 }
@@ -98,6 +116,7 @@ def association_table(
                     "hdi_hi": None,
                     "ratio": None,
                     "games": 0,
+                    "later_games": 0,
                     "status": "running",
                     "reason": "no games yet",
                 }
@@ -116,6 +135,7 @@ def association_table(
                 "hdi_hi": leader.hdi[1],
                 "ratio": leader.mean / second if second > 0 else None,
                 "games": sum(p.games for p in arms.values()),
+                "later_games": 0,
                 "status": "running",
                 "reason": "current leader",
             }

@@ -29,10 +29,6 @@ class WorkerRecord:
     reported: int | None = None
     """Game slots, as the worker says of itself (worker-state)."""
     state: WorkerState | None = None
-    done: int = 0
-    """Results of its that were folded."""
-    corners: int = 0
-    """Corner kicks in those results (the page shows corners per minute from it)."""
 
     @property
     def slots(self) -> int:
@@ -48,6 +44,17 @@ class WorkerBook:
         self.expiry_s = expiry_s
         self.records: dict[str, WorkerRecord] = {}
         self.forgotten = 0
+        self.folded: dict[str, tuple[int, int]] = {}
+        """Worker -> (its results folded, their set plays): the ledger's count, seeded
+        from the store at start (`seed`), so that it survives a restart. Only lease
+        holders' results fold, so only real workers are here."""
+
+    def seed(self, folded: dict[str, tuple[int, int]]) -> None:
+        self.folded = dict(folded)
+
+    def note_fold(self, worker: str, set_plays: int) -> None:
+        games, plays = self.folded.get(worker, (0, 0))
+        self.folded[worker] = (games + 1, plays + set_plays)
 
     def note(self, worker: str, now: float, keep: Callable[[], set[str]]) -> WorkerRecord | None:
         """The record of `worker`, seen at `now`; a new one if there is room, else None.

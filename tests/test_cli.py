@@ -80,3 +80,20 @@ def test_a_resume_with_a_changed_rope_is_refused_naming_it(tmp_path: Path) -> No
     assert done.returncode == 6, done.stderr
     assert "decision.rope: [-0.015, 0.015] -> [-0.05, 0.05]" in done.stderr
     assert "Traceback" not in done.stderr
+
+
+def test_every_command_has_a_description_and_every_option_a_help_text() -> None:
+    import argparse
+
+    parser = build_parser()
+    commands = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    lacking = [
+        f"{name} {action.option_strings or action.dest}"
+        for name, command in commands.choices.items()
+        for action in command._actions
+        if not action.help and not isinstance(action, argparse._HelpAction)
+    ]
+    lacking += [
+        f"{name}: no description" for name, c in commands.choices.items() if not c.description
+    ]
+    assert not lacking, lacking

@@ -90,3 +90,17 @@ def test_an_odd_or_refused_worker_is_shown_with_its_evidence() -> None:
     folded = Console(width=80, record=True, file=open("/dev/null", "w"))  # noqa: SIM115
     folded.print(render(summary, CLUSTERS, workers, (80, 24)))
     assert "2 odd or refused" in folded.export_text()
+
+
+def test_a_silent_coordinator_and_an_eta_without_evidence_are_said() -> None:
+    def text(summary: dict, silent_s: float | None) -> str:
+        console = Console(width=250, record=True, file=open("/dev/null", "w"))  # noqa: SIM115
+        console.print(render(summary, {}, {}, None, silent_s))
+        return console.export_text()
+
+    assert "silent" not in text(SUMMARY, 0.5)
+    quiet = text(SUMMARY, 40.0)
+    assert "coordinator silent for 40 s" in quiet and "running (as last reported)" in quiet
+    assert "silent" not in text({**SUMMARY, "finished": True}, 40.0)  # it said it ended
+    early = text({**SUMMARY, "eta_s": None}, None)
+    assert "ETA - (too little evidence)" in early

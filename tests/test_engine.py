@@ -427,3 +427,28 @@ def test_the_games_rate_counts_the_folds_after_the_first_batch(
     engine = engine_for(tmp_path)
     engine.results.fold_times.extend(folds)
     assert engine.games_per_hour(now) == pytest.approx(expected)
+
+
+def test_decided_numbers_stay_and_later_games_are_counted_apart(tmp_path: Path) -> None:
+    """The association keeps the games it was decided on; per-team validation games fold
+    after it and show as later games; a worker's games done come from the ledger, so a
+    restarted coordinator counts them still; the ETA waits for a decided cluster."""
+    from cornerfarm.coordinator.table import association_table
+
+    engine = engine_for(tmp_path, extra={"per_team": {"min_games": 6}})
+    early = progress.summary(engine, 0.0, 1)
+    assert early["eta_s"] is None
+    run_to_end(engine)
+    rows = {r["cluster"]: r for r in association_table(engine.store)["rows"]}
+    stored = {a.cluster: a for a in engine.store.association()}
+    for cluster, row in rows.items():
+        folded = sum(g for (c, _), (g, _, _) in engine.store.posteriors().items() if c == cluster)
+        assert row["games"] == stored[cluster].games  # what decided it, as the log says
+        assert row["games"] + row["later_games"] == folded
+    assert any(r["later_games"] > 0 for r in rows.values())  # the validation games
+    body = progress.summary(engine, 9.0, 1)
+    assert body["clusters_decided"] == body["clusters_finished"] == len(rows)
+    done = progress.worker_progress(engine, "w", True, 9.0)["done"]
+    assert done == sum(g for g, _, _ in engine.store.posteriors().values()) > 0
+    again = Engine(engine.campaign, engine.store)  # a restarted coordinator
+    assert progress.worker_progress(again, "w", True, 9.0)["done"] == done

@@ -104,9 +104,14 @@ def test_coordinator_killed_and_restarted_loses_and_doubles_nothing(tmp_path: Pa
     coordinator.wait()
     folded_before = db_value(db, "SELECT COUNT(*) FROM ledger")
     assert ledger_matches_posteriors(db)
+    # each worker says that its coordinator went away, and, later, that it is back
+    wait_for(lambda: "does not answer on" in (tmp_path / "w0.log").read_text(), 20, "lost")
     coordinator = start_coordinator(campaign, tmp_path)
     assert coordinator.wait(timeout=180) == 0, logs(tmp_path)
     assert all(w.wait(timeout=60) == 0 for w in workers), logs(tmp_path)
+    said = (tmp_path / "w0.log").read_text()
+    assert "the coordinator does not answer on cornerfarm/jobs/w0" in said
+    assert "the coordinator answers again, after" in said
     assert db_value(db, "SELECT COUNT(*) FROM ledger") > folded_before
     assert ledger_matches_posteriors(db)
     assert db_value(db, "SELECT COUNT(*) FROM ledger") == db_value(

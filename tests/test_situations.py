@@ -507,3 +507,65 @@ def test_a_kick_in_can_end_with_an_attacker_holding_the_ball_in_the_box() -> Non
     # the staged mode is the set play's: a corner's mode before the kick restages it
     wrong = [Cycle(1, start, (), ("kick_in_l", "corner_kick_l"))]
     assert judged(wrong) == (RESTAGE, "corner_kick_l before the kick")
+
+
+def test_the_terminal_dashboard_groups_clusters_by_set_play() -> None:
+    from rich.console import Console
+
+    from cornerfarm.cli.dashboard import render as dashboard
+
+    def cluster(key: str) -> dict:
+        row = {"formation": "K1", "status": "active", "games": 3, "n": 60, "k": 9,
+               "mean": 0.15, "hdi": [0.1, 0.2]}  # fmt: skip
+        return {"cluster": key, "formations": [row], "decided": [], "association": None}
+
+    keys = ("kick_in:man", "free_kick:wall", "zonal", "kick_in:alpha", "man")
+    console = Console(width=100, record=True, file=open("/dev/null", "w"))  # noqa: SIM115
+    console.print(dashboard(None, {k: cluster(k) for k in keys}, {}))
+    lines = [line.strip() for line in console.export_text().splitlines()]
+    headers = [line for line in lines if line in ("corner kicks", "free kicks", "kick-ins")]
+    assert headers == ["corner kicks", "free kicks", "kick-ins"]
+    titles = [line for line in lines if "cluster " in line]
+    assert [t.split("cluster ")[1].split()[0] for t in titles] == [
+        "man", "zonal", "wall", "alpha", "man",
+    ]  # fmt: skip
+
+
+def test_the_bus_query_and_the_live_selector_answer_per_set_play(strategy_db: Path) -> None:
+    from cornerfarm.common.messages import SelectQuery
+    from cornerfarm.common.opponents.distributions import DefendedCorner
+    from cornerfarm.selector.data import read_db, select_query
+    from cornerfarm.selector.live import LivePlacer
+
+    asked = SelectQuery("ZoneA", situation=Situation.KICK_IN)
+    assert select_query(strategy_db, asked).formation == "C2"
+    assert select_query(strategy_db, SelectQuery("ZoneA")).formation == "C1"  # corners
+    data = {s: read_db(strategy_db, s) for s in (Situation.CORNER_KICK, Situation.FREE_KICK)}
+    placer = LivePlacer(data, us="Attack")
+    seen = ((10.0, 0.0), (12.0, 3.0))
+
+    def defended(situation: Situation, time: int) -> DefendedCorner:
+        return DefendedCorner("live", time, "ManA", "Attack", seen, (2, 3), situation)
+
+    corner = placer.corner(defended(Situation.CORNER_KICK, 100), 0.0)
+    free = placer.corner(defended(Situation.FREE_KICK, 200), 0.0)
+    assert corner is not None and free is not None
+    assert (corner.selection.formation, free.selection.formation) == ("C2", "K2")
+    assert "defended free kick 1" in free.describe()
+    assert placer.corner(defended(Situation.KICK_IN, 300), 0.0) is None  # not watched
+
+
+def test_a_query_or_a_job_naming_no_set_play_is_refused() -> None:
+    from cornerfarm.common import messages as m
+    from cornerfarm.common.errors import DecodeError
+
+    assert m.decode_select(b'{"team": "X", "situation": "free_kick"}').situation == "free_kick"
+    with pytest.raises(DecodeError, match="situation"):
+        m.decode_select(b'{"team": "X", "situation": "penalty"}')
+    campaign = load_campaign(example_path("setplays.yaml"))
+    job = job_for(campaign, "j1", 1, "kick_in:zonal", "Near", "Zonal", 1)
+    wire = m.to_dict(job)
+    assert m.decode(msgspec.msgpack.encode(wire), m.Job) == job
+    for bad in ({"situation": "penalty"}, {"spots": [[80.0, 0.0]]}, {"spots": [[1.0, 0.0]] * 17}):
+        with pytest.raises(DecodeError):
+            m.decode(msgspec.msgpack.encode({**wire, **bad}), m.Job)

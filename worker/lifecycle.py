@@ -42,6 +42,7 @@ class Lifecycle:
         """SIGTERMs and SIGINTs received; the loop acts on them (`take`)."""
         self.taken = 0
         self.drain_started: float | None = None
+        self.told_wait = False
 
     def install(self) -> None:
         def on_term(signum: int, frame: object) -> None:
@@ -98,6 +99,11 @@ class Lifecycle:
             self.drain_started = time.monotonic()
         if len(spool) == 0:
             return True
+        if not self.told_wait:
+            self.told_wait = True
+            log.info("worker %s: waiting up to %.0f s to deliver %d result(s) to the "
+                     "coordinator; a second signal stops now, keeping them in %s",
+                     self.worker, DRAIN_DELIVERY_S, len(spool), spool.path)  # fmt: skip
         if time.monotonic() - self.drain_started > DRAIN_DELIVERY_S:
             log.warning(
                 "worker %s: %d results still unacknowledged; they stay in %s and go out "

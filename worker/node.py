@@ -105,6 +105,8 @@ class WorkerNode:
         self.next_exchange_at = 0.0
         self.starved = False
         """The last request for jobs came back empty: ask again only when a game ends."""
+        self.coordinator_lost_at: float | None = None
+        """When a round trip first went unanswered (None: the coordinator answers)."""
         self.pace = Pace()
         self.life = Lifecycle(self.id, wake=lambda: self.events.put((WorkerEvent.WAKE, None)))
         """Draining and stopping, on signals and on the coordinator's word."""
@@ -270,9 +272,18 @@ class WorkerNode:
             if (result.job_id, result.attempt) not in exchange.acked:
                 self.spool.backoff(result, now_wall)
         if not exchange.answered:
+            if self.coordinator_lost_at is None:
+                self.coordinator_lost_at = now
+                log.warning("worker %s: the coordinator does not answer on %s; asking again "
+                            "(%d results spooled, %d games in hand)", self.id,
+                            self.keys.jobs(self.id), len(self.spool), self.in_hand())  # fmt: skip
             if exchange.wanted > 0:
                 self.next_exchange_at = now + IDLE_RETRY_S
             return
+        if self.coordinator_lost_at is not None:
+            log.info("worker %s: the coordinator answers again, after %.0f s", self.id,
+                     now - self.coordinator_lost_at)  # fmt: skip
+            self.coordinator_lost_at = None
         self.pace.round_trip(now - exchange.sent)
         self.starved = exchange.wanted > 0 and exchange.jobs == 0
         if exchange.finished and self.in_hand() == 0:

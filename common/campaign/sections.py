@@ -223,10 +223,9 @@ class SectionReader(ProblemReader):
             )
             return default
         for i, endpoint in enumerate(value):
-            if "/" not in endpoint:
-                self.problem(
-                    ("bus", name, i), f"expected an endpoint like 'tcp/HOST:PORT', got {endpoint!r}"
-                )
+            problem = endpoint_problem(endpoint)
+            if problem is not None:
+                self.problem(("bus", name, i), problem)
         return value
 
     def odd_workers(self, data: Any) -> OddWorkerSettings:
@@ -253,3 +252,20 @@ class SectionReader(ProblemReader):
         if games < 1:
             self.problem((*key, "min_games"), f"must be at least 1, got {games}")
         return True, games
+
+
+def endpoint_problem(endpoint: str) -> str | None:
+    """Why `endpoint` is no Zenoh endpoint `PROTOCOL/HOST:PORT`, or None (the port of an
+    IP endpoint must be 0 to 65535: Zenoh would blame another process on it). The one
+    rule of the campaign file, the command line and the bus."""
+    if "/" not in endpoint:
+        return (
+            f"endpoint {endpoint!r} needs its protocol: e.g. tcp/{endpoint} (or tls/...); "
+            "expected an endpoint like 'tcp/HOST:PORT'"
+        )
+    protocol, _, address = endpoint.partition("/")
+    if protocol in ("tcp", "udp", "tls", "quic", "ws"):
+        port = address.split("#", 1)[0].rpartition(":")[2]
+        if not port.isdigit() or not 0 <= int(port) <= 65535:
+            return f"endpoint {endpoint!r}: the port must be a number from 0 to 65535, got {port!r}"
+    return None

@@ -6,13 +6,12 @@ Selector read them as well as the planner.
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass
 from enum import StrEnum
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from cornerfarm.common.stats.beta import BetaPosterior
+    pass
 
 
 class FormationState(StrEnum):
@@ -42,8 +41,10 @@ class AssociationReason(StrEnum):
 class Association:
     """The formation a finished cluster is associated with (the paper's Table 1 row).
 
-    The planner makes it when a cluster finishes; the store keeps it (sticky), and later
-    games only refresh its numbers (`refreshed`).
+    The planner makes it when a cluster finishes; the store keeps it as it was made:
+    its numbers are the ones it was decided on. Games folded after it (late games, the
+    per-team validation games) are counted apart (`table`'s `later_games`) and never
+    change it.
     """
 
     cluster: str
@@ -53,22 +54,6 @@ class Association:
     ratio: float | None
     """Best posterior mean / second best (None with one formation)."""
     games: int
-    """Games the cluster spent in all."""
+    """Games the cluster had folded when it was decided."""
     reason: AssociationReason
     ranking: tuple[str, ...]
-
-    def refreshed(self, posteriors: Mapping[str, BetaPosterior]) -> Association:
-        """The same decision with the numbers of the counts now (late or validation games)."""
-        chosen = posteriors[self.formation]
-        others = [p.mean for f, p in posteriors.items() if f != self.formation]
-        second = max(others) if others else 0.0
-        return Association(
-            self.cluster,
-            self.formation,
-            chosen.mean,
-            chosen.hdi,
-            chosen.mean / second if second > 0 else None,
-            sum(p.games for p in posteriors.values()),
-            self.reason,
-            self.ranking,
-        )

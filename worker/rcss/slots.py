@@ -27,6 +27,7 @@ from typing import TYPE_CHECKING
 import msgspec
 
 from cornerfarm.common.campaign.model import Backend
+from cornerfarm.common.errors import BackendError, GameFailedError
 
 if TYPE_CHECKING:
     from collections.abc import Callable
@@ -62,6 +63,8 @@ def auto_slots(cores: int | None = None, cores_per_game: float = CORES_PER_GAME)
 
 PROBE_CORNERS = 3
 """Corner kicks of the probe game `measured_slots` plays."""
+PROBE_ATTEMPTS = 3
+"""Probe games tried before `--slots auto` gives up."""
 
 
 def slots_for(cores: int, cpu_s: float, wall_s: float) -> int:
@@ -95,8 +98,23 @@ def campaign_slots(campaign: Campaign | None, play: Play) -> int:
     from cornerfarm.common.campaign.jobs import probe_jobs
 
     job = msgspec.structs.replace(probe_jobs(campaign)[0], attempt=1)
-    with tempfile.TemporaryDirectory(prefix="cornerfarm-slots-") as tmp:
-        slots, cores = measured_slots(job, Path(tmp), play)
+    failures: list[str] = []
+    for attempt in range(1, PROBE_ATTEMPTS + 1):
+        with tempfile.TemporaryDirectory(prefix="cornerfarm-slots-") as tmp:
+            try:
+                slots, cores = measured_slots(job, Path(tmp), play)
+                break
+            except GameFailedError as exc:  # a busy machine's start-up: try again
+                failures.append(str(exc))
+                log.warning("worker: --slots auto: probe game %d of %d failed: %s",
+                            attempt, PROBE_ATTEMPTS, exc)  # fmt: skip
+    else:
+        guess = auto_slots()
+        raise BackendError(
+            f"--slots auto could not measure a probe game of the campaign ({PROBE_ATTEMPTS} "
+            f"tries; last: {failures[-1]}); give --slots N instead (N = {guess} is "
+            f"cores / {CORES_PER_GAME} here)"
+        )
     log.info(
         "worker: --slots auto: %d (a probe game kept %.2f cores busy; %d cores here)",
         slots,

@@ -54,6 +54,6 @@ worker_slots: auto                           # games per instance, or auto (meas
 worker_backend: rcss                         # rcss | synthetic
 worker_rcssserver: /usr/local/bin/rcssserver
 worker_helios_dir: /opt/helios-base/build/bin   # CORNERFARM_HELIOS_DIR: sample_player, player.conf
-worker_formations_dir: /opt/cornerfarm/formations   # CORNERFARM_FORMATIONS: our formations
+worker_formations_dir: /opt/cornerfarm/formations   # CORNERFARM_FORMATIONS: your own formations, if the campaign names them
 worker_opponents_dir: /opt/cornerfarm/defences      # CORNERFARM_OPPONENTS: the opponents'
 worker_env: {}                               # more variables the campaign names: {NAME: value}
