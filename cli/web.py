@@ -1,11 +1,12 @@
 """`cornerfarm monitor --web`: the progress topics as one live page in a browser.
 
-The standard library's threading HTTP server serves three paths:
+The standard library's threading HTTP server serves two paths:
 - `/`: the page (`dashboard.html`, no external files: it draws the posterior densities
-  itself from the Beta parameters the cluster topics carry);
-- `/state`: the progress as JSON, as `monitor --once --json` prints it;
-- `/events`: Server-Sent Events, one message per progress sample, so the page updates
-  without reloading.
+  itself from the Beta parameters the cluster topics carry), with the progress of the
+  moment inside it, so that its first view is complete without another request;
+- `/state`: the progress as JSON, as `monitor --once --json` prints it, with the age
+  of its summary; the page asks for it every second. Every request ends, so a headless
+  browser's screenshot (with a virtual time budget or not) completes.
 The bus side is a subscriber on the progress topics, plus one query at start so that
 the page has everything at once.
 """
@@ -29,68 +30,53 @@ from cornerfarm.common.keys import Keys
 
 log = logging.getLogger(__name__)
 
-HEARTBEAT_S = 15.0
-"""A comment line this often keeps idle event streams (and proxies) open."""
-MAX_BACKLOG = 1000
-"""Updates kept for slow pages; one further behind starts again from the whole state."""
-
 
 class LiveProgress:
-    """The latest progress, and the updates since, for any number of pages (thread-safe)."""
+    """The latest progress for any number of pages (thread-safe)."""
 
     def __init__(self, keys: Keys) -> None:
         self.keys = keys
         self.state: dict[str, Any] = empty_state()
         self.seen: dict[str, float] = {}
         """When the coordinator last published each worker (monotonic seconds)."""
-        self.updates: list[dict[str, Any]] = []
-        self.first = 0
-        """Number of the first update still in `updates`."""
-        self.changed = threading.Condition()
+        self.summary_at: float | None = None
+        """When the last summary came (monotonic seconds)."""
+        self.lock = threading.Lock()
 
     def on_sample(self, key: str, body: dict[str, Any], now: float | None = None) -> None:
         now = time.monotonic() if now is None else now
-        with self.changed:
-            gone = forget_quiet(self.state, self.seen, now)
-            if gone:  # the pages forget them too
-                self._add({"gone": gone})
-            if not file_progress(self.state, key, body, self.keys, self.seen, now):
-                return
-            update = empty_state()
-            file_progress(update, key, body, self.keys)
-            if update["workers"]:  # a worker's two topics: send its merged record
-                name = next(iter(update["workers"]))
-                update["workers"] = {name: self.state["workers"][name]}
-            self._add({k: v for k, v in update.items() if v})
+        with self.lock:
+            forget_quiet(self.state, self.seen, now)
+            filed = file_progress(self.state, key, body, self.keys, self.seen, now)
+            if filed and key == self.keys.progress_summary:
+                self.summary_at = now
 
-    def _add(self, update: dict[str, Any]) -> None:
-        self.updates.append(update)
-        if len(self.updates) > MAX_BACKLOG:
-            drop = len(self.updates) - MAX_BACKLOG
-            del self.updates[:drop]
-            self.first += drop
-        self.changed.notify_all()
+    def snapshot(self, now: float | None = None) -> dict[str, Any]:
+        """The whole state, and how old its summary is (`summary_age_s`, None before one
+        came): a page opened on a silent coordinator says so at once."""
+        now = time.monotonic() if now is None else now
+        with self.lock:
+            forget_quiet(self.state, self.seen, now)
+            state = json.loads(json.dumps(self.state))
+            age = None if self.summary_at is None else round(now - self.summary_at, 1)
+        return {**state, "summary_age_s": age}
 
-    def snapshot(self) -> tuple[dict[str, Any], int]:
-        with self.changed:
-            return json.loads(json.dumps(self.state)), self.first + len(self.updates)
 
-    def since(self, number: int, timeout: float) -> tuple[list[dict[str, Any]], int]:
-        """Updates from `number` on (waiting up to `timeout` for one); the next number."""
-        with self.changed:
-            self.changed.wait_for(lambda: self.first + len(self.updates) > number, timeout)
-            end = self.first + len(self.updates)
-            if number < self.first:  # fell behind: the whole state instead
-                return [json.loads(json.dumps(self.state))], end
-            return self.updates[number - self.first :], end
+INITIAL_MARK = b"/*INITIAL_STATE*/null"
+"""Where the page's first state goes, so that it draws without waiting for a request."""
 
 
 def page() -> bytes:
     return resources.files("cornerfarm.cli").joinpath("dashboard.html").read_bytes()
 
 
+def page_with(state: dict[str, Any]) -> bytes:
+    """The page with `state` in it (JSON that cannot close the script element)."""
+    data = json.dumps(state).replace("</", "<\\/").encode()
+    return page().replace(INITIAL_MARK, data, 1)
+
+
 def handler_for(progress: LiveProgress) -> type[BaseHTTPRequestHandler]:
-    body = page()
 
     class Handler(BaseHTTPRequestHandler):
         server_version = "cornerfarm"
@@ -101,12 +87,9 @@ def handler_for(progress: LiveProgress) -> type[BaseHTTPRequestHandler]:
         def do_GET(self) -> None:
             path = self.path.split("?", 1)[0]
             if path in ("/", "/index.html"):
-                self._send(200, "text/html; charset=utf-8", body)
+                self._send(200, "text/html; charset=utf-8", page_with(progress.snapshot()))
             elif path == "/state":
-                state, _ = progress.snapshot()
-                self._send(200, "application/json", json.dumps(state).encode())
-            elif path == "/events":
-                self._events()
+                self._send(200, "application/json", json.dumps(progress.snapshot()).encode())
             else:
                 self._send(404, "text/plain", b"not found\n")
 
@@ -117,21 +100,6 @@ def handler_for(progress: LiveProgress) -> type[BaseHTTPRequestHandler]:
             self.send_header("Cache-Control", "no-store")
             self.end_headers()
             self.wfile.write(data)
-
-        def _events(self) -> None:
-            self.send_response(200)
-            self.send_header("Content-Type", "text/event-stream")
-            self.send_header("Cache-Control", "no-store")
-            self.end_headers()
-            _, number = progress.snapshot()
-            try:
-                while True:
-                    updates, number = progress.since(number, HEARTBEAT_S)
-                    chunk = "".join(f"data: {json.dumps(u)}\n\n" for u in updates) or ": idle\n\n"
-                    self.wfile.write(chunk.encode())
-                    self.wfile.flush()
-            except (BrokenPipeError, ConnectionResetError):
-                return  # the page was closed
 
     return Handler
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import os
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -97,6 +98,12 @@ def finished_db(tmp_path_factory: pytest.TempPathFactory) -> Path:
         (("validate", "--json", "."), 2, "--json . is a directory"),
         (("validate", "--bins", "200"), 2, "bins must be at most"),
         (("coordinator", "{campaign}", "--listen", "foo"), 2, "needs its protocol"),
+        (
+            ("coordinator", "{campaign}", "--listen", "tcp/127.0.0.1:99999"),
+            2,
+            "the port must be a number from 0 to 65535, got '99999'",
+        ),
+        (("table", "--db", "{db}", "--team", "x"), 2, "--team selects rows of the strategy"),
         (("cluster", "."), 1, "no game log in . (directories are searched for *.rcg, *.rcg.gz"),
     ],
 )
@@ -281,3 +288,32 @@ def test_a_strangers_replies_on_the_bus_give_a_message_not_a_traceback(tmp_path:
         assert done.returncode == 0, done.stderr
         state = json.loads(done.stdout)
         assert state["summary"]["games_done"] == 3 and state["clusters"] == {}
+
+
+def test_a_start_that_fails_names_what_to_change_and_leaves_no_new_file(tmp_path: Path) -> None:
+    """A coordinator whose port is taken makes no database; a web page whose port is
+    taken names the port and --port."""
+    from .farmkit import free_port, start_coordinator, stop, write_campaign
+
+    taken = socket.socket()
+    taken.bind(("127.0.0.1", 0))
+    taken.listen()
+    port = taken.getsockname()[1]
+    try:
+        campaign = write_campaign(tmp_path, port)
+        done = run("coordinator", campaign, "--db", tmp_path / "new.db", cwd=tmp_path)
+        assert done.returncode == 4 and "choose another with --listen" in done.stderr
+        assert not list(tmp_path.glob("new.db*"))
+        other = free_port()
+        (tmp_path / "b").mkdir()
+        coordinator = start_coordinator(write_campaign(tmp_path / "b", other), tmp_path / "b")
+        try:
+            web = run("monitor", "--connect", f"tcp/127.0.0.1:{other}", "--web", "--port",
+                      str(port), cwd=tmp_path)  # fmt: skip
+        finally:
+            stop(coordinator)
+        assert web.returncode == 2, web.stderr
+        assert f"cannot serve on 127.0.0.1:{port}" in web.stderr and "--port" in web.stderr
+        assert "Traceback" not in web.stderr
+    finally:
+        taken.close()

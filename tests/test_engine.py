@@ -139,7 +139,8 @@ def test_per_team_validation_games_top_up_every_pair(tmp_path: Path, min_games: 
             assert per_team[(opponent.cluster, opponent.name, formation)][0] >= min_games
     assert {r.cluster: r.formation for r in engine.store.association()} == {"A": "F2", "B": "F1"}
     games = {r.cluster: r.games for r in engine.store.association()}
-    assert games["A"] == sum(v[0] for (c, _), v in engine.store.posteriors().items() if c == "A")
+    # the association keeps the games it was decided on; the validation games come after
+    assert games["A"] < sum(v[0] for (c, _), v in engine.store.posteriors().items() if c == "A")
 
 
 def test_a_job_for_another_backend_is_not_handed_out(tmp_path: Path) -> None:

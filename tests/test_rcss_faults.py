@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 import signal
 import threading
 import time
@@ -153,3 +154,27 @@ def test_slots_auto_measures_a_probe_game_of_the_campaign(
     assert 1 <= slots <= 4 * os.cpu_count()  # type: ignore[operator]
     assert "a probe game kept" in caplog.text
     print(caplog.text.strip().splitlines()[-1])
+
+
+def test_slots_auto_tries_its_probe_game_again_then_names_the_slots_to_give(
+    tmp_path: Path, caplog: pytest.LogCaptureFixture
+) -> None:
+    """A probe game whose players exit at once (a real rcssserver, `false` as the
+    player): tried PROBE_ATTEMPTS times, then the worker is told which --slots N to give."""
+    from cornerfarm.cli.worker_cmd import resolve_slots
+    from cornerfarm.common.campaign.loader import load_campaign
+    from cornerfarm.common.errors import BackendError
+    from cornerfarm.worker.rcss.slots import PROBE_ATTEMPTS, auto_slots
+
+    false = shutil.which("false")
+    assert false is not None
+    path = rcsskit.campaign_file(
+        tmp_path, {**PARAMS, "player": false, "coach": "", "time_limit_s": 30},
+        {"listen": [f"tcp/127.0.0.1:{free_port()}"]}, name="rcss-probe", corners=2,
+        block_games=1, max_games=2,
+    )  # fmt: skip
+    with caplog.at_level("WARNING"), pytest.raises(BackendError) as info:
+        resolve_slots("auto", ["rcss"], load_campaign(path))
+    tries = [r for r in caplog.records if "probe game" in r.getMessage()]
+    assert len(tries) == PROBE_ATTEMPTS, caplog.text
+    assert f"give --slots N instead (N = {auto_slots()} is cores / 1.2 here)" in str(info.value)

@@ -273,7 +273,7 @@ def test_a_farm_finds_each_situations_best_formation(strategy_db: Path) -> None:
     assert [(r["situation"], r["formation"]) for r in strategy] == [
         ("corner_kick", "C1"), ("free_kick", "K2"), ("kick_in", "C2"),
     ]  # fmt: skip
-    assert all(r["team_games"] > 0 and r["games"] >= r["team_games"] for r in strategy)
+    assert all(r["team_games"] > 0 and r["games"] > 0 for r in strategy)
 
 
 def test_table_strategy_and_select_per_situation(strategy_db: Path) -> None:

@@ -126,6 +126,24 @@ def test_the_page_shows_the_campaign_and_updates_when_a_game_is_folded(tmp_path:
                 time.sleep(0.5)
             time.sleep(1)
             driver.save_screenshot(SCREENSHOT)
+        # the first view is complete without another request: the state is in the page
+        with urllib.request.urlopen(url, timeout=10) as reply:
+            assert b'"campaign": "farmtest"' in reply.read()
+        # a headless browser with a virtual time budget finishes, and shows the data
+        dumped = subprocess.run(
+            [CHROMIUM, "--headless=new", "--no-sandbox", "--disable-gpu",
+             f"--user-data-dir={tmp_path / 'dump'}", "--virtual-time-budget=5000",
+             "--dump-dom", url],
+            capture_output=True, text=True, timeout=60, check=False,
+        )  # fmt: skip
+        assert "campaign farmtest" in dumped.stdout and "waiting for" not in dumped.stdout
+        # the coordinator stops: within seconds the page says it is silent, and a page
+        # opened now says so at once
+        stop(coordinator)
+        title = "return document.getElementById('title').textContent"
+        wait_for(lambda: "coordinator silent for" in read(title), 10, "the silent notice")
+        driver.get(url)
+        assert "coordinator silent for" in read(title)
     finally:
         if driver is not None:
             driver.quit()

@@ -61,7 +61,10 @@ def test_a_worker_with_its_campaign_plays_only_that_campaigns_games(tmp_path: Pa
                 stop(worker)
     assert results["j0000001"].ok and results["j0000001"].n == 37
     assert not results["j0000002"].ok
-    assert "not a game of campaign 'farmtest': its params differ" in results["j0000002"].reason
+    assert (
+        "not a game of campaign 'farmtest': its field 'params' differs"
+        in results["j0000002"].reason
+    )
     assert not results["j0000003"].ok and "backend 'rcss'" in results["j0000003"].reason
     log = (tmp_path / "w.log").read_text()
     assert "slot 0 plays j0000002" not in log and "slot 1 plays j0000002" not in log

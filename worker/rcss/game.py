@@ -27,6 +27,7 @@ from cornerfarm.worker.rcss.pins import game_pins
 from cornerfarm.worker.rcss.ports import lease_ports
 from cornerfarm.worker.rcss.server import ServerSettings, server_command, server_env
 from cornerfarm.worker.rcss.settings import Params, TeamSpec
+from cornerfarm.worker.rcss.startup import team_names, wait_for_players
 from cornerfarm.worker.rcss.teams import ProcessGroup, expand
 from cornerfarm.worker.rcss.trainer import (
     CornerPlan,
@@ -36,12 +37,8 @@ from cornerfarm.worker.rcss.trainer import (
     end_game,
     play_corners,
     rules_from_server,
-    wait_for_players,
 )
 
-TEAM_NAMES_CYCLES = 100
-"""Cycles a game waits for the server to name both teams before it fails."""
-TEAM_NAMES_EVERY = 10
 SETTLE_STEPS = 20
 """Cycles given to the coaches after they start, before the first corner."""
 SERVER_EXIT_S = 10.0
@@ -187,7 +184,7 @@ class Game:
             trainer.next_cycle()
             self._health_connecting()
             trainer.done()
-        names = self._team_names(trainer)
+        names = team_names(trainer, health=self._health_connecting)
         if names.get("l") == self.ours.team and names.get("r") == self.theirs.team:
             return "l"
         if names.get("r") == self.ours.team and names.get("l") == self.theirs.team:
@@ -195,21 +192,6 @@ class Game:
         raise GameFailedError(
             f"the server reports teams {names}, expected {self.ours.team} and {self.theirs.team}"
         )
-
-    def _team_names(self, trainer: Trainer) -> dict[str, str]:
-        """Side -> team name, from the server's reply to `(team_names)`: asked again each
-        TEAM_NAMES_EVERY cycles until both sides are named or TEAM_NAMES_CYCLES pass (the
-        reply may come cycles later on a busy machine)."""
-        names = trainer.observer.team_names
-        for step in range(TEAM_NAMES_CYCLES):
-            if step % TEAM_NAMES_EVERY == 0:
-                trainer.send("(team_names)")
-            trainer.done()
-            trainer.next_cycle()
-            self._health_connecting()
-            if "l" in names and "r" in names:
-                break
-        return names
 
     def _launch(
         self,

@@ -308,30 +308,6 @@ def rules_from_server(rules: Rules, params: dict[str, float | str]) -> Rules:
     )
 
 
-def wait_for_players(
-    trainer: Trainer,
-    ready: Callable[[dict[str, int]], bool],
-    *,
-    timeout_s: float,
-    health: Callable[[], None],
-    what: str,
-) -> None:
-    """Answer cycles until `ready(players per team)`, or fail after `timeout_s`."""
-    deadline = time.monotonic() + timeout_s
-    while True:
-        trainer.next_cycle()
-        health()
-        if ready(trainer.observer.team_counts()):
-            trainer.done()
-            return
-        trainer.done()
-        if time.monotonic() > deadline:
-            raise GameFailedError(
-                f"{what} not connected within {timeout_s:.0f} s; on the field: "
-                f"{trainer.observer.team_counts() or 'nobody'}"
-            )
-
-
 def play_corners(
     trainer: Trainer,
     plan: CornerPlan,
