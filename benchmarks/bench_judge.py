@@ -7,12 +7,14 @@ the show frames (not the trainer's code): a set play starts at the trainer's
 `(playmode T MODE_l)`, is kicked at `play_on`, and ends as
 
 - goal: `goal_l`; foul, offside: the mode that stops play (`foul_*`, `back_pass_*`, ...;
-  `offside_l`), a defender's touch before it or not; out: `goal_kick_r`, `kick_in_*`,
-  `corner_kick_*` with no touch before;
+  `offside_l`); out: `goal_kick_r`, `kick_in_*`, `corner_kick_*` with no touch before
+  (the set play's own mode after the kick is the referee's, or the trainer staging the
+  next one: 150 frames or more after the kick, a time-out's);
 - captured: a keeper's catch (`goalie_catch_ball_r`, or in the log only `free_kick_r`),
-  `goal_r`, or a defender within
-  1.5 x (kickable margin + player size + ball size) of the ball for 2 frames, no goal in
-  the 10 frames after (the judge's grace); an out or a time-out after such a touch too;
+  `goal_r`, or a defender within 1.5 x (kickable margin + player size + ball size) of
+  the ball for 2 frames (or kicking or tackling within 3 m more of it), and no goal,
+  foul or offside before the 10 frames after it (the judge's grace) ran out; an out or a
+  time-out after such a touch too;
 - box_possession (kick-ins): an attacker within kickable distance (the touch radius /
   1.5) of the ball for 2 frames, the ball in the penalty area, before any such touch;
 - the rest (no end, no touch): timeout or shot_on_target, which needs the ball's
@@ -51,6 +53,9 @@ from tests import rcsskit
 TOUCH = 1.5 * (0.7 + 0.3 + 0.085)
 HOLD = TOUCH / 1.5
 GRACE = 10
+PLAY_TIMEOUT = 150
+KICK, TACKLE = 0x2, 0x1000
+"""Player state bits of the log (rcssserver's show: kicked, tackled)."""
 STOPS_OUT = ("goal_kick", "kick_in", "corner_kick")
 STOPS_FOUL = ("foul_", "back_pass", "free_kick_fault", "catch_fault", "illegal_defense")
 STOPS_FOUL += ("indirect_free_kick_r", "penalty_kick")
@@ -63,7 +68,7 @@ class Segment:
 
     kicked: bool = False
     modes: list[tuple[int, str]] | None = None
-    frames: list[tuple[tuple[float, float], list[tuple[str, float, float]]]] | None = None
+    frames: list[tuple[tuple[float, float], list[tuple[str, float, float, int]]]] | None = None
 
 
 def segments(path: Path, stem: str) -> list[Segment]:
@@ -73,6 +78,8 @@ def segments(path: Path, stem: str) -> list[Segment]:
     for event in read_log(path):
         if isinstance(event, PlayModeChange):
             if event.mode == f"{stem}_l":
+                if current is not None and current.kicked:  # the referee's, or the next
+                    current.modes.append((len(current.frames), event.mode))  # staging
                 current = Segment(modes=[], frames=[])
                 out.append(current)
             elif current is not None:
@@ -83,13 +90,15 @@ def segments(path: Path, stem: str) -> list[Segment]:
         elif isinstance(event, ShowFrame) and current is not None and current.kicked:
             snap = event.snapshot()
             players = [
-                ("att" if p.side == "l" else "def", p.x, p.y) for p in snap.players if p.on_field
+                ("att" if p.side == "l" else "def", p.x, p.y, p.state)
+                for p in snap.players
+                if p.on_field
             ]
             current.frames.append((snap.ball, players))
     return out
 
 
-def account(segment: Segment, box_control: bool) -> str:
+def account(segment: Segment, box_control: bool, stem: str) -> str:
     """What the log says became of one kicked set play (see the module docstring)."""
     assert segment.modes is not None and segment.frames is not None
     end_frame, end = next(
@@ -99,16 +108,21 @@ def account(segment: Segment, box_control: bool) -> str:
     touch = None
     for i, (ball, players) in enumerate(segment.frames[:end_frame]):
         bx, by = ball
-        d_def = min((math.hypot(x - bx, y - by) for s, x, y in players if s == "def"), default=99)
-        d_att = min((math.hypot(x - bx, y - by) for s, x, y in players if s == "att"), default=99)
+        defenders = [(math.hypot(x - bx, y - by), st) for s, x, y, st in players if s == "def"]
+        d_def = min((d for d, _ in defenders), default=99)
+        d_att = min((math.hypot(x - bx, y - by) for s, x, y, _ in players if s == "att"),
+                    default=99)  # fmt: skip
         near = near + 1 if d_def <= TOUCH else 0
-        if touch is None and near >= 2:
+        kicked = any(st & (KICK | TACKLE) and d <= TOUCH + 3.0 for d, st in defenders)
+        if touch is None and (near >= 2 or kicked):
             touch = i
         in_box = bx >= 36.0 and abs(by) <= 20.16
         held = held + 1 if (in_box and d_att <= HOLD and touch is None) else 0
         if box_control and touch is None and held >= 2:
             return "box_possession"
-    if end == "goal_l" and (touch is None or end_frame - touch <= GRACE):
+    if touch is not None and end_frame - touch > GRACE:  # the grace ran out first
+        return "captured"
+    if end == "goal_l":
         return "goal"
     if end is not None and end == "offside_l":
         return "offside"
@@ -116,6 +130,8 @@ def account(segment: Segment, box_control: bool) -> str:
         return "foul"
     if touch is not None:
         return "captured"
+    if end == f"{stem}_l" and end_frame >= PLAY_TIMEOUT:  # restaged after a time-out
+        return NOT_TOLD_APART
     if end is None:
         return NOT_TOLD_APART
     if end in ("goalie_catch_ball_r", "goal_r", "free_kick_r"):  # a catch: only free_kick_r
@@ -181,7 +197,11 @@ def main() -> int:
                 kicked = [s for s in segments(log, situation) if s.kicked]
                 for i, (live, *_rest) in enumerate(verdicts):
                     total += 1
-                    said = account(kicked[i], box) if i < len(kicked) else "missing in the log"
+                    said = (
+                        account(kicked[i], box, situation)
+                        if i < len(kicked)
+                        else "missing in the log"
+                    )
                     if said == NOT_TOLD_APART and live in ("timeout", "shot_on_target"):
                         agree += 1
                         untold += 1
