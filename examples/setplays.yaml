@@ -54,13 +54,13 @@ formations:
      formation_file: "${CORNERFARM_SHIPPED}/corner/edge.conf"}
   - {name: Crowd, team: Attack, situations: [free_kick],
      formation_role: setplay-our-formation.conf,
-     formation_file: "${CORNERFARM_SHIPPED}/free-kick/crowd.conf"}
+     formation_file: "${CORNERFARM_SHIPPED}/free_kick/crowd.conf"}
   - {name: Short, team: Attack, situations: [free_kick],
      formation_role: setplay-our-formation.conf,
-     formation_file: "${CORNERFARM_SHIPPED}/free-kick/short.conf"}
+     formation_file: "${CORNERFARM_SHIPPED}/free_kick/short.conf"}
   - {name: Wide, team: Attack, situations: [free_kick],
      formation_role: setplay-our-formation.conf,
-     formation_file: "${CORNERFARM_SHIPPED}/free-kick/wide.conf"}
+     formation_file: "${CORNERFARM_SHIPPED}/free_kick/wide.conf"}
 
 # One defending file serves corners, direct free kicks and kick-ins alike
 # (setplay-opp-formation.conf), so each team sits in one cluster per situation; here
