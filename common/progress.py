@@ -122,6 +122,9 @@ class WorkerProgress(_Body, kw_only=True):
     running: Annotated[list[Name], Meta(max_length=MAX_SLOTS)] = []
     done: Count | None = None
     corners: Count | None = None
+    games_per_hour: Amount | None = None
+    set_plays_per_minute: Amount | None = None
+    """Its folds of the last minutes, as the summary's games_per_hour counts them."""
     last_seen_s: Amount | None = None
     odd: Annotated[list[OddFlag], Meta(max_length=MAX_LISTED)] = []
     refused: Text = ""

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import hmac
 import logging
-from collections import deque
 from collections.abc import Callable
 
 from cornerfarm.common.campaign.backends import spec_of
@@ -21,16 +20,12 @@ from cornerfarm.coordinator.events import Event
 from cornerfarm.coordinator.gate import Gate
 from cornerfarm.coordinator.leases import LeaseBook
 from cornerfarm.coordinator.oddwatch import OddWatch
+from cornerfarm.coordinator.rates import FoldRate
 from cornerfarm.coordinator.schema import JobRow, JobState
 from cornerfarm.coordinator.store import Store
 from cornerfarm.coordinator.workers import WorkerBook
 
 log = logging.getLogger("cornerfarm.coordinator.engine")
-
-RATE_WINDOW_S = 300.0
-"""Throughput (games/hour) is measured over the folds of the last five minutes."""
-MIN_RATE_SPAN_S = 1.0
-"""...and over at least this long."""
 
 
 class ResultDesk:
@@ -60,7 +55,7 @@ class ResultDesk:
         self.keep = keep
         self.touched = touched
         """Says a cluster has new results to plan from."""
-        self.fold_times: deque[float] = deque()
+        self.rate = FoldRate()
 
     def accept(self, result: Result, now: float) -> Ack:
         """Fold a result exactly once, or say why not. The caller commits, then acks."""
@@ -120,9 +115,9 @@ class ResultDesk:
             return self._wrong_programs(job, result.worker, played_otherwise, now)
         self.store.fold(job, result.n, result.k, result.outcomes, result.worker, checked, now)
         self.odd.note_fold(job.cluster)
-        self.fold_times.append(now)
+        self.rate.add(now, result.n)
         self.workers.note(result.worker, now, self.keep)
-        self.workers.note_fold(result.worker, result.n)
+        self.workers.note_fold(result.worker, result.n, now)
         self.touched(job.cluster)
         return Ack(result.job_id, result.attempt, AckStatus.FOLDED)
 
@@ -192,19 +187,7 @@ class ResultDesk:
         return ack_of(job.job_id, job.attempt, AckStatus.RETRY, reason)
 
     def games_per_hour(self, now: float) -> float:
-        while self.fold_times and self.fold_times[0] < now - RATE_WINDOW_S:
-            self.fold_times.popleft()
-        if not self.fold_times:
-            return 0.0
-        # The folds after the first batch, over the time since it: the first batch only
-        # starts the clock (a batch of folds at one time says nothing of a rate), and
-        # the rate falls when folds stop coming.
-        first = self.fold_times[0]
-        at_first = next(
-            (i for i, t in enumerate(self.fold_times) if t != first), len(self.fold_times)
-        )
-        span = max(now - first, MIN_RATE_SPAN_S)
-        return 3600.0 * (len(self.fold_times) - at_first) / span
+        return self.rate.per_hour(now)[0]
 
 
 def _same_token(given: object, leased: str | None) -> bool:

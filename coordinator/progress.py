@@ -137,6 +137,8 @@ def worker_progress(engine: Engine, worker: str, alive: bool, now: float) -> dic
             running=running,
             done=engine.workers.folded.get(worker, (0, 0))[0],
             corners=engine.workers.folded.get(worker, (0, 0))[1],
+            games_per_hour=round(engine.workers.rate(worker, now)[0], 1),
+            set_plays_per_minute=round(engine.workers.rate(worker, now)[1], 1),
             last_seen_s=None if record is None else round(max(now - record.seen, 0.0), 1),
             odd=[topics.OddFlag(**flag.to_json()) for flag in engine.odd.of_worker(worker)],
             refused=engine.gate.refusal(worker),

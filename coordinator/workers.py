@@ -14,6 +14,7 @@ from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 from cornerfarm.common.messages import WorkerState
+from cornerfarm.coordinator.rates import FoldRate
 
 MAX_WORKERS = 4096
 """Worker records kept at most (a lab runs tens of workers)."""
@@ -49,12 +50,21 @@ class WorkerBook:
         from the store at start (`seed`), so that it survives a restart. Only lease
         holders' results fold, so only real workers are here."""
 
+        self.rates: dict[str, FoldRate] = {}
+        """Worker -> its recent folds (the lease holders', like `folded`)."""
+
     def seed(self, folded: dict[str, tuple[int, int]]) -> None:
         self.folded = dict(folded)
 
-    def note_fold(self, worker: str, set_plays: int) -> None:
+    def note_fold(self, worker: str, set_plays: int, now: float) -> None:
         games, plays = self.folded.get(worker, (0, 0))
         self.folded[worker] = (games + 1, plays + set_plays)
+        self.rates.setdefault(worker, FoldRate()).add(now, set_plays)
+
+    def rate(self, worker: str, now: float) -> tuple[float, float]:
+        """(games per hour, set plays per minute) of its folds of the last minutes."""
+        found = self.rates.get(worker)
+        return (0.0, 0.0) if found is None else found.per_hour(now)
 
     def note(self, worker: str, now: float, keep: Callable[[], set[str]]) -> WorkerRecord | None:
         """The record of `worker`, seen at `now`; a new one if there is room, else None.

@@ -423,11 +423,16 @@ def test_a_retired_formations_games_are_cancelled_queued_and_stopped_leased(
     ],
 )
 def test_the_games_rate_counts_the_folds_after_the_first_batch(
-    tmp_path: Path, folds: list[float], now: float, expected: float
+    folds: list[float], now: float, expected: float
 ) -> None:
-    engine = engine_for(tmp_path)
-    engine.results.fold_times.extend(folds)
-    assert engine.games_per_hour(now) == pytest.approx(expected)
+    from cornerfarm.coordinator.rates import FoldRate
+
+    rate = FoldRate()
+    for t in folds:
+        rate.add(t, 20)
+    games, set_plays = rate.per_hour(now)
+    assert games == pytest.approx(expected)
+    assert set_plays == pytest.approx(expected / 60 * 20)  # 20 set plays a game
 
 
 def test_decided_numbers_stay_and_later_games_are_counted_apart(tmp_path: Path) -> None:

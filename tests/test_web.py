@@ -107,7 +107,11 @@ def test_the_page_shows_the_campaign_and_updates_when_a_game_is_folded(tmp_path:
         assert sorted(clusters) == ["A", "B"]
         assert read("return document.querySelectorAll('section.cluster svg polyline').length") >= 4
         workers = read("return document.getElementById('worker-table').textContent")
-        assert "w0" in workers and "corners/min" in workers
+        assert "w0" in workers and "set plays/min" in workers
+        # the rates are the coordinator's: a page opened now shows them at once
+        rate = "return [...document.querySelectorAll('#worker-table td')].map(t => t.textContent)"
+        row = read(rate)
+        assert row[row.index("w0") + 6] not in ("-", "")  # games/h
         strangers_publish(port)  # anyone on the bus may publish under the progress keys
         time.sleep(1.5)
         assert read("return document.title") != "PWNED"
