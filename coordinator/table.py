@@ -78,6 +78,7 @@ def association_table(
     excluded, and the workers the odd-worker check flags (`odd`: the coordinator's
     flags; None: checked on the database now)."""
     finished = {row.cluster: row for row in store.association()}
+    validating = validation_left(store)
     posteriors = store.beta_posteriors(mass=mass)
     folded = {c: 0 for c in store.teams.clusters()}
     for (c, _), p in posteriors.items():
@@ -98,7 +99,7 @@ def association_table(
                     "ratio": r.ratio,
                     "games": r.games,
                     "later_games": folded.get(cluster, 0) - r.games,
-                    "status": "finished",
+                    "status": "validating" if validating.get(cluster) else "finished",
                     "reason": r.reason,
                 }
             )
@@ -152,6 +153,27 @@ def association_table(
         "excluded_workers": store.excluded_workers(),
         "pins": {item: {"value": v, "from": src} for item, (v, src) in store.pins.get().items()},
     }
+
+
+def validation_left(store: Store) -> dict[str, int]:
+    """Cluster -> per-team validation games still to fold (campaigns with `per_team`):
+    a decided cluster is finished once they are, as the coordinator counts it. Pairings
+    flagged (their games fail) owe none."""
+    body = json.loads(store.meta("fingerprint_body") or "{}")
+    wanted = int(body.get("per_team.min_games") or 0) if body.get("per_team") else 0
+    if not wanted:
+        return {}
+    sums = store.per_team_sums()
+    flagged = {(c, f, o) for c, f, o, _ in store.flagged()}
+    formations = store.teams.formations_by_cluster()
+    left: dict[str, int] = {}
+    for opponent, cluster in store.teams.opponents():
+        for formation in formations.get(cluster, []):
+            if (cluster, formation, opponent) in flagged:
+                continue
+            games = sums.get((cluster, opponent, formation), (0, 0, 0))[0]
+            left[cluster] = left.get(cluster, 0) + max(0, wanted - games)
+    return left
 
 
 def per_team_table(store: Store, mass: float = 0.95) -> dict[str, Any]:

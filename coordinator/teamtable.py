@@ -64,6 +64,13 @@ class TeamTable:
             name for (name,) in self.conn.execute("SELECT name FROM formations ORDER BY position")
         ]
 
+    def formations_by_cluster(self) -> dict[str, list[str]]:
+        """Cluster key -> the formations that compete there (its posteriors' rows)."""
+        out: dict[str, list[str]] = {}
+        for cluster, formation in self.conn.execute("SELECT cluster, formation FROM posteriors"):
+            out.setdefault(cluster, []).append(formation)
+        return out
+
     def opponents(self) -> list[tuple[str, str]]:
         """(opponent, cluster key) of every pairing cluster a played opponent sits in:
         one per situation (`common/situations.py`)."""

@@ -458,3 +458,27 @@ def test_decided_numbers_stay_and_later_games_are_counted_apart(tmp_path: Path) 
     assert done == sum(g for g, _, _ in engine.store.posteriors().values()) > 0
     again = Engine(engine.campaign, engine.store)  # a restarted coordinator
     assert progress.worker_progress(again, "w", True, 9.0)["done"] == done
+
+
+def test_a_decided_cluster_is_validating_until_its_per_team_games_are_in(tmp_path: Path) -> None:
+    """The table's status and the summary's count say the same: a decided cluster whose
+    per-team validation games are still to come is `validating`, not finished."""
+    from cornerfarm.coordinator.table import association_table
+
+    engine = engine_for(tmp_path, extra={"per_team": {"min_games": 6}})
+    now = 1.0
+    while not engine.associations:
+        with engine.store.transaction():
+            for job in engine.lease_jobs("w", 2, ["synthetic"], now):
+                engine.accept_result(play(job), now)
+            engine.replan_dirty(now)
+        now += 1.0
+    cluster = next(iter(engine.associations))
+    rows = {r["cluster"]: r for r in association_table(engine.store)["rows"]}
+    assert not engine.cluster_finished(cluster)
+    assert rows[cluster]["status"] == "validating"
+    body = progress.summary(engine, now, 1)
+    assert body["clusters_decided"] == len(engine.associations) > body["clusters_finished"]
+    run_to_end(engine, now)
+    rows = {r["cluster"]: r for r in association_table(engine.store)["rows"]}
+    assert all(r["status"] == "finished" for r in rows.values())
