@@ -323,16 +323,7 @@ class _Reader(SectionReader):
                 )
             )
         members = [
-            Opponent(
-                t.name,
-                c.name,
-                {},
-                {},
-                tuple(t.distribution),
-                t.corners,
-                t.positions,
-                t.position_error,
-            )
+            situated.member(t, c.name)
             for c in clusters.clusters
             for t in c.teams
             if t.name not in played

@@ -76,6 +76,24 @@ class SectionReader(ProblemReader):
         if len(entry) > wire.MAX_SPEC_KEYS:
             self.problem(key, f"{len(entry)} keys; settings have at most {wire.MAX_SPEC_KEYS}")
 
+    def outcome_names(
+        self, entry: dict[str, Any], key: KeyPath, default: tuple[str, ...]
+    ) -> list[str]:
+        """`entry`'s `success`: a name or a list of outcome names, each fit for the wire."""
+        success = entry.get("success", list(default))
+        if isinstance(success, str):
+            success = [success]
+        if (
+            not isinstance(success, list)
+            or not success
+            or not all(isinstance(s, str) for s in success)
+        ):
+            self.problem((*key, "success"), f"expected a list of outcome names, got {success!r}")
+            return list(default)
+        for i, outcome in enumerate(success):
+            self.fits_the_wire(outcome, (*key, "success", i))
+        return success
+
     def decision(self, data: Any) -> DecisionPolicy | None:
         key: KeyPath = ("decision",)
         entry = self.mapping(data, key)
@@ -138,18 +156,7 @@ class SectionReader(ProblemReader):
             self.problem(
                 (*key, "corner_kicks"), f"must be 1 to {wire.MAX_CORNER_KICKS}, got {corners}"
             )
-        success = entry.get("success", list(DEFAULT_SUCCESS))
-        if isinstance(success, str):
-            success = [success]
-        if (
-            not isinstance(success, list)
-            or not success
-            or not all(isinstance(s, str) for s in success)
-        ):
-            self.problem((*key, "success"), f"expected a list of outcome names, got {success!r}")
-            success = list(DEFAULT_SUCCESS)
-        for i, outcome in enumerate(success):
-            self.fits_the_wire(outcome, (*key, "success", i))
+        success = self.outcome_names(entry, key, DEFAULT_SUCCESS)
         policy = self.typed(entry, "seed_policy", str, "per-job", key)
         if policy not in SEED_POLICIES:
             self.problem(

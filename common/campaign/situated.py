@@ -22,7 +22,9 @@ from cornerfarm.common import messages as wire
 from cornerfarm.common.campaign.model import Formation, Opponent, SituationPlan
 from cornerfarm.common.campaign.rcss_spec import OUR_HOME_FILE as OUR_ROLE
 from cornerfarm.common.campaign.rcss_spec import THEIR_HOME_FILE as THEIR_ROLE
+from cornerfarm.common.campaign.sections import SectionReader
 from cornerfarm.common.opponents.clusters_file import ClusterSet
+from cornerfarm.common.opponents.distributions import TeamDistribution
 from cornerfarm.common.situations import (
     KEY_SEPARATOR,
     KINDS,
@@ -38,7 +40,7 @@ MAX_SPOTS = wire.MAX_SPOTS
 
 
 def read_situations(
-    reader: ProblemReader, data: Any, success: tuple[str, ...]
+    reader: SectionReader, data: Any, success: tuple[str, ...]
 ) -> tuple[SituationPlan, ...]:
     """The campaign's set plays; `success` is `games.success`, each situation's default
     (a kick-in's adds its own outcome, box_possession)."""
@@ -69,15 +71,7 @@ def read_situations(
         kind = KINDS[situation]
         spots = _spots(reader, entry, at, situation)
         own = tuple(dict.fromkeys((*success, *kind.outcomes)))
-        wanted = entry.get("success", list(own))
-        wanted = [wanted] if isinstance(wanted, str) else wanted
-        if (
-            not isinstance(wanted, list)
-            or not wanted
-            or not all(isinstance(s, str) for s in wanted)
-        ):
-            reader.problem((*at, "success"), f"expected a list of outcome names, got {wanted!r}")
-            wanted = list(own)
+        wanted = reader.outcome_names(entry, at, own)
         out.append(SituationPlan(situation, spots, tuple(wanted)))
     return tuple(out) or (SituationPlan(Situation.CORNER_KICK, (), success),)
 
@@ -276,20 +270,7 @@ def apply_situation_clusters(
         found = clusterings.get(s.situation)
         if s.situation == Situation.CORNER_KICK or found is None:
             continue
-        members = tuple(
-            Opponent(
-                t.name,
-                c.name,
-                {},
-                {},
-                tuple(t.distribution),
-                t.corners,
-                t.positions,
-                t.position_error,
-            )
-            for c in found.clusters
-            for t in c.teams
-        )
+        members = tuple(member(t, c.name) for c in found.clusters for t in c.teams)
         settings = {
             "threshold": found.threshold,
             "distance": str(found.distance),
@@ -298,3 +279,18 @@ def apply_situation_clusters(
         }
         extra[s.situation] = (members, settings)
     return out, extra
+
+
+def member(team: TeamDistribution, cluster: str) -> Opponent:
+    """A clusters file's team as an Opponent of `cluster` (played or not: the Selector
+    keeps every one)."""
+    return Opponent(
+        team.name,
+        cluster,
+        {},
+        {},
+        tuple(team.distribution),
+        team.corners,
+        team.positions,
+        team.position_error,
+    )
