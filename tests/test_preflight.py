@@ -29,6 +29,7 @@ def test_rcss_without_its_programs_names_each_one(monkeypatch: pytest.MonkeyPatc
         preflight(["rcss"], load_campaign(example_path("helios.yaml")))
     text = str(info.value)
     assert "rcssserver" in text and "CORNERFARM_RCSSSERVER" in text
-    assert "formation Near" in text and "opponent Zonal" in text
-    # each unset variable is named, with what to do
-    assert "environment variable CORNERFARM_HELIOS_DIR is not set (export it)" in text
+    # each unset variable is named once, with what to do and where it is used
+    unset = "environment variable CORNERFARM_HELIOS_DIR is not set (export it): used by"
+    assert text.count(unset) == 1, text
+    assert "backend.params.player, backend.params.coach, formation Near.player, and" in text

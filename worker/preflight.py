@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from typing import TYPE_CHECKING
 
 from cornerfarm.common.campaign.jobs import probe_jobs
@@ -41,6 +42,38 @@ def preflight(backends: list[str], campaign: Campaign | None = None) -> None:
         )
         raise BackendError(
             f"this machine cannot run {', '.join(lacking)} games:\n  "
-            + "\n  ".join(problems)
+            + "\n  ".join(by_variable(problems))
             + hint
         )
+
+
+UNSET = re.compile(r"^(backend \S+): (.+): (environment variable (\S+) is not set \(export it\))$")
+SHOWN = 3
+"""Places named for an unset variable before "and N more"."""
+
+
+def by_variable(problems: list[str]) -> list[str]:
+    """The problems, each unset environment variable said once with where it is used
+    (one variable unset is one thing to fix, however many entries name it)."""
+    said: dict[str, tuple[str, list[str]] | None] = {}
+    """Each line in order; an unset variable's first line stands for all of its."""
+    for line in problems:
+        match = UNSET.match(line)
+        if match is None:
+            said[line] = None
+            continue
+        backend, where, unset, _ = match.groups()
+        key = f"{backend}: {unset}"
+        said.setdefault(key, (key, []))
+        entry = said[key]
+        assert entry is not None
+        entry[1].append(where.split(":", 1)[0].strip("'"))
+    out = []
+    for line, grouped in said.items():
+        if grouped is None:
+            out.append(line)
+            continue
+        where = grouped[1]
+        more = f", and {len(where) - SHOWN} more" if len(where) > SHOWN else ""
+        out.append(f"{line}: used by {', '.join(where[:SHOWN])}{more}")
+    return out
