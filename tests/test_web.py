@@ -219,3 +219,41 @@ def test_the_page_shows_odd_and_refused_workers_with_their_evidence(tmp_path: Pa
         page.terminate()
         page.wait(timeout=20)
         router.close()
+
+
+def test_the_page_groups_clusters_by_set_play(tmp_path: Path) -> None:
+    """The page of a campaign of several set plays: a heading per set play, in their
+    order, each with its clusters (the page's server fed progress samples, no bus)."""
+    import threading
+    from http.server import ThreadingHTTPServer
+
+    from cornerfarm.cli.web import LiveProgress, handler_for
+    from cornerfarm.common.keys import Keys
+
+    keys = Keys()
+    progress = LiveProgress(keys)
+    row = {"formation": "K1", "status": "active", "games": 3, "n": 60, "k": 9, "mean": 0.16,
+           "hdi": [0.1, 0.2], "alpha": 11.0, "beta": 53.0}  # fmt: skip
+    for key in ("kick_in:man", "free_kick:wall", "zonal", "kick_in:alpha"):
+        progress.on_sample(keys.progress_cluster(key), {"cluster": key, "formations": [row]})
+    progress.on_sample(keys.progress_summary, {"campaign": "strat", "clusters": 4})
+    server = ThreadingHTTPServer(("127.0.0.1", 0), handler_for(progress))
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    driver = None
+    try:
+        driver = browser(tmp_path)
+        driver.get(f"http://127.0.0.1:{server.server_address[1]}/")
+        headings = driver.execute_script(
+            "return [...document.querySelectorAll('h2.situation')].map(h => h.textContent)"
+        )
+        assert headings == ["corner kicks", "free kicks", "kick-ins"]
+        titles = driver.execute_script(
+            "return [...document.querySelectorAll('section.cluster h2')].map(h => h.textContent)"
+        )
+        assert [t.split(":")[0] for t in titles] == [
+            "cluster zonal", "cluster wall", "cluster alpha", "cluster man",
+        ]  # fmt: skip
+    finally:
+        if driver is not None:
+            driver.quit()
+        server.shutdown()
