@@ -14,6 +14,7 @@ from cornerfarm.common.opponents.clustering import (
     DEFAULT_METHOD,
     DEFAULT_THRESHOLD,
     METHODS,
+    Clustering,
     cluster_teams,
     default_workers,
     dump_clusters,
@@ -25,7 +26,7 @@ from cornerfarm.common.opponents.distance import DEFAULT_DISTANCE, Distance
 from cornerfarm.common.opponents.distributions import LOG_SUFFIXES, Collection, collect
 from cornerfarm.common.opponents.partition import Partition, default_partition
 from cornerfarm.common.opponents.positions import LARGE_SET, LARGE_SET_SUPPORT, SUPPORT_POINTS
-from cornerfarm.common.situations import PLURALS, SITUATIONS, Situation
+from cornerfarm.common.situations import PLURALS, SITUATIONS, Situation, one
 from cornerfarm.common.yamlsource import load_with_lines
 
 
@@ -109,16 +110,16 @@ def _nothing_to_cluster(
         patterns = ", ".join(f"*{suffix}" for suffix in LOG_SUFFIXES)
         given = ", ".join(map(str, logs))
         return f"no game log in {given} (directories are searched for {patterns})"
-    plays = _plays(situation)
+    plays = PLURALS[situation]
     if collection.logs_read == 0:
         which = "the log is not" if found == 1 else f"none of the {found} logs is"
         return f"no team with defended {plays} to cluster: {which} readable"
     logs, teams = collection.logs_read, len(collection.unplaced)
-    one = f"a {plays[:-1]}"
+    one_of_them = f"a {one(situation)}"
     where = "" if situation == Situation.CORNER_KICK else " in the attacking half"
     return (
         f"no team with defended {plays} to cluster: {_count(logs, 'log')} read, "
-        f"{_count(teams, 'team')} named, none defending {one}{where}"
+        f"{_count(teams, 'team')} named, none defending {one_of_them}{where}"
     )
 
 
@@ -188,16 +189,12 @@ def run_cluster(args: argparse.Namespace) -> int:
             print(f"== {situation}")
         print(
             f"{collection.logs_read} log(s) read, {len(collection.problems)} skipped; "
-            f"{len(collection.teams)} team(s) with defended {_plays(situation)}, "
+            f"{len(collection.teams)} team(s) with defended {PLURALS[situation]}, "
             f"{len(collection.unplaced)} without"
         )
         print(summary(clustering))
     print("wrote " + ", ".join(str(p) for p in written))
     return exitcodes.OK
-
-
-def _plays(situation: Situation) -> str:
-    return PLURALS[situation]
 
 
 def _matrix_path(path: Path, situation: Situation, situations: list[Situation]) -> Path:
@@ -208,7 +205,12 @@ def _matrix_path(path: Path, situation: Situation, situations: list[Situation]) 
     return path.with_name(f"{path.stem}-{situation}{path.suffix}")
 
 
-def _plots(clusterings: dict, partition: Partition, directory: Path, situations: list) -> list:
+def _plots(
+    clusterings: dict[Situation, tuple[Collection, Clustering]],
+    partition: Partition,
+    directory: Path,
+    situations: list[Situation],
+) -> list[Path]:
     from cornerfarm.cli.figures import save_all
     from cornerfarm.common.opponents import figures
 

@@ -70,13 +70,14 @@ def page() -> bytes:
     return resources.files("cornerfarm.cli").joinpath("dashboard.html").read_bytes()
 
 
-def page_with(state: dict[str, Any]) -> bytes:
+def page_with(template: bytes, state: dict[str, Any]) -> bytes:
     """The page with `state` in it (JSON that cannot close the script element)."""
     data = json.dumps(state).replace("</", "<\\/").encode()
-    return page().replace(INITIAL_MARK, data, 1)
+    return template.replace(INITIAL_MARK, data, 1)
 
 
 def handler_for(progress: LiveProgress) -> type[BaseHTTPRequestHandler]:
+    template = page()
 
     class Handler(BaseHTTPRequestHandler):
         server_version = "cornerfarm"
@@ -87,7 +88,9 @@ def handler_for(progress: LiveProgress) -> type[BaseHTTPRequestHandler]:
         def do_GET(self) -> None:
             path = self.path.split("?", 1)[0]
             if path in ("/", "/index.html"):
-                self._send(200, "text/html; charset=utf-8", page_with(progress.snapshot()))
+                self._send(
+                    200, "text/html; charset=utf-8", page_with(template, progress.snapshot())
+                )
             elif path == "/state":
                 self._send(200, "application/json", json.dumps(progress.snapshot()).encode())
             else:

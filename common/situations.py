@@ -11,8 +11,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 from enum import StrEnum
 
-from cornerfarm.common.errors import InvalidInputError
-
 Spot = tuple[float, float]
 
 HALF_LENGTH = 52.5
@@ -84,11 +82,9 @@ PLURALS = {
 """What a person calls several of them (a log line, an error)."""
 
 
-def situation_named(name: object) -> Situation:
-    """The Situation called `name`, or InvalidInputError listing the known ones."""
-    if isinstance(name, str) and name in SITUATIONS:
-        return Situation(name)
-    raise InvalidInputError(f"no situation {name!r}; situations: {', '.join(SITUATIONS)}")
+def one(situation: Situation) -> str:
+    """What a person calls one of them: corner kick, free kick, kick-in."""
+    return PLURALS[situation].removesuffix("s")
 
 
 def spot_problem(situation: Situation, spot: Spot) -> str | None:

@@ -128,6 +128,8 @@ def worker_progress(engine: Engine, worker: str, alive: bool, now: float) -> dic
     """One worker: what it says of itself and what the coordinator leased to it."""
     running = [j.job_id for j in engine.store.jobs.leased_to(worker)]
     record = engine.workers.get(worker)
+    done, set_plays = engine.workers.folded.get(worker, (0, 0))
+    per_hour, per_minute = engine.workers.rate(worker, now)
     return topics.to_json_body(
         topics.WorkerProgress(
             worker=worker,
@@ -135,10 +137,10 @@ def worker_progress(engine: Engine, worker: str, alive: bool, now: float) -> dic
             state=None if record is None else record.state,
             slots=0 if record is None else record.slots,
             running=running,
-            done=engine.workers.folded.get(worker, (0, 0))[0],
-            corners=engine.workers.folded.get(worker, (0, 0))[1],
-            games_per_hour=round(engine.workers.rate(worker, now)[0], 1),
-            set_plays_per_minute=round(engine.workers.rate(worker, now)[1], 1),
+            done=done,
+            corners=set_plays,
+            games_per_hour=round(per_hour, 1),
+            set_plays_per_minute=round(per_minute, 1),
             last_seen_s=None if record is None else round(max(now - record.seen, 0.0), 1),
             odd=[topics.OddFlag(**flag.to_json()) for flag in engine.odd.of_worker(worker)],
             refused=engine.gate.refusal(worker),

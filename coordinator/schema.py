@@ -327,12 +327,14 @@ def write_campaign(conn: sqlite3.Connection, campaign: Campaign, created: float)
         set_meta(conn, "threshold", json.dumps(campaign.threshold))
     if campaign.distance is not None:
         set_meta(conn, "distance", campaign.distance)
+    pairings = [(o.name, c) for c in campaign.clusters for o in campaign.opponents_of(c)]
     for cluster in campaign.clusters:
         for f in campaign.formations_of(cluster):
             conn.execute("INSERT INTO posteriors VALUES (?, ?, 0, 0, 0)", (cluster, f.name))
-        for o in campaign.opponents_of(cluster):
-            seq = conn.execute("SELECT COUNT(*) FROM pairings").fetchone()[0]
-            conn.execute("INSERT INTO pairings VALUES (?, ?, ?)", (o.name, cluster, seq))
+    conn.executemany(
+        "INSERT INTO pairings VALUES (?, ?, ?)",
+        [(name, cluster, seq) for seq, (name, cluster) in enumerate(pairings)],
+    )
     write_situation_members(conn, campaign)
 
 

@@ -5,7 +5,6 @@ or a bus query turned into an observed defence, and the answer from the pure cor
 
 from __future__ import annotations
 
-import json
 import sqlite3
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -28,7 +27,7 @@ from cornerfarm.common.opponents.distributions import (
 )
 from cornerfarm.common.opponents.partition import Partition, default_partition
 from cornerfarm.common.opponents.positions import SUPPORT_POINTS
-from cornerfarm.common.situations import PLURALS, Situation, split_key
+from cornerfarm.common.situations import PLURALS, Situation, one, split_key
 from cornerfarm.common.stats.association import Association
 from cornerfarm.common.stats.pooling import TeamEstimate
 from cornerfarm.coordinator.schema import OpponentRow
@@ -102,8 +101,10 @@ def _read(store: Store, situation: Situation) -> SelectorData:
     path = store.path
     if situation == Situation.CORNER_KICK:
         rows = store.teams.opponent_rows()
+        raw = store.meta("partition")
+        where = "meta"
         settings = {
-            "partition": store.meta("partition"),
+            "partition": parsed(path, raw, "meta['partition']", dict) if raw else None,
             "threshold": store.meta("threshold"),
             "distance": store.meta("distance"),
         }
@@ -116,37 +117,34 @@ def _read(store: Store, situation: Situation) -> SelectorData:
             if split_key(key)[0] == situation and name not in named
         ]
         raw = store.meta("situation_clusterings")
+        where = f"meta['situation_clusterings'][{str(situation)!r}]"
         held = parsed(path, raw, "meta['situation_clusterings']", dict) if raw else {}
-        mine = held.get(str(situation), {})
-        settings = {k: None if mine.get(k) is None else json.dumps(mine[k]) for k in
-                    ("partition", "threshold")}  # fmt: skip
-        settings["distance"] = mine.get("distance")
+        settings = held.get(str(situation), {})
     members = tuple(
         Member(o.name, o.cluster, o.distribution, o.corners, o.positions, o.position_error)
         for o in rows
     )
     partition = default_partition()
-    raw = settings["partition"]
-    if raw:
-        data = parsed(store.path, raw, "meta['partition']", dict)
+    data = settings.get("partition")
+    if data:
         try:
-            partition = Partition.from_dict(data, f"{path}: meta['partition']")
+            partition = Partition.from_dict(data, f"{path}: {where}['partition']")
         except ConfigError as exc:
             raise StoreError(f"{path}: the stored partition is not valid: {exc}") from exc
     threshold = None
-    raw = settings["threshold"]
+    raw = settings.get("threshold")
     if raw is not None:
         try:
             threshold = float(raw)
-        except ValueError as exc:
-            raise StoreError(f"{path}: meta['threshold'] is not a number: {raw!r}") from exc
+        except (TypeError, ValueError) as exc:
+            raise StoreError(f"{path}: {where}['threshold'] is not a number: {raw!r}") from exc
     distance = LEGACY_DISTANCE
-    raw = settings["distance"]
+    raw = settings.get("distance")
     if raw:
         try:
             distance = Distance(raw)
         except ValueError as exc:
-            raise StoreError(f"{path}: meta['distance'] is unknown: {raw!r}") from exc
+            raise StoreError(f"{path}: {where}['distance'] is unknown: {raw!r}") from exc
     kappa, estimates = pooled_estimates(store, situation)
     return SelectorData(
         members,
@@ -191,7 +189,7 @@ def select(
         if len(theirs) != 1:
             found = ", ".join(theirs) or "none"
             raise SelectionError(
-                f"{log}: cannot tell the opponent: teams defending {_plays(situation)} other "
+                f"{log}: cannot tell the opponent: teams defending {PLURALS[situation]} other "
                 f"than ours: {found}; name it with --team (or ours with --us)"
             )
         team = theirs[0]
@@ -199,7 +197,7 @@ def select(
             return _place_known(team, data)
     if team not in observed:
         reason = (
-            f"defends no {_plays(situation)[:-1]} in it"
+            f"defends no {one(situation)} in it"
             if team in everyone
             else f"does not play in it (teams: {', '.join(everyone) or 'none'})"
         )
@@ -213,10 +211,6 @@ def select(
         data.metric,
         data.threshold,
     )
-
-
-def _plays(situation: Situation) -> str:
-    return PLURALS[situation]
 
 
 def _place_known(team: str, data: SelectorData) -> Selection:

@@ -28,7 +28,7 @@ from cornerfarm.common.opponents.distributions import (
 from cornerfarm.common.opponents.monitor import DISPBYE, DISPINIT, MonitorEvents
 from cornerfarm.common.opponents.positions import SUPPORT_POINTS
 from cornerfarm.common.opponents.rcglog import LogEvent, PlayModeChange
-from cornerfarm.common.situations import PLURALS, Situation
+from cornerfarm.common.situations import Situation, one
 from cornerfarm.selector.data import SelectorData
 from cornerfarm.selector.placement import Selection, place
 
@@ -64,7 +64,7 @@ class LivePlacement:
         )
         sure = f", posterior mean {s.mean:.3f}" if s.mean is not None else ""
         situation = self.corner.situation
-        play = "corner" if situation == Situation.CORNER_KICK else PLURALS[situation][:-1]
+        play = "corner" if situation == Situation.CORNER_KICK else one(situation)
         return (
             f"cycle {self.corner.time}: {s.team} defended {play} {self.corners_seen}; "
             f"cluster {where}; formation {s.formation}{sure}"

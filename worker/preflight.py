@@ -55,25 +55,26 @@ SHOWN = 3
 def by_variable(problems: list[str]) -> list[str]:
     """The problems, each unset environment variable said once with where it is used
     (one variable unset is one thing to fix, however many entries name it)."""
-    said: dict[str, tuple[str, list[str]] | None] = {}
-    """Each line in order; an unset variable's first line stands for all of its."""
+    lines: list[str] = []
+    places: dict[str, list[str]] = {}
+    """An unset variable's line -> the entries that name it."""
     for line in problems:
         match = UNSET.match(line)
         if match is None:
-            said[line] = None
+            lines.append(line)
             continue
         backend, where, unset, _ = match.groups()
         key = f"{backend}: {unset}"
-        said.setdefault(key, (key, []))
-        entry = said[key]
-        assert entry is not None
-        entry[1].append(where.split(":", 1)[0].strip("'"))
+        if key not in places:
+            places[key] = []
+            lines.append(key)
+        places[key].append(where.split(":", 1)[0].strip("'"))
     out = []
-    for line, grouped in said.items():
-        if grouped is None:
+    for line in lines:
+        where = places.get(line)
+        if where is None:
             out.append(line)
             continue
-        where = grouped[1]
         more = f", and {len(where) - SHOWN} more" if len(where) > SHOWN else ""
         out.append(f"{line}: used by {', '.join(where[:SHOWN])}{more}")
     return out

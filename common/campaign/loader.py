@@ -199,12 +199,12 @@ class _Reader(SectionReader):
             rates: dict[str, float] = {}
             if not per:
                 names = [f.name for f in formations]
-                rates = self.true_rates(entry, flat, at, names, backend)
+                rates = self.true_rates(entry, flat, (*at, "true_rates"), names, backend)
             by_situation = {}
             for s in per:
                 playing = [f.name for f in formations if f.plays(s)]
                 where = (*at, "true_rates", str(s))
-                by_situation[s] = self.true_rates(entry, per[s], where, playing, backend, True)
+                by_situation[s] = self.true_rates(entry, per[s], where, playing, backend)
             spec = {k: v for k, v in entry.items() if k not in ("true_rates", "clusters")}
             out.append(
                 Opponent(
@@ -351,13 +351,12 @@ class _Reader(SectionReader):
         self,
         entry: dict[str, Any],
         raw: Any,
-        at: KeyPath,
+        where: KeyPath,
         formations: list[str],
         backend: Backend | None,
-        nested: bool = False,
     ) -> dict[str, float]:
-        """{formation: rate}; `at` is the opponent's key, or (nested) the rates' own."""
-        where: KeyPath = at if nested else (*at, "true_rates")
+        """{formation: rate}, read from `raw` at key `where` (the opponent's `true_rates`,
+        or its rates in one situation)."""
         rates = self.mapping(raw, where)
         out: dict[str, float] = {}
         for fname, rate in rates.items():
@@ -379,7 +378,7 @@ class _Reader(SectionReader):
                     self.problem(where, f"missing the rate of formation {fname!r}")
             if "true_rates" not in entry:
                 self.problem(
-                    (*at, "true_rates"),
+                    where,
                     "backend synthetic needs true_rates: {formation: rate} for every opponent",
                 )
         return out

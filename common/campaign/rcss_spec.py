@@ -15,6 +15,7 @@ from typing import Any
 from cornerfarm.common.campaign import pins
 from cornerfarm.common.campaign.spec import BackendSpec, unknown_kind
 from cornerfarm.common.errors import ConfigError
+from cornerfarm.common.situations import KINDS, Situation
 
 PLACEHOLDERS = (
     "host",
@@ -28,9 +29,9 @@ PLACEHOLDERS = (
     "workdir",
 )
 """Placeholders every launch template may use; campaign `vars` add more."""
-OUR_HOME_FILE = "kickin-our-formation.conf"
+OUR_HOME_FILE = KINDS[Situation.CORNER_KICK].our_role
 """helios-base uses this formation for our corner kicks (and kick-ins)."""
-THEIR_HOME_FILE = "setplay-opp-formation.conf"
+THEIR_HOME_FILE = KINDS[Situation.CORNER_KICK].their_role
 """helios-base uses this formation to defend the opponent's set plays, corners included."""
 HELIOS_FORMATION_FILES = (
     "before-kick-off.conf",

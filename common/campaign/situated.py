@@ -35,9 +35,6 @@ from cornerfarm.common.situations import (
 )
 from cornerfarm.common.yamlsource import KeyPath, ProblemReader
 
-MAX_SPOTS = wire.MAX_SPOTS
-"""Spots per situation (they travel in every job)."""
-
 
 def read_situations(
     reader: SectionReader, data: Any, success: tuple[str, ...]
@@ -86,8 +83,8 @@ def _spots(
         reader.problem((*at, "spots"), "corner kicks are staged where the referee puts them; "
                        "give no spots")  # fmt: skip
         return ()
-    if not isinstance(raw, list) or not 1 <= len(raw) <= MAX_SPOTS:
-        reader.problem((*at, "spots"), f"expected 1 to {MAX_SPOTS} spots [x, y], got {raw!r}")
+    if not isinstance(raw, list) or not 1 <= len(raw) <= wire.MAX_SPOTS:
+        reader.problem((*at, "spots"), f"expected 1 to {wire.MAX_SPOTS} spots [x, y], got {raw!r}")
         return ()
     spots: list[Spot] = []
     for j, spot in enumerate(raw):
@@ -197,10 +194,10 @@ def formations_fit(
     for i, f in enumerate(formations):
         for s in studied:
             if f.plays(s.situation):
-                _role(reader, ("formations", i), f.spec, s.situation, OUR_ROLE, ours=True)
+                _role(reader, ("formations", i), f.spec, s.situation, ours=True)
     for i, o in enumerate(opponents):
         for s in studied:
-            _role(reader, ("opponents", i), o.spec, s.situation, THEIR_ROLE, ours=False)
+            _role(reader, ("opponents", i), o.spec, s.situation, ours=False)
 
 
 def _role(
@@ -208,14 +205,12 @@ def _role(
     at: KeyPath,
     spec: dict[str, Any],
     situation: Situation,
-    default: str,
     ours: bool,
 ) -> None:
     if "formation_file" not in spec:
         return
-    role = spec.get("formation_role", default)
-    kind = KINDS[situation]
-    needed = kind.our_role if ours else kind.their_role
+    role = spec.get("formation_role", OUR_ROLE if ours else THEIR_ROLE)
+    needed = KINDS[situation].role(ours)
     if role != needed:
         reader.problem((*at, "formation_role"), f"{spec.get('name')}: {situation} reads "
                        f"{needed}, but its formation_file stands for {role}; give "

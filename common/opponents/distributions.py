@@ -49,8 +49,6 @@ from cornerfarm.common.situations import Situation
 log = logging.getLogger(__name__)
 
 PLAYERS = 11
-CORNER_MODES = {"corner_kick_l": "l", "corner_kick_r": "r"}
-"""Play mode -> the side that takes the corner kick."""
 KICK_TAKEN_MODE = "play_on"
 LOG_SUFFIXES = (".rcg", ".rcg.gz", ".json", ".json.gz")
 """Files picked up when a directory is given instead of a log."""

@@ -33,8 +33,9 @@ GZIP_MAGIC = b"\x1f\x8b"
 TEXT_VERSIONS = ("4", "5", "6")
 """Text log versions read here (the header line is ULG4, ULG5 or ULG6)."""
 STATE_DISABLED = 0
-STATE_GOALIE = 0x8
 """A player's state word is 0 when the player is not on the field."""
+STATE_GOALIE = 0x8
+"""The state bit of a goalkeeper."""
 
 
 class LogFormat(StrEnum):

@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from enum import StrEnum
 
 from cornerfarm.common.errors import InvalidInputError
+from cornerfarm.common.situations import PENALTY_AREA_HALF_WIDTH, PENALTY_AREA_X
 from cornerfarm.worker.rcss.protocol import Ball, Player
 
 
@@ -106,12 +107,17 @@ class Rules:
     box_control: bool = False
     """Judge BOX_POSSESSION: an attacker within kickable distance of the ball (touch_radius
     / 1.5) for touch_cycles cycles, the ball in the penalty area, no defender touch yet."""
-    box_x: float = 36.0
-    box_half_width: float = 20.16
+    box_x: float = PENALTY_AREA_X
+    box_half_width: float = PENALTY_AREA_HALF_WIDTH
 
     def __post_init__(self) -> None:
         if self.side not in ("l", "r"):
             raise InvalidInputError(f"attacking side should be 'l' or 'r', got {self.side!r}")
+
+    @property
+    def staged(self) -> str:
+        """The play mode the trainer stages: the set play's, for the attackers' side."""
+        return f"{self.staged_mode}_{self.side}"
 
     @property
     def defender_side(self) -> str:
@@ -179,7 +185,7 @@ class CornerWatch:
         if self.kick_step is None:
             if mode == "play_on":
                 self.kick_step = step
-            elif mode != f"{self.rules.staged_mode}_{att}":
+            elif mode != self.rules.staged:
                 return self._verdict(RESTAGE, f"{mode} before the kick", step)
             return None
         if mode == f"goal_{att}":

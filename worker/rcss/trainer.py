@@ -254,7 +254,7 @@ def stage_commands(plan: CornerPlan, ball: Point) -> list[str]:
                     x, y = taker_spot(ball)
                 body = math.degrees(math.atan2(ball[1] - y, ball[0] - x))
                 commands.append(p.cmd_move_player(team, unum, x, y, body))
-    commands.append(p.cmd_change_mode(f"{plan.rules.staged_mode}_{plan.rules.side}"))
+    commands.append(p.cmd_change_mode(plan.rules.staged))
     return commands
 
 
@@ -390,9 +390,7 @@ def replay(lines: Iterable[str], rules: Rules) -> list[Verdict]:
                 if verdict is not None:
                     verdicts.append(verdict)
                     watch = None
-        elif line.startswith("> ") and line[2:] == p.cmd_change_mode(
-            f"{rules.staged_mode}_{rules.side}"
-        ):
+        elif line.startswith("> ") and line[2:] == p.cmd_change_mode(rules.staged):
             if judged_rules is None:
                 judged_rules = rules_from_server(rules, observer.server_params)
             watch = CornerWatch(judged_rules, staged_step=observer.step)
